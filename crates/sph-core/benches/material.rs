@@ -1,0 +1,71 @@
+//! Throughput of the material update (updates per second), plane strain and 3D.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use sph_core::material::{DruckerPrager, DruckerPragerMatch, MaterialParams};
+use sph_core::math::{Mat3, Vec3};
+use std::hint::black_box;
+
+/// Deterministic pseudo-random numbers in [-1, 1) (a fixed LCG: fixed benchmark inputs).
+fn uniform(state: &mut u64) -> f64 {
+    *state = state
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+}
+
+fn inputs(n: usize, plane_strain: bool, mat: &DruckerPrager) -> Vec<(Mat3, Mat3)> {
+    let mut s = 12345u64;
+    (0..n)
+        .map(|_| {
+            let mut f = Mat3::identity() + Mat3::from_fn(|_, _| 2e-3 * uniform(&mut s));
+            if plane_strain {
+                f[(0, 2)] = 0.0;
+                f[(1, 2)] = 0.0;
+                f[(2, 0)] = 0.0;
+                f[(2, 1)] = 0.0;
+                f[(2, 2)] = 1.0;
+            }
+            // A confined prior state, so that the mix of elastic and plastic steps is
+            // that of a flowing granular mass.
+            let p = -2e4 * (1.0 + uniform(&mut s).abs());
+            let tau = Mat3::from_diagonal(&Vec3::new(0.6 * p, p, 0.6 * p));
+            let be = mat.elastic_state_from_stress(&tau, plane_strain).unwrap();
+            (f, be)
+        })
+        .collect()
+}
+
+fn material_update(c: &mut Criterion) {
+    let mat = DruckerPrager::new(MaterialParams {
+        density: 2016.0,
+        youngs_modulus: 20.16e6,
+        poisson_ratio: 0.3,
+        friction_angle: 37.0,
+        dilation_angle: 0.0,
+        cohesion: 0.0,
+        dp_match: DruckerPragerMatch::PlaneStrain,
+    })
+    .unwrap();
+    let n = 10_000;
+    let mut group = c.benchmark_group("material_update");
+    group.throughput(Throughput::Elements(n as u64));
+    for (name, plane_strain) in [("plane_strain", true), ("3d", false)] {
+        let data = inputs(n, plane_strain, &mat);
+        group.bench_with_input(BenchmarkId::new(name, n), &data, |b, data| {
+            b.iter(|| {
+                let mut acc = 0.0;
+                for (f, be) in data {
+                    let u = mat
+                        .update(black_box(f), black_box(be), plane_strain)
+                        .unwrap();
+                    acc += u.kirchhoff_stress[(1, 1)];
+                }
+                black_box(acc)
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, material_update);
+criterion_main!(benches);

@@ -1,0 +1,62 @@
+//! The engine's one error type.
+
+use thiserror::Error;
+
+/// Everything that can go wrong in the engine, reported before or instead of a NaN.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum SphError {
+    /// A parameter outside its allowed range, detected before any work starts.
+    #[error("invalid parameter `{name}` = {value}: must be {allowed}")]
+    InvalidParameter {
+        /// The parameter's name as the user spells it.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range, in words.
+        allowed: &'static str,
+    },
+    /// A deformation gradient or elastic state that no material update can take.
+    #[error("invalid deformation: {0}")]
+    InvalidDeformation(String),
+    /// A scene or input that is inconsistent (shapes, empty scenes, particles outside walls).
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    /// The time step asked for is larger than the stable limit.
+    #[error("time step dt = {requested:.6e} s exceeds the stable limit {limit:.6e} s (CFL alpha = {alpha}); pass a smaller dt or allow it explicitly")]
+    TimeStepTooLarge {
+        /// The requested time step (s).
+        requested: f64,
+        /// The stable limit (s).
+        limit: f64,
+        /// The CFL number used for the limit.
+        alpha: f64,
+    },
+    /// A non-finite value appeared during a step: the run is stopped with a diagnosis.
+    #[error(
+        "simulation went unstable at step {step}: {quantity} of particle {particle} is not finite"
+    )]
+    NonFinite {
+        /// Step index (counted from 0) at which the value appeared.
+        step: u64,
+        /// Index of the particle (in insertion order).
+        particle: usize,
+        /// Which quantity went non-finite.
+        quantity: &'static str,
+    },
+}
+
+/// Result alias of the engine.
+pub type Result<T> = std::result::Result<T, SphError>;
+
+/// Checks `lo <= value <= hi` style constraints and names the parameter on failure.
+pub(crate) fn check(name: &'static str, value: f64, ok: bool, allowed: &'static str) -> Result<()> {
+    if ok && value.is_finite() {
+        Ok(())
+    } else {
+        Err(SphError::InvalidParameter {
+            name,
+            value,
+            allowed,
+        })
+    }
+}

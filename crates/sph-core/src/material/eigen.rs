@@ -1,0 +1,133 @@
+//! Symmetric eigen-decompositions for the spectral form of the material update.
+//!
+//! Plane strain has the out-of-plane axis principal, so its decomposition is a closed-form
+//! 2x2 problem plus the `zz` value. In 3D, nalgebra's symmetric QR is used, with a cyclic
+//! Jacobi fallback that runs a bounded number of sweeps and never returns NaN for finite
+//! input. Repeated eigenvalues (the undeformed state is the identity) are harmless: the
+//! material response is isotropic, so any orthonormal basis of a repeated eigenspace gives
+//! the same tensors.
+
+use crate::math::{Mat3, Real, Vec3};
+
+/// Eigenvalues and orthonormal eigenvectors (as columns) of a symmetric 3x3 matrix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spectral {
+    /// Eigenvalues.
+    pub values: Vec3,
+    /// Eigenvectors as the columns of an orthogonal matrix.
+    pub vectors: Mat3,
+}
+
+impl Spectral {
+    /// Reassembles `sum_A g(lambda_A) n_A (x) n_A` for new principal values.
+    #[inline]
+    pub fn compose(&self, principal: [Real; 3]) -> Mat3 {
+        let v = &self.vectors;
+        let d = Mat3::from_diagonal(&Vec3::from(principal));
+        v * d * v.transpose()
+    }
+}
+
+/// Closed-form decomposition of a symmetric matrix whose third axis is principal
+/// (`m_13 = m_23 = 0`): the plane-strain case. Index 2 is the out-of-plane axis.
+#[inline]
+pub fn plane_strain(m: &Mat3) -> Spectral {
+    let (a, b, d) = (m[(0, 0)], 0.5 * (m[(0, 1)] + m[(1, 0)]), m[(1, 1)]);
+    let mean = 0.5 * (a + d);
+    let half_diff = 0.5 * (a - d);
+    let radius = half_diff.hypot(b);
+    let angle = 0.5 * b.atan2(half_diff);
+    let (s, c) = angle.sin_cos();
+    Spectral {
+        values: Vec3::new(mean + radius, mean - radius, m[(2, 2)]),
+        vectors: Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0),
+    }
+}
+
+/// Decomposition of a general symmetric 3x3 matrix.
+pub fn general(m: &Mat3) -> Spectral {
+    let sym = 0.5 * (m + m.transpose());
+    if let Some(e) = nalgebra::SymmetricEigen::try_new(sym, Real::EPSILON, 64) {
+        if e.eigenvalues.iter().all(|x| x.is_finite())
+            && e.eigenvectors.iter().all(|x| x.is_finite())
+        {
+            return Spectral {
+                values: e.eigenvalues,
+                vectors: e.eigenvectors,
+            };
+        }
+    }
+    jacobi(&sym)
+}
+
+/// Cyclic Jacobi rotations, at most 32 sweeps: the fallback of [`general`].
+pub fn jacobi(m: &Mat3) -> Spectral {
+    let mut a = 0.5 * (m + m.transpose());
+    let mut v = Mat3::identity();
+    let scale = a.norm();
+    for _ in 0..32 {
+        let off = a[(0, 1)].powi(2) + a[(0, 2)].powi(2) + a[(1, 2)].powi(2);
+        if off.sqrt() <= Real::EPSILON * scale || off == 0.0 {
+            break;
+        }
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            let apq = a[(p, q)];
+            if apq == 0.0 {
+                continue;
+            }
+            let theta = 0.5 * (a[(q, q)] - a[(p, p)]) / apq;
+            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+            let t = if theta == 0.0 { 1.0 } else { t };
+            let c = 1.0 / (t * t + 1.0).sqrt();
+            let s = t * c;
+            let mut rot = Mat3::identity();
+            rot[(p, p)] = c;
+            rot[(q, q)] = c;
+            rot[(p, q)] = s;
+            rot[(q, p)] = -s;
+            a = rot.transpose() * a * rot;
+            v *= rot;
+        }
+    }
+    Spectral {
+        values: a.diagonal(),
+        vectors: v,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(m: &Mat3, e: &Spectral) {
+        let back = e.compose([e.values[0], e.values[1], e.values[2]]);
+        assert!(
+            (back - m).norm() <= 1e-12 * m.norm().max(1.0),
+            "{m} vs {back}"
+        );
+        let ortho = e.vectors.transpose() * e.vectors - Mat3::identity();
+        assert!(ortho.norm() < 1e-12);
+    }
+
+    #[test]
+    fn decompositions_reassemble() {
+        let m = Mat3::new(2.0, 0.3, -0.1, 0.3, 1.5, 0.2, -0.1, 0.2, 0.7);
+        check(&m, &general(&m));
+        check(&m, &jacobi(&m));
+        let ps = Mat3::new(2.0, 0.3, 0.0, 0.3, 1.5, 0.0, 0.0, 0.0, 0.7);
+        check(&ps, &plane_strain(&ps));
+    }
+
+    #[test]
+    fn repeated_eigenvalues_are_exact() {
+        for m in [
+            Mat3::identity(),
+            Mat3::identity() * 3.0,
+            Mat3::from_diagonal(&Vec3::new(1.0, 1.0, 2.0)),
+        ] {
+            check(&m, &general(&m));
+            check(&m, &jacobi(&m));
+            check(&m, &plane_strain(&m));
+        }
+    }
+}

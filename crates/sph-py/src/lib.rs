@@ -1,0 +1,18 @@
+//! `granusph._core`: the thin PyO3 layer over `sph-core`.
+//!
+//! Every wrapper converts and validates its inputs, calls the core with the GIL released,
+//! and converts back; no physics lives here. Engine errors become the exceptions of
+//! `granusph.errors`.
+
+mod error;
+mod material;
+
+use pyo3::prelude::*;
+
+/// The compiled core of granusph.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<material::PyDruckerPrager>()?;
+    Ok(())
+}

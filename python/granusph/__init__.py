@@ -1,0 +1,36 @@
+"""granusph: SPH simulation of dry granular flows.
+
+Smoothed Particle Hydrodynamics in an updated Lagrangian form with finite-strain
+Hencky–Drucker–Prager elastoplasticity, after Fávero Neto & Borja (2018). SI units
+throughout, angles in degrees, stress tension-positive unless a name says otherwise.
+"""
+
+from . import errors
+from ._core import __version__
+from .element_tests import StressPath, plot_stress_path, simple_shear, triaxial_compression
+from .errors import (
+    DeformationError,
+    GranusphError,
+    InputError,
+    InstabilityError,
+    ParameterError,
+    TimeStepError,
+)
+from .material import DP_MATCHES, DruckerPrager
+
+__all__ = [
+    "__version__",
+    "errors",
+    "DruckerPrager",
+    "DP_MATCHES",
+    "StressPath",
+    "triaxial_compression",
+    "simple_shear",
+    "plot_stress_path",
+    "GranusphError",
+    "ParameterError",
+    "TimeStepError",
+    "DeformationError",
+    "InputError",
+    "InstabilityError",
+]

@@ -1,0 +1,278 @@
+"""Material-point drivers for element tests, the way a material is calibrated.
+
+Each driver applies strain increments to one material point, keeps the stress
+components the test prescribes constant by a scalar Newton solve on the matching
+stretch, and returns the stress path. Stresses here follow soil mechanics: ``p`` and the
+confining and normal stresses are compression-positive (Pa); the full Cauchy stress
+tensors in :attr:`StressPath.stress` keep the engine's tension-positive convention.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from .errors import InputError, ParameterError
+from .material import DruckerPrager
+
+__all__ = ["StressPath", "triaxial_compression", "simple_shear", "plot_stress_path"]
+
+
+@dataclass(frozen=True)
+class StressPath:
+    """The stress path of an element test, one entry per increment (initial state first).
+
+    Attributes
+    ----------
+    test : str
+        ``"triaxial_compression"`` or ``"simple_shear"``.
+    p : ndarray
+        Mean stress, compression-positive (Pa).
+    q : ndarray
+        Equivalent (deviatoric) stress ``sqrt(3 J2)`` (Pa).
+    axial_strain : ndarray
+        Logarithmic axial strain, compression-positive (triaxial); the vertical strain
+        (simple shear).
+    volumetric_strain : ndarray
+        Logarithmic volumetric strain ``ln J``, compression-positive.
+    shear_strain : ndarray
+        Engineering shear strain (simple shear; zeros for triaxial).
+    stress : ndarray, shape (N, 3, 3)
+        Cauchy stress, tension-positive (Pa).
+    plastic : ndarray of bool
+        Whether the increment ended on the yield surface.
+    """
+
+    test: str
+    p: np.ndarray
+    q: np.ndarray
+    axial_strain: np.ndarray
+    volumetric_strain: np.ndarray
+    shear_strain: np.ndarray
+    stress: np.ndarray
+    plastic: np.ndarray
+    material: DruckerPrager = field(repr=False)
+
+    @property
+    def stress_ratio(self) -> np.ndarray:
+        """``q / p``."""
+        return self.q / self.p
+
+    def plot(self, ax=None):
+        """Plot the path; see :func:`plot_stress_path`."""
+        return plot_stress_path(self, ax=ax)
+
+
+def _invariants(sigma: np.ndarray):
+    p = np.trace(sigma) / 3.0
+    s = sigma - p * np.eye(3)
+    return -p, np.sqrt(1.5 * np.sum(s * s))
+
+
+def _solve_stretch(residual: Callable[[float], float], guess: float, scale: float) -> float:
+    """Newton on one stretch with a finite-difference slope; raises if it fails."""
+    x = guess
+    for _ in range(60):
+        r = residual(x)
+        if abs(r) <= 1e-10 * scale:
+            return x
+        h = 1e-7 * x
+        slope = (residual(x + h) - r) / h
+        if slope == 0.0 or not np.isfinite(slope):
+            break
+        x -= r / slope
+    raise RuntimeError("the element-test driver could not hold the prescribed stress")
+
+
+def _check_driver(name: str, value: float, lo: float, allowed: str):
+    if not (np.isfinite(value) and value > lo):
+        raise ParameterError(f"invalid parameter `{name}` = {value}: must be {allowed}")
+
+
+def triaxial_compression(
+    material: DruckerPrager,
+    *,
+    confining_pressure: float,
+    axial_strain: float = 0.1,
+    increments: int = 200,
+) -> StressPath:
+    """Drained triaxial compression at constant confining pressure.
+
+    Starts from an isotropic stress ``-confining_pressure * I``, compresses axis 0 by
+    logarithmic strain increments ``axial_strain / increments``, and holds the two
+    lateral Cauchy stresses at the confining pressure.
+
+    Parameters
+    ----------
+    material : DruckerPrager
+    confining_pressure : float
+        Cell pressure (Pa), > 0, compression-positive.
+    axial_strain : float, default 0.1
+        Final logarithmic axial strain, > 0.
+    increments : int, default 200
+        Number of strain increments, >= 1.
+
+    Returns
+    -------
+    StressPath
+        At failure ``q / p`` tends to ``alpha_phi`` (for example
+        ``6 sin(phi) / (3 - sin(phi))`` with the compression cone and ``c = 0``).
+    """
+    _check_driver("confining_pressure", confining_pressure, 0.0, "> 0 (Pa)")
+    _check_driver("axial_strain", axial_strain, 0.0, "> 0")
+    if int(increments) < 1:
+        raise ParameterError(f"invalid parameter `increments` = {increments}: must be >= 1")
+    increments = int(increments)
+    sigma_c = float(confining_pressure)
+    d_eps = axial_strain / increments
+
+    sigma0 = -sigma_c * np.eye(3)
+    be = material.elastic_state_from_stress(sigma0)
+    log_j = 0.0
+    record = _Recorder()
+    record.add(sigma0, 0.0, 0.0, 0.0, False)
+    axial_stretch = np.exp(-d_eps)
+
+    for n in range(1, increments + 1):
+
+        def trial(r: float):
+            f = np.diag([axial_stretch, r, r])
+            tau, be_new, branch = material.update_with_branch(f, be)
+            j = np.exp(log_j) * axial_stretch * r * r
+            return tau / j, be_new, branch, j
+
+        def lateral_residual(r: float) -> float:
+            return trial(r)[0][1, 1] + sigma_c
+
+        r = _solve_stretch(lateral_residual, np.exp(material.poisson_ratio * d_eps), sigma_c)
+        sigma, be, branch, j = trial(r)
+        log_j = np.log(j)
+        record.add(sigma, n * d_eps, -log_j, 0.0, branch != 0)
+    return record.finish("triaxial_compression", material)
+
+
+def simple_shear(
+    material: DruckerPrager,
+    *,
+    normal_stress: float,
+    shear_strain: float = 0.2,
+    increments: int = 200,
+) -> StressPath:
+    """Simple shear in plane strain at constant normal stress (a direct simple shear test).
+
+    Starts from the at-rest state ``sigma_yy = -normal_stress``,
+    ``sigma_xx = sigma_zz = K0 sigma_yy``, shears the x-y plane by engineering shear
+    strain increments ``shear_strain / increments`` (displacement along x growing with
+    y), keeps the lateral extent fixed, and holds ``sigma_yy`` by the vertical stretch.
+
+    Parameters
+    ----------
+    material : DruckerPrager
+    normal_stress : float
+        Vertical stress (Pa), > 0, compression-positive.
+    shear_strain : float, default 0.2
+        Final engineering shear strain, > 0.
+    increments : int, default 200
+        Number of increments, >= 1.
+    """
+    _check_driver("normal_stress", normal_stress, 0.0, "> 0 (Pa)")
+    _check_driver("shear_strain", shear_strain, 0.0, "> 0")
+    if int(increments) < 1:
+        raise ParameterError(f"invalid parameter `increments` = {increments}: must be >= 1")
+    increments = int(increments)
+    sigma_n = float(normal_stress)
+    d_gamma = shear_strain / increments
+    k0 = material.earth_pressure_at_rest
+
+    sigma0 = -sigma_n * np.diag([k0, 1.0, k0])
+    be = material.elastic_state_from_stress(sigma0, plane_strain=True)
+    log_j = 0.0
+    log_height = 0.0
+    record = _Recorder()
+    record.add(sigma0, 0.0, 0.0, 0.0, False)
+
+    for n in range(1, increments + 1):
+
+        def trial(r: float):
+            f = np.array([[1.0, d_gamma, 0.0], [0.0, r, 0.0], [0.0, 0.0, 1.0]])
+            tau, be_new, branch = material.update_with_branch(f, be, plane_strain=True)
+            j = np.exp(log_j) * r
+            return tau / j, be_new, branch, j
+
+        def normal_residual(r: float) -> float:
+            return trial(r)[0][1, 1] + sigma_n
+
+        r = _solve_stretch(normal_residual, 1.0, sigma_n)
+        sigma, be, branch, j = trial(r)
+        log_j = np.log(j)
+        log_height += np.log(r)
+        record.add(sigma, -log_height, -log_j, n * d_gamma, branch != 0)
+    return record.finish("simple_shear", material)
+
+
+class _Recorder:
+    def __init__(self):
+        self.rows = []
+
+    def add(self, sigma, axial, volumetric, shear, plastic):
+        p, q = _invariants(sigma)
+        self.rows.append((p, q, axial, volumetric, shear, np.array(sigma), plastic))
+
+    def finish(self, test: str, material: DruckerPrager) -> StressPath:
+        cols = list(zip(*self.rows))
+        return StressPath(
+            test=test,
+            p=np.array(cols[0]),
+            q=np.array(cols[1]),
+            axial_strain=np.array(cols[2]),
+            volumetric_strain=np.array(cols[3]),
+            shear_strain=np.array(cols[4]),
+            stress=np.array(cols[5]),
+            plastic=np.array(cols[6], dtype=bool),
+            material=material,
+        )
+
+
+def plot_stress_path(path: StressPath, ax=None):
+    """Plot ``q`` against ``p`` with the yield line ``q = alpha_phi p + kappa``, and ``q``
+    against the axial (or shear) strain.
+
+    Parameters
+    ----------
+    path : StressPath
+    ax : sequence of two matplotlib Axes, optional
+        Where to draw; a new figure with two panels when omitted.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if not isinstance(path, StressPath):
+        raise InputError("`path` must be a StressPath")
+    import matplotlib
+
+    if ax is None:
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    else:
+        fig = ax[0].figure
+    mat = path.material
+    kpa = 1e-3
+    p_line = np.linspace(0.0, path.p.max() * 1.1, 50)
+    ax[0].plot(path.p * kpa, path.q * kpa, "o-", ms=2, label="stress path")
+    ax[0].plot(p_line * kpa, (mat.alpha_phi * p_line + mat.kappa) * kpa, "k--",
+               label=f"yield, {mat.match}")
+    ax[0].set_xlabel("p' (kPa, compression positive)")
+    ax[0].set_ylabel("q (kPa)")
+    ax[0].legend()
+    strain = path.shear_strain if path.test == "simple_shear" else path.axial_strain
+    ax[1].plot(strain, path.q * kpa)
+    ax[1].set_xlabel("shear strain" if path.test == "simple_shear" else "axial strain")
+    ax[1].set_ylabel("q (kPa)")
+    fig.suptitle(f"{path.test.replace('_', ' ')}: phi = {mat.friction_angle} deg")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,127 @@
+"""The material model: Hencky hyperelasticity with Drucker–Prager perfect plasticity."""
+
+from __future__ import annotations
+
+from typing import Tuple
+
+import numpy as np
+
+from . import _core
+from .errors import InputError
+
+__all__ = ["DruckerPrager", "DP_MATCHES"]
+
+#: The Drucker–Prager matches to Mohr–Coulomb, by name (physics.md, "Material").
+DP_MATCHES = ("compression_cone", "extension_cone", "plane_strain", "plane_strain_psi0")
+
+
+def _as_stack(name: str, a) -> Tuple[np.ndarray, bool]:
+    """``a`` as a C-contiguous float64 ``(N, 3, 3)`` array, and whether it was one tensor."""
+    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if arr.shape == (3, 3):
+        return arr.reshape(1, 3, 3), True
+    if arr.ndim == 3 and arr.shape[1:] == (3, 3):
+        return arr, False
+    raise InputError(f"`{name}` must have shape (3, 3) or (N, 3, 3), got {arr.shape}")
+
+
+class DruckerPrager(_core.DruckerPrager):
+    """Hencky hyperelasticity with Drucker–Prager perfect plasticity.
+
+    Yield function ``F = q + alpha_phi p - kappa``, plastic potential
+    ``Q = q + alpha_psi p`` (non-associative for ``dilation_angle < friction_angle``),
+    stress tension-positive, ``p = tr(tau)/3``, ``q = sqrt(3 J2)``.
+
+    Parameters (keyword-only, SI units, angles in degrees)
+    ----------
+    density : float
+        Reference density ``rho_0`` (kg/m^3), > 0.
+    youngs_modulus : float
+        Young's modulus ``E`` (Pa), > 0.
+    poisson_ratio : float
+        Poisson's ratio ``nu``, in (-1, 0.5).
+    friction_angle : float
+        Friction angle ``phi`` (degrees), in [0, 90).
+    dilation_angle : float, default 0
+        Dilation angle ``psi`` (degrees), in [0, friction_angle].
+    cohesion : float, default 0
+        Cohesion ``c`` (Pa), >= 0.
+    match : str, default "plane_strain"
+        How the cone is matched to Mohr–Coulomb: ``"compression_cone"``,
+        ``"extension_cone"``, ``"plane_strain"`` (associative, the seed's 2D choice) or
+        ``"plane_strain_psi0"``. Use ``"compression_cone"`` for 3D scenes (the seed's 3D
+        choice) and for triaxial calibration against ``6 sin(phi) / (3 - sin(phi))``.
+
+    Raises
+    ------
+    ParameterError
+        A parameter outside its range; the message names it and the range.
+    """
+
+    def update(self, f, be, *, plane_strain: bool = False):
+        """One material update: ``(f, be_n) -> (tau, be_{n+1})``.
+
+        Parameters
+        ----------
+        f : array_like, shape (3, 3) or (N, 3, 3)
+            Relative deformation gradients of the step.
+        be : array_like, same shape
+            Elastic left Cauchy–Green tensors at the start of the step (identity when
+            stress-free).
+        plane_strain : bool, default False
+            Use the closed-form plane-strain path (the third axis must be principal:
+            no ``13``/``23`` coupling in ``f`` and ``be``).
+
+        Returns
+        -------
+        tau, be_new : numpy.ndarray
+            Kirchhoff stress (Pa) and the new elastic left Cauchy–Green tensor, of the
+            input's shape. Computed in Rust with the GIL released.
+
+        Raises
+        ------
+        DeformationError
+            ``det f <= 0``, a non-finite entry, or ``be`` not positive definite.
+        """
+        tau, be_new, _ = self.update_with_branch(f, be, plane_strain=plane_strain)
+        return tau, be_new
+
+    def update_with_branch(self, f, be, *, plane_strain: bool = False):
+        """Like :meth:`update`, also returning the return-map branch of each tensor
+        (0 elastic, 1 cone, 2 apex)."""
+        f_arr, single = _as_stack("f", f)
+        be_arr, single_be = _as_stack("be", be)
+        if single != single_be or f_arr.shape != be_arr.shape:
+            raise InputError(
+                f"`f` and `be` must have the same shape, got {np.shape(f)} and {np.shape(be)}"
+            )
+        tau, be_new, branch = self._update(f_arr, be_arr, bool(plane_strain))
+        if single:
+            return tau[0], be_new[0], int(branch[0])
+        return tau, be_new, branch
+
+    def yield_function(self, tau):
+        """Yield function ``F = q + alpha_phi p - kappa`` (Pa) of stresses of shape
+        (3, 3) or (N, 3, 3); admissible states have ``F <= 0``."""
+        arr, single = _as_stack("tau", tau)
+        values = self._yield_function(arr)
+        return float(values[0]) if single else values
+
+    def elastic_state_from_stress(self, tau, *, plane_strain: bool = False):
+        """The elastic left Cauchy–Green tensor whose Hencky stress is ``tau`` (Pa)."""
+        arr, single = _as_stack("tau", tau)
+        be = self._elastic_state_from_stress(arr, bool(plane_strain))
+        return be[0] if single else be
+
+    @property
+    def earth_pressure_at_rest(self) -> float:
+        """``K0 = nu / (1 - nu)``, the ratio of horizontal to vertical stress at rest."""
+        return self.poisson_ratio / (1.0 - self.poisson_ratio)
+
+    def __repr__(self) -> str:
+        return (
+            f"DruckerPrager(density={self.density!r}, youngs_modulus={self.youngs_modulus!r}, "
+            f"poisson_ratio={self.poisson_ratio!r}, friction_angle={self.friction_angle!r}, "
+            f"dilation_angle={self.dilation_angle!r}, cohesion={self.cohesion!r}, "
+            f"match={self.match!r})"
+        )

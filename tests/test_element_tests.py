@@ -1,0 +1,83 @@
+"""Element tests against the analytic Drucker–Prager and Mohr–Coulomb strengths."""
+
+import matplotlib
+import numpy as np
+import pytest
+
+import granusph
+
+matplotlib.use("Agg")
+
+
+def sand(phi, match, cohesion=0.0, psi=0.0):
+    return granusph.DruckerPrager(
+        density=2016.0, youngs_modulus=20.16e6, poisson_ratio=0.3,
+        friction_angle=phi, dilation_angle=psi, cohesion=cohesion, match=match,
+    )
+
+
+@pytest.mark.parametrize("phi", [30.0, 37.0, 44.0])
+@pytest.mark.parametrize("confining", [20e3, 100e3])
+def test_triaxial_peak_is_the_compression_cone_strength(phi, confining):
+    mat = sand(phi, "compression_cone")
+    path = granusph.triaxial_compression(mat, confining_pressure=confining, axial_strain=0.05)
+    s = np.sin(np.radians(phi))
+    # At failure q/p' = 6 sin(phi) / (3 - sin(phi)): tolerance 1e-9 relative.
+    assert path.stress_ratio.max() == pytest.approx(6 * s / (3 - s), rel=1e-9)
+    assert path.plastic[-1]
+    # The lateral stress is held at the confining pressure throughout.
+    np.testing.assert_allclose(path.stress[:, 1, 1], -confining, rtol=1e-9)
+    np.testing.assert_allclose(path.stress[:, 2, 2], -confining, rtol=1e-9)
+    # Drained compression from p' = sigma_c follows dq/dp' = 3 (to the driver's
+    # 1e-10 sigma_c hold on each lateral stress).
+    elastic = ~path.plastic
+    np.testing.assert_allclose(path.q[elastic], 3 * (path.p[elastic] - confining),
+                               rtol=1e-9, atol=1e-8 * confining)
+
+
+@pytest.mark.parametrize("match", granusph.DP_MATCHES)
+def test_triaxial_failure_line_with_cohesion(match):
+    mat = sand(35.0, match, cohesion=5e3)
+    path = granusph.triaxial_compression(mat, confining_pressure=50e3, axial_strain=0.05)
+    # The cone is written in Kirchhoff stress tau = J sigma: at failure
+    # J q = alpha_phi J p' + kappa, within 1e-9 of the stress.
+    j = np.exp(-path.volumetric_strain[-1])
+    assert j * path.q[-1] == pytest.approx(mat.alpha_phi * j * path.p[-1] + mat.kappa, rel=1e-9)
+    assert abs(mat.yield_function(j * path.stress[-1])) <= 1e-9 * 50e3
+
+
+def test_dilation_shows_in_the_volumetric_strain():
+    dense = granusph.triaxial_compression(sand(37.0, "compression_cone", psi=10.0),
+                                          confining_pressure=100e3, axial_strain=0.05)
+    still = granusph.triaxial_compression(sand(37.0, "compression_cone", psi=0.0),
+                                          confining_pressure=100e3, axial_strain=0.05)
+    # With psi = 0 plastic flow is isochoric: the volume stops changing at failure.
+    plastic = still.plastic
+    np.testing.assert_allclose(np.diff(still.volumetric_strain[plastic]), 0.0, atol=1e-12)
+    # With psi > 0 the sample dilates (volumetric strain decreases, compression-positive).
+    assert np.all(np.diff(dense.volumetric_strain[dense.plastic]) < 0)
+
+
+@pytest.mark.parametrize("phi", [25.0, 30.0, 40.0])
+def test_simple_shear_mobilises_mohr_coulomb_in_plane_strain(phi):
+    mat = sand(phi, "plane_strain_psi0")
+    path = granusph.simple_shear(mat, normal_stress=100e3, shear_strain=0.5, increments=500)
+    s = path.stress[-1]
+    np.testing.assert_allclose(path.stress[:, 1, 1], -100e3, rtol=1e-9)
+    # The psi = 0 plane-strain match reproduces Mohr–Coulomb in plane strain: the in-plane
+    # maximum shear over the in-plane mean stress is sin(phi), to 1e-9.
+    t_max = np.hypot((s[0, 0] - s[1, 1]) / 2, s[0, 1])
+    s_mean = -(s[0, 0] + s[1, 1]) / 2
+    assert t_max / s_mean == pytest.approx(np.sin(np.radians(phi)), rel=1e-9)
+    assert mat.yield_function(s) <= 1e-9 * 100e3
+
+
+def test_stress_path_plot(tmp_path):
+    path = granusph.triaxial_compression(sand(37.0, "compression_cone"),
+                                         confining_pressure=100e3, axial_strain=0.02,
+                                         increments=20)
+    fig = path.plot()
+    out = tmp_path / "path.png"
+    fig.savefig(out)
+    assert out.stat().st_size > 10_000
+    assert fig.axes[0].get_xlabel().startswith("p'")

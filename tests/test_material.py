@@ -1,0 +1,144 @@
+"""The material update against an independent numpy implementation of physics.md."""
+
+import numpy as np
+import pytest
+
+import granusph
+
+MATCHES = granusph.DP_MATCHES
+
+
+def reference_coefficients(match, angle_deg, cohesion):
+    """(alpha, kappa) from physics.md's table, written out independently."""
+    a = np.radians(angle_deg)
+    s, c, t = np.sin(a), np.cos(a), np.tan(a)
+    if match == "compression_cone":
+        return 6 * s / (3 - s), 6 * cohesion * c / (3 - s)
+    if match == "extension_cone":
+        return 6 * s / (3 + s), 6 * cohesion * c / (3 + s)
+    if match == "plane_strain":
+        d = np.sqrt(3 + 4 * t * t)
+        return 3 * t / d, 3 * cohesion / d
+    if match == "plane_strain_psi0":
+        return np.sqrt(3) * s, np.sqrt(3) * cohesion * c
+    raise AssertionError(match)
+
+
+def reference_update(params, f, be):
+    """physics.md's update: predictor, spectral decomposition, Hencky, closed-form return."""
+    E, nu, phi, psi, c, match = params
+    K = E / (3 * (1 - 2 * nu))
+    mu = E / (2 * (1 + nu))
+    a_phi, kappa = reference_coefficients(match, phi, c)
+    a_psi, _ = reference_coefficients(match, psi, 0.0)
+    be_tr = f @ be @ f.T
+    lam2, n = np.linalg.eigh(0.5 * (be_tr + be_tr.T))
+    eps = 0.5 * np.log(lam2)
+    ev = eps.sum()
+    tau_tr = K * ev + 2 * mu * (eps - ev / 3)
+    p = tau_tr.mean()
+    s = tau_tr - p
+    q = np.sqrt(1.5 * s @ s)
+    F = q + a_phi * p - kappa
+    if F <= 1e-12 * max(q, abs(p), kappa):
+        tau_p = tau_tr
+    else:
+        dg = F / (3 * mu + K * a_phi * a_psi)
+        q_new = q - 3 * mu * dg
+        if q_new <= 0:
+            tau_p = np.full(3, kappa / a_phi)
+        else:
+            tau_p = (p - K * a_psi * dg) + s * q_new / q
+    pm = tau_p.mean()
+    eps_e = (tau_p - pm) / (2 * mu) + pm / (3 * K)
+    return n @ np.diag(tau_p) @ n.T, n @ np.diag(np.exp(2 * eps_e)) @ n.T
+
+
+def random_states(material, rng, count, amplitude, plane_strain=False):
+    """Random deformation gradients (det > 0) and prior states reached by one update."""
+    def draw():
+        out = []
+        while len(out) < count:
+            f = np.eye(3) + amplitude * rng.uniform(-1, 1, (3, 3))
+            if plane_strain:
+                f[2, :2] = f[:2, 2] = 0.0
+                f[2, 2] = 1.0
+            if np.linalg.det(f) > 0.05:
+                out.append(f)
+        return np.array(out)
+
+    f0, f = draw(), draw()
+    be0 = np.broadcast_to(np.eye(3), f0.shape)
+    _, be = material.update(f0, be0, plane_strain=plane_strain)
+    return f, be
+
+
+@pytest.mark.parametrize("match", MATCHES)
+@pytest.mark.parametrize("amplitude", [1e-3, 2e-2, 0.3])
+@pytest.mark.parametrize("cohesion", [0.0, 4e3])
+def test_update_matches_numpy_reference(rng, match, amplitude, cohesion):
+    params = (20.16e6, 0.3, 37.0, 10.0, cohesion, match)
+    mat = granusph.DruckerPrager(
+        density=2016.0, youngs_modulus=params[0], poisson_ratio=params[1],
+        friction_angle=params[2], dilation_angle=params[3], cohesion=cohesion, match=match,
+    )
+    a_phi, kappa = reference_coefficients(match, 37.0, cohesion)
+    assert mat.alpha_phi == pytest.approx(a_phi, rel=1e-14)
+    assert mat.kappa == pytest.approx(kappa, rel=1e-14, abs=1e-12)
+    assert mat.alpha_psi == pytest.approx(reference_coefficients(match, 10.0, 0)[0], rel=1e-14)
+
+    for plane_strain in (False, True):
+        f, be = random_states(mat, rng, 64, amplitude, plane_strain)
+        tau, be_new, branch = mat.update_with_branch(f, be, plane_strain=plane_strain)
+        ref = [reference_update(params, f[i], be[i]) for i in range(len(f))]
+        tau_ref = np.array([r[0] for r in ref])
+        be_ref = np.array([r[1] for r in ref])
+        # Relative 1e-10 of the batch's stress scale (a returned apex state is exactly 0).
+        scale = np.abs(tau_ref).max() + 1e-6 * params[0]
+        np.testing.assert_allclose(tau, tau_ref, rtol=1e-10, atol=1e-10 * scale)
+        np.testing.assert_allclose(be_new, be_ref, rtol=1e-10, atol=1e-12)
+        assert set(np.unique(branch)) <= {0, 1, 2}
+
+
+def test_single_tensor_and_stack_agree(sand, rng):
+    f, be = random_states(sand, rng, 5, 0.05)
+    tau, be_new = sand.update(f, be)
+    for i in range(5):
+        t1, b1 = sand.update(f[i], be[i])
+        assert t1.shape == (3, 3) and b1.shape == (3, 3)
+        np.testing.assert_array_equal(t1, tau[i])
+        np.testing.assert_array_equal(b1, be_new[i])
+
+
+def test_update_returns_admissible_states(sand, rng):
+    f, be = random_states(sand, rng, 200, 0.2)
+    tau, be_new = sand.update(f, be)
+    F = sand.yield_function(tau)
+    assert np.all(F <= 1e-9 * (np.abs(tau).max(axis=(1, 2)) + 1.0))
+    assert np.all(np.linalg.eigvalsh(be_new) > 0)
+
+
+def test_elastic_steps_are_unchanged_and_geostatic_round_trip(sand):
+    sigma = np.diag([-0.4286 * 5e3, -5e3, -0.4286 * 5e3])
+    be = sand.elastic_state_from_stress(sigma, plane_strain=True)
+    tau, be_new, branch = sand.update_with_branch(np.eye(3), be, plane_strain=True)
+    assert branch == 0
+    np.testing.assert_allclose(tau, sigma, rtol=1e-12, atol=1e-9)
+    np.testing.assert_array_equal(be_new, be)
+
+
+def test_tension_goes_to_the_apex(sand):
+    tau, be_new, branch = sand.update_with_branch(1.02 * np.eye(3), np.eye(3))
+    assert branch == 2
+    np.testing.assert_array_equal(tau, np.zeros((3, 3)))
+    np.testing.assert_allclose(be_new, np.eye(3), atol=1e-15)
+
+
+def test_derived_constants(sand):
+    E, nu = 20.16e6, 0.3
+    assert sand.bulk_modulus == pytest.approx(E / (3 * (1 - 2 * nu)))
+    assert sand.shear_modulus == pytest.approx(E / (2 * (1 + nu)))
+    assert sand.wave_speed == pytest.approx(np.sqrt(E / 2016.0))
+    assert sand.match == "plane_strain"
+    assert sand.earth_pressure_at_rest == pytest.approx(0.3 / 0.7)
+    assert "friction_angle=37.0" in repr(sand)
