@@ -24,3 +24,15 @@ def test_material_point_example(tmp_path, capsys):
     err = float(re.search(r"relative error ([0-9.e+-]+)", out).group(1))
     assert err < 1e-9
     assert (tmp_path / "triaxial_stress_path.png").exists()
+
+
+def test_column_collapse_example(tmp_path, capsys):
+    result = load("column_collapse_2d").main(
+        ["--aspect", "1", "--dx", "0.04", "--until", "0.6", "--output", str(tmp_path)])
+    out = capsys.readouterr().out
+    line = re.search(r"d_inf/d0 = ([0-9.]+)\s+Lube ([0-9.]+)\s+relative error ([0-9.]+)%", out)
+    assert line, out
+    assert float(line.group(2)) == 2.2
+    assert float(line.group(1)) == round(result["runout"], 3)
+    assert "escaped 0, inside walls 0" in out
+    assert (tmp_path / "column_collapse_a1.png").exists()

@@ -5,7 +5,7 @@ Hencky–Drucker–Prager elastoplasticity, after Fávero Neto & Borja (2018). S
 throughout, angles in degrees, stress tension-positive unless a name says otherwise.
 """
 
-from . import errors
+from . import errors, measure, scenes
 from ._core import __version__
 from .element_tests import StressPath, plot_stress_path, simple_shear, triaxial_compression
 from .errors import (
@@ -17,10 +17,14 @@ from .errors import (
     TimeStepError,
 )
 from .material import DP_MATCHES, DruckerPrager
+from .simulation import Simulation
 
 __all__ = [
     "__version__",
     "errors",
+    "measure",
+    "scenes",
+    "Simulation",
     "DruckerPrager",
     "DP_MATCHES",
     "StressPath",

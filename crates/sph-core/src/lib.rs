@@ -10,9 +10,13 @@
 //! 3x3 with the out-of-plane axis principal.
 #![warn(missing_docs)]
 
+pub mod boundary;
 pub mod error;
 pub mod kernel;
 pub mod material;
 pub mod math;
+pub mod neighbors;
+pub mod particles;
+pub mod simulation;
 
 pub use error::{Result, SphError};

@@ -6,6 +6,7 @@
 
 mod error;
 mod material;
+mod simulation;
 
 use pyo3::prelude::*;
 
@@ -14,5 +15,6 @@ use pyo3::prelude::*;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<material::PyDruckerPrager>()?;
+    m.add_class::<simulation::PySimulation>()?;
     Ok(())
 }

@@ -1,0 +1,132 @@
+//! A uniform cell grid (cell list) over a box, built by a counting sort.
+
+use crate::math::{Real, VecD};
+
+/// Points binned into cubic cells of a side at least the search radius, so that every
+/// neighbour of a point lies in its own or an adjacent cell.
+#[derive(Debug, Clone)]
+pub struct CellGrid<const D: usize> {
+    origin: VecD<D>,
+    inv_cell: Real,
+    dims: [usize; D],
+    /// `cell_start[c]..cell_start[c+1]` indexes `sorted` for cell `c`.
+    cell_start: Vec<u32>,
+    /// Point indices in cell order (ascending index within a cell).
+    sorted: Vec<u32>,
+}
+
+/// Most cells along one axis; a larger domain gets larger cells (still exact).
+const MAX_CELLS_PER_AXIS: usize = 1 << 14;
+
+impl<const D: usize> CellGrid<D> {
+    /// Bins `points` into cells of side `>= cell` over `domain = (lo, hi)`. Points outside
+    /// the domain go into its border cells (clamping is monotone, so the search stays exact).
+    pub fn new(points: &[VecD<D>], cell: Real, domain: (VecD<D>, VecD<D>)) -> Self {
+        let (lo, hi) = domain;
+        let mut cell = cell;
+        let extent = hi - lo;
+        let longest = extent.max();
+        if longest / cell > MAX_CELLS_PER_AXIS as Real {
+            cell = longest / MAX_CELLS_PER_AXIS as Real;
+        }
+        let mut dims = [1usize; D];
+        for d in 0..D {
+            dims[d] = ((extent[d] / cell).floor() as usize).max(1);
+        }
+        let mut grid = Self {
+            origin: lo,
+            inv_cell: 1.0 / cell,
+            dims,
+            cell_start: Vec::new(),
+            sorted: Vec::new(),
+        };
+        let n_cells: usize = dims.iter().product();
+        let cells: Vec<usize> = points.iter().map(|p| grid.cell_of(p)).collect();
+        let mut start = vec![0u32; n_cells + 1];
+        for &c in &cells {
+            start[c + 1] += 1;
+        }
+        for c in 0..n_cells {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut sorted = vec![0u32; points.len()];
+        for (i, &c) in cells.iter().enumerate() {
+            sorted[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        grid.cell_start = start;
+        grid.sorted = sorted;
+        grid
+    }
+
+    #[inline]
+    fn coords(&self, p: &VecD<D>) -> [usize; D] {
+        let mut c = [0usize; D];
+        for d in 0..D {
+            let f = ((p[d] - self.origin[d]) * self.inv_cell).floor();
+            c[d] = if f.is_nan() || f < 0.0 {
+                0
+            } else {
+                (f as usize).min(self.dims[d] - 1)
+            };
+        }
+        c
+    }
+
+    #[inline]
+    fn linear(&self, c: &[usize; D]) -> usize {
+        let mut idx = 0;
+        for d in (0..D).rev() {
+            idx = idx * self.dims[d] + c[d];
+        }
+        idx
+    }
+
+    #[inline]
+    fn cell_of(&self, p: &VecD<D>) -> usize {
+        self.linear(&self.coords(p))
+    }
+
+    /// Calls `visit(j)` for every point in the cells around `p` (candidates, not yet
+    /// filtered by distance), in a fixed order.
+    #[inline]
+    pub fn for_each_candidate(&self, p: &VecD<D>, mut visit: impl FnMut(usize)) {
+        if self.sorted.is_empty() {
+            return;
+        }
+        let c = self.coords(p);
+        let mut lo = [0usize; D];
+        let mut hi = [0usize; D];
+        for d in 0..D {
+            lo[d] = c[d].saturating_sub(1);
+            hi[d] = (c[d] + 1).min(self.dims[d] - 1);
+        }
+        let mut cur = lo;
+        loop {
+            // The innermost axis (0) is contiguous in the linear index: one range per row.
+            let first = self.linear(&cur);
+            let last = first + (hi[0] - lo[0]);
+            let (s, e) = (
+                self.cell_start[first] as usize,
+                self.cell_start[last + 1] as usize,
+            );
+            for &j in &self.sorted[s..e] {
+                visit(j as usize);
+            }
+            // Advance the outer axes.
+            let mut d = 1;
+            loop {
+                if d >= D {
+                    return;
+                }
+                if cur[d] < hi[d] {
+                    cur[d] += 1;
+                    break;
+                }
+                cur[d] = lo[d];
+                d += 1;
+            }
+        }
+    }
+}

@@ -1,0 +1,229 @@
+//! Neighbour search: a uniform cell grid and Verlet lists with a skin.
+//!
+//! The lists hold every pair closer than `H + skin` at the time of the build and stay
+//! valid until some particle has moved more than half the skin; kernel values and
+//! gradients are still evaluated at each step's own positions. Each particle's list is
+//! built by the same sequential scan of its neighbour cells, so the lists (and every sum
+//! over them) are identical for any thread count.
+
+mod grid;
+
+pub use grid::CellGrid;
+
+use crate::math::{Real, VecD};
+use rayon::prelude::*;
+
+/// Compressed neighbour lists: the neighbours of `i` are `indices[offsets[i]..offsets[i+1]]`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct NeighborList {
+    offsets: Vec<usize>,
+    indices: Vec<u32>,
+}
+
+impl NeighborList {
+    /// The neighbours of particle `i`.
+    #[inline]
+    pub fn of(&self, i: usize) -> &[u32] {
+        &self.indices[self.offsets[i]..self.offsets[i + 1]]
+    }
+    /// Number of particles the lists are for.
+    pub fn len(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+    /// Whether the lists are for no particle.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Total number of stored pairs.
+    pub fn pair_count(&self) -> usize {
+        self.indices.len()
+    }
+
+    fn from_lists(lists: Vec<Vec<u32>>) -> Self {
+        let mut offsets = Vec::with_capacity(lists.len() + 1);
+        offsets.push(0);
+        let mut total = 0;
+        for l in &lists {
+            total += l.len();
+            offsets.push(total);
+        }
+        let mut indices = Vec::with_capacity(total);
+        for l in lists {
+            indices.extend_from_slice(&l);
+        }
+        Self { offsets, indices }
+    }
+
+    /// For each query point, the points of `grid` within `radius` (strictly closer),
+    /// excluding the point itself when `same_set` (then query `i` is grid point `i`).
+    pub fn build<const D: usize>(
+        queries: &[VecD<D>],
+        grid: &CellGrid<D>,
+        points: &[VecD<D>],
+        radius: Real,
+        same_set: bool,
+    ) -> Self {
+        let r2 = radius * radius;
+        let lists: Vec<Vec<u32>> = queries
+            .par_iter()
+            .enumerate()
+            .map(|(i, xi)| {
+                let mut out = Vec::new();
+                grid.for_each_candidate(xi, |j| {
+                    if same_set && j == i {
+                        return;
+                    }
+                    if (points[j] - xi).norm_squared() < r2 {
+                        out.push(j as u32);
+                    }
+                });
+                out
+            })
+            .collect();
+        Self::from_lists(lists)
+    }
+}
+
+/// The neighbour lists of a scene of sediment and wall particles.
+#[derive(Debug, Clone, Default)]
+pub struct SceneNeighbors<const D: usize> {
+    /// Sediment neighbours of each sediment particle (self excluded).
+    pub sediment_sediment: NeighborList,
+    /// Wall neighbours of each sediment particle.
+    pub sediment_wall: NeighborList,
+    /// Sediment neighbours of each wall particle.
+    pub wall_sediment: NeighborList,
+    /// Sediment positions at the last build.
+    sediment_at_build: Vec<VecD<D>>,
+    /// Wall positions at the last build.
+    wall_at_build: Vec<VecD<D>>,
+    /// Search radius `H + skin` of the last build (m).
+    radius: Real,
+    /// Skin (m).
+    skin: Real,
+    /// Number of builds so far.
+    pub builds: u64,
+}
+
+impl<const D: usize> SceneNeighbors<D> {
+    /// Builds all lists for support radius `support` plus `skin`; `domain` bounds the grid
+    /// (points outside it are clamped into its border cells, which keeps the search exact).
+    pub fn build(
+        &mut self,
+        sediment: &[VecD<D>],
+        walls: &[VecD<D>],
+        support: Real,
+        skin: Real,
+        domain: (VecD<D>, VecD<D>),
+    ) {
+        let radius = support + skin;
+        let sed_grid = CellGrid::new(sediment, radius, domain);
+        let wall_grid = CellGrid::new(walls, radius, domain);
+        self.sediment_sediment = NeighborList::build(sediment, &sed_grid, sediment, radius, true);
+        self.sediment_wall = NeighborList::build(sediment, &wall_grid, walls, radius, false);
+        self.wall_sediment = NeighborList::build(walls, &sed_grid, sediment, radius, false);
+        self.sediment_at_build = sediment.to_vec();
+        self.wall_at_build = walls.to_vec();
+        self.radius = radius;
+        self.skin = skin;
+        self.builds += 1;
+    }
+
+    /// Whether the lists must be rebuilt: a particle moved more than half the skin since
+    /// the last build, or the particle counts changed.
+    pub fn needs_rebuild(&self, sediment: &[VecD<D>], walls: &[VecD<D>]) -> bool {
+        if self.builds == 0
+            || sediment.len() != self.sediment_at_build.len()
+            || walls.len() != self.wall_at_build.len()
+        {
+            return true;
+        }
+        let limit2 = (0.5 * self.skin).powi(2);
+        let moved = |now: &[VecD<D>], then: &[VecD<D>]| {
+            now.par_iter()
+                .zip(then.par_iter())
+                .any(|(a, b)| (a - b).norm_squared() > limit2)
+        };
+        moved(sediment, &self.sediment_at_build) || moved(walls, &self.wall_at_build)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random_points<const D: usize>(n: usize, seed: u64) -> Vec<VecD<D>> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                VecD::<D>::from_fn(|_, _| {
+                    s = s
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (s >> 11) as f64 / (1u64 << 53) as f64
+                })
+            })
+            .collect()
+    }
+
+    fn brute<const D: usize>(q: &[VecD<D>], p: &[VecD<D>], r: f64, same: bool) -> Vec<Vec<u32>> {
+        q.iter()
+            .enumerate()
+            .map(|(i, xi)| {
+                (0..p.len())
+                    .filter(|&j| !(same && i == j) && (p[j] - xi).norm() < r)
+                    .map(|j| j as u32)
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn check_against_brute_force<const D: usize>() {
+        let sed = random_points::<D>(700, 1);
+        // Some points outside the domain box: clamped into border cells, still exact.
+        let mut walls = random_points::<D>(300, 2);
+        for w in walls.iter_mut().take(20) {
+            *w *= 1.6;
+        }
+        let domain = (VecD::<D>::repeat(0.0), VecD::<D>::repeat(1.0));
+        let mut nb = SceneNeighbors::<D>::default();
+        nb.build(&sed, &walls, 0.09, 0.01, domain);
+        for (list, q, p, same) in [
+            (&nb.sediment_sediment, &sed, &sed, true),
+            (&nb.sediment_wall, &sed, &walls, false),
+            (&nb.wall_sediment, &walls, &sed, false),
+        ] {
+            let expected = brute(q, p, 0.1, same);
+            assert_eq!(list.len(), q.len());
+            for (i, e) in expected.iter().enumerate() {
+                let mut got = list.of(i).to_vec();
+                got.sort_unstable();
+                assert_eq!(&got, e, "particle {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn lists_equal_brute_force_2d() {
+        check_against_brute_force::<2>();
+    }
+
+    #[test]
+    fn lists_equal_brute_force_3d() {
+        check_against_brute_force::<3>();
+    }
+
+    #[test]
+    fn rebuild_only_after_half_the_skin() {
+        let sed = random_points::<2>(50, 3);
+        let domain = (VecD::<2>::repeat(0.0), VecD::<2>::repeat(1.0));
+        let mut nb = SceneNeighbors::<2>::default();
+        assert!(nb.needs_rebuild(&sed, &[]));
+        nb.build(&sed, &[], 0.1, 0.02, domain);
+        let mut moved = sed.clone();
+        moved[7].x += 0.0099;
+        assert!(!nb.needs_rebuild(&moved, &[]));
+        moved[7].x += 0.0002;
+        assert!(nb.needs_rebuild(&moved, &[]));
+    }
+}

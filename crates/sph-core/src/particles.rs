@@ -1,0 +1,77 @@
+//! Particle storage as a struct of arrays, generic over the dimension.
+
+use crate::material::ReturnBranch;
+use crate::math::{Mat3, MatD, Real, VecD};
+
+/// Sediment particles: they carry the material. Every field has one entry per particle,
+/// in insertion order.
+#[derive(Debug, Clone, Default)]
+pub struct Sediment<const D: usize> {
+    /// Position `x` (m).
+    pub position: Vec<VecD<D>>,
+    /// Velocity `v` (m/s).
+    pub velocity: Vec<VecD<D>>,
+    /// Acceleration `a` (m/s^2) of the last completed step, used by the next one.
+    pub acceleration: Vec<VecD<D>>,
+    /// Mass `m` (kg; kg/m in plane strain).
+    pub mass: Vec<Real>,
+    /// Reference density `rho_0` (kg/m^3).
+    pub reference_density: Vec<Real>,
+    /// Current density `rho` (kg/m^3).
+    pub density: Vec<Real>,
+    /// Elastic left Cauchy–Green tensor `be`.
+    pub elastic_left_cauchy_green: Vec<Mat3>,
+    /// Kirchhoff stress `tau` (Pa).
+    pub kirchhoff_stress: Vec<Mat3>,
+    /// First Piola–Kirchhoff stress with respect to the start of the step (in-plane
+    /// block in 2D) (Pa).
+    pub piola_stress: Vec<MatD<D>>,
+    /// Index of the particle's material.
+    pub material: Vec<u32>,
+    /// Return-map branch of the last update.
+    pub branch: Vec<ReturnBranch>,
+}
+
+impl<const D: usize> Sediment<D> {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+    /// Whether there is no particle.
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+    /// Volume `m / rho` of particle `i` (m^D).
+    #[inline]
+    pub fn volume(&self, i: usize) -> Real {
+        self.mass[i] / self.density[i]
+    }
+}
+
+/// Wall (dummy) particles: prescribed motion, stress extrapolated from the sediment.
+#[derive(Debug, Clone, Default)]
+pub struct Walls<const D: usize> {
+    /// Position (m).
+    pub position: Vec<VecD<D>>,
+    /// Position at `t = 0` (m).
+    pub initial_position: Vec<VecD<D>>,
+    /// Index of the wall group (one per `add_wall`), which owns the motion.
+    pub group: Vec<u32>,
+    /// Extrapolated first Piola–Kirchhoff stress `P_w` (Eqs. 28–29 corrected) (Pa).
+    pub piola_stress: Vec<MatD<D>>,
+    /// Mirrored displacement of the step used in the deformation gradient (m).
+    pub mirrored_displacement: Vec<VecD<D>>,
+    /// `1 / sum_s V_s W_ws` over sediment neighbours, 0 for a wall with none.
+    pub shepard: Vec<Real>,
+}
+
+impl<const D: usize> Walls<D> {
+    /// Number of wall particles.
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+    /// Whether there is no wall particle.
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+}

@@ -1,0 +1,1135 @@
+//! The simulation: scene set-up, the updated-Lagrangian time step, health checks.
+//!
+//! One step follows physics.md's eight points (Eqs. 20–29 of the seed paper, corrected):
+//! semi-implicit Euler kinematics, the relative deformation gradient over sediment and
+//! wall neighbours (walls carry the mirrored Shepard average of the sediment
+//! displacement), the material update, the density, the first Piola–Kirchhoff stress,
+//! the wall stress with the isotropic gravity correction, the accelerations, and the
+//! neighbour update. Every pass is a per-particle gather over fixed neighbour lists, so
+//! results are bit-identical for any number of threads.
+
+use crate::boundary::WallMotion;
+use crate::error::{check, Result, SphError};
+use crate::kernel::{Kernel, WendlandC6};
+use crate::material::{DruckerPrager, ReturnBranch};
+use crate::math::{Mat3, MatD, Real, Vec3, VecD};
+use crate::neighbors::SceneNeighbors;
+use crate::particles::{Sediment, Walls};
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// How a block of sediment starts.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InitialStress {
+    /// Geostatic: `sigma_v = -rho_0 g (h_top - z)`, lateral `K0 sigma_v`,
+    /// `K0 = nu/(1 - nu)`, returned onto the cone where it violates it.
+    Geostatic,
+    /// Stress-free (`be = 1`).
+    None,
+    /// A prescribed Cauchy stress per particle (Pa), returned onto the cone where it
+    /// violates it.
+    Prescribed(Vec<Mat3>),
+}
+
+/// Settings of a simulation (SI units).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config<const D: usize> {
+    /// Initial particle spacing `dx` (m).
+    pub particle_spacing: Real,
+    /// Smoothing length `h` (m); the support is `H = 2h`.
+    pub smoothing_length: Real,
+    /// Gravity (m/s^2).
+    pub gravity: VecD<D>,
+    /// CFL number `alpha` of `dt = alpha h / c_v` (Eq. 22).
+    pub cfl: Real,
+    /// A fixed time step (s) instead of the CFL rule; checked against the CFL limit.
+    pub dt: Option<Real>,
+    /// Accept a `dt` above the CFL limit.
+    pub allow_large_dt: bool,
+    /// First-order kernel-gradient correction in the deformation gradient.
+    pub gradient_correction: bool,
+    /// Verlet skin as a fraction of the support `H`.
+    pub skin_fraction: Real,
+    /// The domain box; particles outside it are counted as escaped. `None`: the bounding
+    /// box of the scene grown by its size on every side.
+    pub domain: Option<(VecD<D>, VecD<D>)>,
+}
+
+impl<const D: usize> Config<D> {
+    /// Defaults for a spacing `dx`: `h = 1.5 dx`, `g = 9.81 m/s^2` along the last axis,
+    /// `alpha = 0.2`.
+    pub fn new(particle_spacing: Real) -> Self {
+        let mut gravity = VecD::<D>::zeros();
+        gravity[D - 1] = -9.81;
+        Self {
+            particle_spacing,
+            smoothing_length: 1.5 * particle_spacing,
+            gravity,
+            cfl: 0.2,
+            dt: None,
+            allow_large_dt: false,
+            gradient_correction: false,
+            skin_fraction: 0.1,
+            domain: None,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        check(
+            "particle_spacing",
+            self.particle_spacing,
+            self.particle_spacing > 0.0,
+            "> 0 (m)",
+        )?;
+        check(
+            "smoothing_length",
+            self.smoothing_length,
+            self.smoothing_length >= 0.5 * self.particle_spacing
+                && self.smoothing_length <= 5.0 * self.particle_spacing,
+            "in [0.5, 5] particle_spacing (m)",
+        )?;
+        check(
+            "cfl",
+            self.cfl,
+            self.cfl > 0.0 && self.cfl <= 1.0,
+            "in (0, 1]",
+        )?;
+        for g in self.gravity.iter() {
+            check("gravity", *g, true, "finite (m/s^2)")?;
+        }
+        if let Some(dt) = self.dt {
+            check("dt", dt, dt > 0.0, "> 0 (s)")?;
+        }
+        check(
+            "skin_fraction",
+            self.skin_fraction,
+            self.skin_fraction >= 0.0 && self.skin_fraction <= 1.0,
+            "in [0, 1]",
+        )?;
+        Ok(())
+    }
+}
+
+/// Health counters of a run, updated every step at negligible cost.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Diagnostics {
+    /// Apex (tension cut-off) returns in the last step.
+    pub apex_returns: usize,
+    /// Apex returns over the whole run.
+    pub apex_returns_total: u64,
+    /// Particles on the yield surface (cone or apex) after the last step.
+    pub plastic_particles: usize,
+    /// Sediment particles outside the domain box at the last neighbour build.
+    pub escaped: usize,
+    /// Sediment particles closer than `dx/2` to a wall particle (through a wall) at the
+    /// last neighbour build.
+    pub inside_walls: usize,
+    /// Neighbour-list builds so far.
+    pub neighbor_builds: u64,
+    /// Particles whose geostatic stress violated the cone and was returned onto it.
+    pub geostatic_returned: usize,
+}
+
+/// A granular-flow simulation in `D` dimensions (2 = plane strain, 3).
+pub struct Simulation<const D: usize> {
+    config: Config<D>,
+    kernel: WendlandC6,
+    materials: Vec<DruckerPrager>,
+    /// Sediment particles.
+    pub sediment: Sediment<D>,
+    /// Wall particles.
+    pub walls: Walls<D>,
+    motions: Vec<WallMotion<D>>,
+    neighbors: SceneNeighbors<D>,
+    domain: (VecD<D>, VecD<D>),
+    time: Real,
+    step_count: u64,
+    dt: Real,
+    prepared: bool,
+    diagnostics: Diagnostics,
+    pool: Arc<rayon::ThreadPool>,
+    threads: usize,
+    // Scratch of the step, kept to avoid allocation.
+    displacement: Vec<VecD<D>>,
+    density_next: Vec<Real>,
+    be_next: Vec<Mat3>,
+    tau_next: Vec<Mat3>,
+    branch_next: Vec<ReturnBranch>,
+    status: Vec<u8>,
+}
+
+const STATUS_OK: u8 = 0;
+const STATUS_DEFORMATION: u8 = 1;
+const STATUS_STRESS: u8 = 2;
+const STATUS_ACCELERATION: u8 = 3;
+
+#[inline]
+fn padded<const D: usize>(m: &MatD<D>) -> Mat3 {
+    let mut out = Mat3::identity();
+    for a in 0..D {
+        for b in 0..D {
+            out[(a, b)] = if a == b { 1.0 } else { 0.0 } + m[(a, b)];
+        }
+    }
+    out
+}
+
+#[inline]
+fn in_plane<const D: usize>(m: &Mat3) -> MatD<D> {
+    MatD::<D>::from_fn(|a, b| m[(a, b)])
+}
+
+#[inline]
+fn to_3d<const D: usize>(v: &VecD<D>) -> Vec3 {
+    let mut out = Vec3::zeros();
+    for d in 0..D {
+        out[d] = v[d];
+    }
+    out
+}
+
+impl<const D: usize> Simulation<D> {
+    /// A new, empty simulation. `threads = None` uses `GRANUSPH_NUM_THREADS` or all cores.
+    pub fn new(config: Config<D>, threads: Option<usize>) -> Result<Self> {
+        check("dim", D as f64, D == 2 || D == 3, "2 or 3")?;
+        config.validate()?;
+        let threads = match threads {
+            Some(0) => {
+                return Err(SphError::InvalidParameter {
+                    name: "threads",
+                    value: 0.0,
+                    allowed: ">= 1, or None for all cores",
+                })
+            }
+            Some(n) => n,
+            None => std::env::var("GRANUSPH_NUM_THREADS")
+                .ok()
+                .and_then(|s| s.parse::<usize>().ok())
+                .filter(|&n| n > 0)
+                .unwrap_or_else(|| {
+                    std::thread::available_parallelism()
+                        .map(|n| n.get())
+                        .unwrap_or(1)
+                }),
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| {
+                SphError::InvalidInput(format!("could not start {threads} threads: {e}"))
+            })?;
+        Ok(Self {
+            kernel: WendlandC6::new(D, config.smoothing_length)?,
+            config,
+            materials: Vec::new(),
+            sediment: Sediment::default(),
+            walls: Walls::default(),
+            motions: Vec::new(),
+            neighbors: SceneNeighbors::default(),
+            domain: (VecD::<D>::zeros(), VecD::<D>::zeros()),
+            time: 0.0,
+            step_count: 0,
+            dt: 0.0,
+            prepared: false,
+            diagnostics: Diagnostics::default(),
+            pool: Arc::new(pool),
+            threads,
+            displacement: Vec::new(),
+            density_next: Vec::new(),
+            be_next: Vec::new(),
+            tau_next: Vec::new(),
+            branch_next: Vec::new(),
+            status: Vec::new(),
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &Config<D> {
+        &self.config
+    }
+    /// Simulated time (s).
+    pub fn time(&self) -> Real {
+        self.time
+    }
+    /// Steps taken.
+    pub fn step_count(&self) -> u64 {
+        self.step_count
+    }
+    /// Number of worker threads.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+    /// Health counters.
+    pub fn diagnostics(&self) -> &Diagnostics {
+        &self.diagnostics
+    }
+    /// The kernel.
+    pub fn kernel(&self) -> &WendlandC6 {
+        &self.kernel
+    }
+    /// The materials, by index.
+    pub fn materials(&self) -> &[DruckerPrager] {
+        &self.materials
+    }
+    /// The domain box (valid once stepping has started).
+    pub fn domain(&self) -> (VecD<D>, VecD<D>) {
+        self.domain
+    }
+
+    /// The stable time step `alpha h / c_v` of the CFL rule (Eqs. 22–23), with `c_v` the
+    /// largest elastic wave speed of the materials; `None` without sediment.
+    pub fn cfl_time_step(&self) -> Option<Real> {
+        let cv = self
+            .materials
+            .iter()
+            .map(|m| m.wave_speed())
+            .fold(0.0, Real::max);
+        (cv > 0.0).then(|| self.config.cfl * self.config.smoothing_length / cv)
+    }
+
+    /// The time step the simulation uses (s): the requested one, or the CFL rule's.
+    pub fn time_step(&self) -> Result<Real> {
+        let limit = self
+            .cfl_time_step()
+            .ok_or_else(|| SphError::InvalidInput("the scene has no sediment particles".into()))?;
+        match self.config.dt {
+            None => Ok(limit),
+            Some(dt) if dt <= limit * (1.0 + 1e-12) || self.config.allow_large_dt => Ok(dt),
+            Some(dt) => Err(SphError::TimeStepTooLarge {
+                requested: dt,
+                limit,
+                alpha: self.config.cfl,
+            }),
+        }
+    }
+
+    /// Adds a block of sediment particles of one material, on the lattice of spacing `dx`
+    /// (mass `rho_0 dx^D`). Returns the index of the first new particle.
+    pub fn add_sediment(
+        &mut self,
+        positions: &[VecD<D>],
+        material: DruckerPrager,
+        initial: InitialStress,
+    ) -> Result<usize> {
+        if self.step_count > 0 {
+            return Err(SphError::InvalidInput(
+                "particles can only be added before the first step".into(),
+            ));
+        }
+        check_positions("positions", positions)?;
+        let first = self.sediment.len();
+        let mat_index = self.materials.len() as u32;
+        self.materials.push(material);
+        let dx = self.config.particle_spacing;
+        let rho0 = material.density();
+        let mass = rho0 * dx.powi(D as i32);
+        let stresses = match initial {
+            InitialStress::Geostatic => self.geostatic_stress(positions, &material),
+            InitialStress::None => vec![Mat3::zeros(); positions.len()],
+            InitialStress::Prescribed(s) => {
+                if s.len() != positions.len() {
+                    return Err(SphError::InvalidInput(format!(
+                        "the initial stress must have one tensor per particle ({}), got {}",
+                        positions.len(),
+                        s.len()
+                    )));
+                }
+                if D == 2
+                    && s.iter().any(|t| {
+                        t[(0, 2)] != 0.0 || t[(1, 2)] != 0.0 || t[(2, 0)] != 0.0 || t[(2, 1)] != 0.0
+                    })
+                {
+                    return Err(SphError::InvalidInput(
+                        "in plane strain the initial stress must have sigma_13 = sigma_23 = 0"
+                            .into(),
+                    ));
+                }
+                s
+            }
+        };
+        let plane_strain = D == 2;
+        for (x, tau0) in positions.iter().zip(stresses) {
+            let mut tau = tau0;
+            let mut be = material.elastic_state_from_stress(&tau, plane_strain)?;
+            if material.yield_function(&tau) > 1e-12 * (tau.norm() + material.kappa()) {
+                let returned = material.update(&Mat3::identity(), &be, plane_strain)?;
+                tau = returned.kirchhoff_stress;
+                be = returned.elastic_left_cauchy_green;
+                self.diagnostics.geostatic_returned += 1;
+            }
+            let s = &mut self.sediment;
+            s.position.push(*x);
+            s.velocity.push(VecD::<D>::zeros());
+            s.acceleration.push(VecD::<D>::zeros());
+            s.mass.push(mass);
+            s.reference_density.push(rho0);
+            s.density.push(rho0);
+            s.elastic_left_cauchy_green.push(be);
+            s.kirchhoff_stress.push(tau);
+            s.piola_stress.push(in_plane(&tau));
+            s.material.push(mat_index);
+            s.branch.push(ReturnBranch::Elastic);
+        }
+        self.prepared = false;
+        Ok(first)
+    }
+
+    /// Geostatic stress of a block: each particle's depth below the top of its own
+    /// vertical column of particles (plus `dx/2`), vertical along gravity.
+    fn geostatic_stress(&self, positions: &[VecD<D>], material: &DruckerPrager) -> Vec<Mat3> {
+        let g = self.config.gravity;
+        let g_norm = g.norm();
+        if g_norm == 0.0 {
+            return vec![Mat3::zeros(); positions.len()];
+        }
+        let down = g / g_norm;
+        let dx = self.config.particle_spacing;
+        let height = |x: &VecD<D>| -down.dot(x);
+        let key = |x: &VecD<D>| -> [i64; 3] {
+            let horizontal = x - down * down.dot(x);
+            let mut k = [0i64; 3];
+            for d in 0..D {
+                k[d] = (horizontal[d] / dx).round() as i64;
+            }
+            k
+        };
+        let mut top: HashMap<[i64; 3], Real> = HashMap::new();
+        for x in positions {
+            let e = top.entry(key(x)).or_insert(Real::NEG_INFINITY);
+            *e = e.max(height(x));
+        }
+        let k0 = material.earth_pressure_at_rest();
+        let e = to_3d(&down);
+        let shape = (Mat3::identity() - e * e.transpose()) * k0 + e * e.transpose();
+        positions
+            .iter()
+            .map(|x| {
+                let depth = top[&key(x)] + 0.5 * dx - height(x);
+                shape * (-material.density() * g_norm * depth)
+            })
+            .collect()
+    }
+
+    /// Adds a group of wall particles (volume `dx^D` each) with a prescribed motion.
+    /// Returns the group index.
+    pub fn add_wall(&mut self, positions: &[VecD<D>], motion: WallMotion<D>) -> Result<usize> {
+        if self.step_count > 0 {
+            return Err(SphError::InvalidInput(
+                "walls can only be added before the first step".into(),
+            ));
+        }
+        check_positions("positions", positions)?;
+        let group = self.motions.len();
+        let start = motion.displacement(0.0);
+        self.motions.push(motion);
+        let w = &mut self.walls;
+        for x in positions {
+            w.position.push(x + start);
+            w.initial_position.push(*x);
+            w.group.push(group as u32);
+            w.piola_stress.push(MatD::<D>::zeros());
+            w.mirrored_displacement.push(VecD::<D>::zeros());
+            w.shepard.push(0.0);
+        }
+        self.prepared = false;
+        Ok(group)
+    }
+
+    fn default_domain(&self) -> (VecD<D>, VecD<D>) {
+        let mut lo = VecD::<D>::repeat(Real::INFINITY);
+        let mut hi = VecD::<D>::repeat(Real::NEG_INFINITY);
+        for x in self.sediment.position.iter().chain(&self.walls.position) {
+            lo = lo.inf(x);
+            hi = hi.sup(x);
+        }
+        let size = (hi - lo).max().max(4.0 * self.kernel.support_radius());
+        (lo.add_scalar(-size), hi.add_scalar(size))
+    }
+
+    fn pool(&self) -> Arc<rayon::ThreadPool> {
+        Arc::clone(&self.pool)
+    }
+
+    /// Validates the scene and computes the initial stresses and accelerations. Called
+    /// by the first step; safe to call again.
+    pub fn prepare(&mut self) -> Result<()> {
+        if self.prepared {
+            return Ok(());
+        }
+        if self.sediment.is_empty() {
+            return Err(SphError::InvalidInput(
+                "the scene has no sediment particles: add some before stepping".into(),
+            ));
+        }
+        self.dt = self.time_step()?;
+        self.domain = match self.config.domain {
+            Some(d) => d,
+            None => self.default_domain(),
+        };
+        let n = self.sediment.len();
+        self.displacement = vec![VecD::<D>::zeros(); n];
+        self.density_next = self.sediment.density.clone();
+        self.be_next = self.sediment.elastic_left_cauchy_green.clone();
+        self.tau_next = self.sediment.kirchhoff_stress.clone();
+        self.branch_next = self.sediment.branch.clone();
+        self.status = vec![STATUS_OK; n];
+        let pool = self.pool();
+        pool.install(|| -> Result<()> {
+            self.rebuild_neighbors();
+            let (lo, hi) = self.domain;
+            if let Some(i) = (0..n).find(|&i| {
+                let x = self.sediment.position[i];
+                (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d])
+            }) {
+                return Err(SphError::InvalidInput(format!(
+                    "sediment particle {i} lies outside the domain box"
+                )));
+            }
+            if let Some((i, w, r)) = self.first_inside_wall() {
+                return Err(SphError::InvalidInput(format!(
+                    "sediment particle {i} lies inside a wall: {r:.3e} m from wall particle {w}, closer than particle_spacing/2"
+                )));
+            }
+            // Initial Piola stress with f = 1: P = (rho/rho_0) tau.
+            let s = &mut self.sediment;
+            s.piola_stress
+                .par_iter_mut()
+                .zip(s.kirchhoff_stress.par_iter())
+                .zip(s.density.par_iter().zip(s.reference_density.par_iter()))
+                .for_each(|((p, tau), (rho, rho0))| *p = in_plane(&(tau * (rho / rho0))));
+            self.wall_shepard_and_displacement(&vec![VecD::<D>::zeros(); self.walls.len()]);
+            let wall_acc = self.wall_accelerations(0.0);
+            self.wall_stress(&wall_acc);
+            self.accelerations()?;
+            Ok(())
+        })?;
+        self.prepared = true;
+        Ok(())
+    }
+
+    fn first_inside_wall(&self) -> Option<(usize, usize, Real)> {
+        let limit = 0.5 * self.config.particle_spacing;
+        (0..self.sediment.len()).find_map(|i| {
+            let xi = self.sediment.position[i];
+            self.neighbors
+                .sediment_wall
+                .of(i)
+                .iter()
+                .map(|&w| (w as usize, (self.walls.position[w as usize] - xi).norm()))
+                .find(|&(_, r)| r < limit)
+                .map(|(w, r)| (i, w, r))
+        })
+    }
+
+    fn rebuild_neighbors(&mut self) {
+        let support = self.kernel.support_radius();
+        self.neighbors.build(
+            &self.sediment.position,
+            &self.walls.position,
+            support,
+            self.config.skin_fraction * support,
+            self.domain,
+        );
+        let (lo, hi) = self.domain;
+        let d = &mut self.diagnostics;
+        d.neighbor_builds = self.neighbors.builds;
+        d.escaped = self
+            .sediment
+            .position
+            .par_iter()
+            .filter(|x| (0..D).any(|k| x[k] < lo[k] || x[k] > hi[k]))
+            .count();
+        let limit = 0.5 * self.config.particle_spacing;
+        let (sed, walls, lists) = (&self.sediment, &self.walls, &self.neighbors.sediment_wall);
+        d.inside_walls = (0..sed.len())
+            .into_par_iter()
+            .filter(|&i| {
+                lists
+                    .of(i)
+                    .iter()
+                    .any(|&w| (walls.position[w as usize] - sed.position[i]).norm() < limit)
+            })
+            .count();
+    }
+
+    /// Per wall group: prescribed displacement over `[t, t + dt]`.
+    fn wall_displacements(&self, t: Real, dt: Real) -> Vec<VecD<D>> {
+        self.motions
+            .iter()
+            .map(|m| m.displacement(t + dt) - m.displacement(t))
+            .collect()
+    }
+
+    /// Per wall group: acceleration at `t`.
+    fn wall_accelerations(&self, t: Real) -> Vec<VecD<D>> {
+        let dt = if self.dt > 0.0 { self.dt } else { 1e-6 };
+        self.motions.iter().map(|m| m.acceleration(t, dt)).collect()
+    }
+
+    /// Shepard normalisation of each wall and its mirrored displacement
+    /// `du_w = 2 du_wall - sum_s V_s du_s W~_ws` (physics.md, "Walls").
+    fn wall_shepard_and_displacement(&mut self, group_du: &[VecD<D>]) {
+        let kernel = self.kernel;
+        let sed = &self.sediment;
+        let du = &self.displacement;
+        let lists = &self.neighbors.wall_sediment;
+        let w = &mut self.walls;
+        w.shepard
+            .par_iter_mut()
+            .zip(w.mirrored_displacement.par_iter_mut())
+            .enumerate()
+            .for_each(|(k, (shepard, mirrored))| {
+                let xw = w.position[k];
+                let mut sum_w = 0.0;
+                let mut sum_du = VecD::<D>::zeros();
+                for &s in lists.of(k) {
+                    let s = s as usize;
+                    let wk = kernel.value((sed.position[s] - xw).norm());
+                    if wk > 0.0 {
+                        let vw = sed.volume(s) * wk;
+                        sum_w += vw;
+                        sum_du += du[s] * vw;
+                    }
+                }
+                let prescribed = group_du[w.group[k] as usize];
+                if sum_w > 0.0 {
+                    *shepard = 1.0 / sum_w;
+                    *mirrored = prescribed * 2.0 - sum_du / sum_w;
+                } else {
+                    *shepard = 0.0;
+                    *mirrored = prescribed;
+                }
+            });
+    }
+
+    /// Wall stress (point 6): `P_w = sum_s V_s [P_s + rho_s ((g - a_w).(x_s - x_w)) 1] W~_ws`.
+    fn wall_stress(&mut self, group_acc: &[VecD<D>]) {
+        let kernel = self.kernel;
+        let g = self.config.gravity;
+        let sed = &self.sediment;
+        let lists = &self.neighbors.wall_sediment;
+        let w = &mut self.walls;
+        let (pos, shep, group) = (&w.position, &w.shepard, &w.group);
+        w.piola_stress
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(k, pw)| {
+                *pw = MatD::<D>::zeros();
+                if shep[k] == 0.0 {
+                    return;
+                }
+                let xw = pos[k];
+                let body = g - group_acc[group[k] as usize];
+                let mut sum = MatD::<D>::zeros();
+                let mut hydro = 0.0;
+                for &s in lists.of(k) {
+                    let s = s as usize;
+                    let r = sed.position[s] - xw;
+                    let wk = kernel.value(r.norm());
+                    if wk > 0.0 {
+                        let vw = sed.volume(s) * wk;
+                        sum += sed.piola_stress[s] * vw;
+                        hydro += sed.density[s] * body.dot(&r) * vw;
+                    }
+                }
+                *pw = (sum + MatD::<D>::identity() * hydro) * shep[k];
+            });
+    }
+
+    /// Accelerations (point 7, Eq. 25) at the start-of-step positions and densities.
+    fn accelerations(&mut self) -> Result<()> {
+        let kernel = self.kernel;
+        let g = self.config.gravity;
+        let wall_volume = self.config.particle_spacing.powi(D as i32);
+        let mut acc = std::mem::take(&mut self.sediment.acceleration);
+        let sed = &self.sediment;
+        let walls = &self.walls;
+        let nb = &self.neighbors;
+        acc.par_iter_mut()
+            .zip(self.status.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (a, status))| {
+                let xi = sed.position[i];
+                let pi = sed.piola_stress[i];
+                let rho_i = sed.density[i];
+                let mut sum = VecD::<D>::zeros();
+                for &j in nb.sediment_sediment.of(i) {
+                    let j = j as usize;
+                    let xij = xi - sed.position[j];
+                    let gf = kernel.gradient_factor(xij.norm());
+                    if gf != 0.0 {
+                        let coef = sed.mass[j] / (rho_i * sed.density[j]);
+                        sum += (pi + sed.piola_stress[j]) * (xij * (gf * coef));
+                    }
+                }
+                for &w in nb.sediment_wall.of(i) {
+                    let w = w as usize;
+                    let xiw = xi - walls.position[w];
+                    let gf = kernel.gradient_factor(xiw.norm());
+                    if gf != 0.0 {
+                        let coef = wall_volume / rho_i;
+                        sum += (pi + walls.piola_stress[w]) * (xiw * (gf * coef));
+                    }
+                }
+                *a = sum + g;
+                if !a.iter().all(|x| x.is_finite()) {
+                    *status = STATUS_ACCELERATION;
+                }
+            });
+        self.sediment.acceleration = acc;
+        self.check_status()
+    }
+
+    fn check_status(&mut self) -> Result<()> {
+        if let Some(i) = self.status.par_iter().position_first(|&s| s != STATUS_OK) {
+            let quantity = match self.status[i] {
+                STATUS_DEFORMATION => {
+                    "deformation gradient (det f <= 0, non-finite, or be not positive definite)"
+                }
+                STATUS_STRESS => "stress",
+                _ => "acceleration",
+            };
+            return Err(SphError::NonFinite {
+                step: self.step_count,
+                particle: i,
+                quantity,
+            });
+        }
+        Ok(())
+    }
+
+    /// Relative deformation gradients `f_i = 1 + sum_j V_j (du_j - du_i) (x) grad W_ij`
+    /// (Eq. 24) for the sediment displacements in `self.displacement` and the walls'
+    /// mirrored displacements, at the current positions.
+    fn deformation_gradient_of(&self, i: usize) -> Mat3 {
+        let kernel = &self.kernel;
+        let sed = &self.sediment;
+        let walls = &self.walls;
+        let nb = &self.neighbors;
+        let du = &self.displacement;
+        let wall_volume = self.config.particle_spacing.powi(D as i32);
+        let xi = sed.position[i];
+        let dui = du[i];
+        let mut grad = MatD::<D>::zeros();
+        let mut moment = MatD::<D>::zeros();
+        let correct = self.config.gradient_correction;
+        for &j in nb.sediment_sediment.of(i) {
+            let j = j as usize;
+            let xij = xi - sed.position[j];
+            let gf = kernel.gradient_factor(xij.norm());
+            if gf != 0.0 {
+                let gw = xij * (gf * sed.volume(j));
+                grad += (du[j] - dui) * gw.transpose();
+                if correct {
+                    moment -= xij * gw.transpose();
+                }
+            }
+        }
+        for &w in nb.sediment_wall.of(i) {
+            let w = w as usize;
+            let xiw = xi - walls.position[w];
+            let gf = kernel.gradient_factor(xiw.norm());
+            if gf != 0.0 {
+                let gw = xiw * (gf * wall_volume);
+                grad += (walls.mirrored_displacement[w] - dui) * gw.transpose();
+                if correct {
+                    moment -= xiw * gw.transpose();
+                }
+            }
+        }
+        if correct {
+            // Corrected gradient M^-T grad W: exact for linear fields.
+            if let Some(inv) = moment.try_inverse() {
+                grad *= inv;
+            }
+        }
+        padded(&grad)
+    }
+
+    /// The deformation gradients that a displacement field `du` (one per sediment
+    /// particle, walls held still and mirrored) would produce at the current positions:
+    /// a diagnostic of the discrete operator, not a step.
+    pub fn deformation_gradients(&mut self, du: &[VecD<D>]) -> Result<Vec<Mat3>> {
+        if du.len() != self.sediment.len() {
+            return Err(SphError::InvalidInput(format!(
+                "`displacements` must have one row per sediment particle ({}), got {}",
+                self.sediment.len(),
+                du.len()
+            )));
+        }
+        self.prepare()?;
+        let pool = self.pool();
+        let saved = std::mem::replace(&mut self.displacement, du.to_vec());
+        let zeros = vec![VecD::<D>::zeros(); self.motions.len()];
+        let out = pool.install(|| {
+            self.wall_shepard_and_displacement(&zeros);
+            (0..self.sediment.len())
+                .into_par_iter()
+                .map(|i| self.deformation_gradient_of(i))
+                .collect()
+        });
+        self.displacement = saved;
+        Ok(out)
+    }
+
+    /// Advances `n` steps. Stops at the first non-finite value with a diagnosis.
+    pub fn step(&mut self, n: u64) -> Result<()> {
+        self.prepare()?;
+        let pool = self.pool();
+        pool.install(|| {
+            for _ in 0..n {
+                self.step_once()?;
+            }
+            Ok(())
+        })
+    }
+
+    fn step_once(&mut self) -> Result<()> {
+        let dt = self.dt;
+        let t = self.time;
+        // 1. Kinematics: v_{n+1} = v_n + dt a_n, du = dt v_{n+1}.
+        {
+            let s = &mut self.sediment;
+            s.velocity
+                .par_iter_mut()
+                .zip(s.acceleration.par_iter())
+                .zip(self.displacement.par_iter_mut())
+                .for_each(|((v, a), du)| {
+                    *v += a * dt;
+                    *du = *v * dt;
+                });
+        }
+        let group_du = self.wall_displacements(t, dt);
+        let group_acc = self.wall_accelerations(t);
+        // 2a. Wall displacement mirrored from the sediment.
+        self.wall_shepard_and_displacement(&group_du);
+        // 2b–5. Deformation gradient, material update, density, Piola stress.
+        {
+            let plane_strain = D == 2;
+            let mut be_next = std::mem::take(&mut self.be_next);
+            let mut tau_next = std::mem::take(&mut self.tau_next);
+            let mut rho_next = std::mem::take(&mut self.density_next);
+            let mut branch_next = std::mem::take(&mut self.branch_next);
+            let mut piola = std::mem::take(&mut self.sediment.piola_stress);
+            let mut status = std::mem::take(&mut self.status);
+            let this = &*self;
+            be_next
+                .par_iter_mut()
+                .zip(tau_next.par_iter_mut())
+                .zip(rho_next.par_iter_mut())
+                .zip(branch_next.par_iter_mut())
+                .zip(piola.par_iter_mut())
+                .zip(status.par_iter_mut())
+                .enumerate()
+                .for_each(|(i, (((((be, tau), rho), branch), p), st))| {
+                    let s = &this.sediment;
+                    let f = this.deformation_gradient_of(i);
+                    let mat = &this.materials[s.material[i] as usize];
+                    match mat.update(&f, &s.elastic_left_cauchy_green[i], plane_strain) {
+                        Ok(u) => {
+                            let det = f.determinant();
+                            *be = u.elastic_left_cauchy_green;
+                            *tau = u.kirchhoff_stress;
+                            *branch = u.branch;
+                            *rho = s.density[i] / det;
+                            // P = det(f) sigma f^-T = (rho_n / rho_0) tau f^-T.
+                            let f_inv_t = f.try_inverse().unwrap_or_else(Mat3::zeros).transpose();
+                            let p3 = u.kirchhoff_stress
+                                * f_inv_t
+                                * (s.density[i] / s.reference_density[i]);
+                            *p = in_plane(&p3);
+                            *st = if p3.iter().all(|x| x.is_finite()) && rho.is_finite() {
+                                STATUS_OK
+                            } else {
+                                STATUS_STRESS
+                            };
+                        }
+                        Err(_) => *st = STATUS_DEFORMATION,
+                    }
+                });
+            self.be_next = be_next;
+            self.tau_next = tau_next;
+            self.density_next = rho_next;
+            self.branch_next = branch_next;
+            self.sediment.piola_stress = piola;
+            self.status = status;
+        }
+        self.check_status()?;
+        // 6. Wall stress from the new sediment stress.
+        self.wall_stress(&group_acc);
+        // 7. Accelerations at the start-of-step positions and densities.
+        self.accelerations()?;
+        // 8. Commit the step and move.
+        let s = &mut self.sediment;
+        std::mem::swap(&mut s.elastic_left_cauchy_green, &mut self.be_next);
+        std::mem::swap(&mut s.kirchhoff_stress, &mut self.tau_next);
+        std::mem::swap(&mut s.density, &mut self.density_next);
+        std::mem::swap(&mut s.branch, &mut self.branch_next);
+        s.position
+            .par_iter_mut()
+            .zip(self.displacement.par_iter())
+            .for_each(|(x, du)| *x += du);
+        self.time = t + dt;
+        self.step_count += 1;
+        let time = self.time;
+        {
+            let motions = &self.motions;
+            let w = &mut self.walls;
+            w.position
+                .par_iter_mut()
+                .zip(w.initial_position.par_iter())
+                .zip(w.group.par_iter())
+                .for_each(|((x, x0), g)| *x = x0 + motions[*g as usize].displacement(time));
+        }
+        let apex = s
+            .branch
+            .par_iter()
+            .filter(|b| **b == ReturnBranch::Apex)
+            .count();
+        let plastic = s
+            .branch
+            .par_iter()
+            .filter(|b| **b != ReturnBranch::Elastic)
+            .count();
+        self.diagnostics.apex_returns = apex;
+        self.diagnostics.apex_returns_total += apex as u64;
+        self.diagnostics.plastic_particles = plastic;
+        if self
+            .neighbors
+            .needs_rebuild(&self.sediment.position, &self.walls.position)
+        {
+            self.rebuild_neighbors();
+        }
+        Ok(())
+    }
+
+    /// Sets the sediment velocities (m/s), for example an initial perturbation.
+    pub fn set_velocities(&mut self, velocities: &[VecD<D>]) -> Result<()> {
+        if velocities.len() != self.sediment.len() {
+            return Err(SphError::InvalidInput(format!(
+                "`velocities` must have one row per sediment particle ({}), got {}",
+                self.sediment.len(),
+                velocities.len()
+            )));
+        }
+        check_positions("velocities", velocities)?;
+        self.sediment.velocity.copy_from_slice(velocities);
+        Ok(())
+    }
+
+    /// The force (N; N/m in plane strain) that each wall group exerts on the sediment,
+    /// from the wall terms of Eq. 25 at the last step: `sum_i sum_{w in group} m_i V_w
+    /// (P_i + P_w)/rho_i grad W_iw`. Its negative is the reaction the wall carries.
+    pub fn wall_forces(&self) -> Vec<VecD<D>> {
+        let mut out = vec![VecD::<D>::zeros(); self.motions.len()];
+        if !self.prepared {
+            return out;
+        }
+        let kernel = &self.kernel;
+        let sed = &self.sediment;
+        let walls = &self.walls;
+        let wall_volume = self.config.particle_spacing.powi(D as i32);
+        let lists = &self.neighbors.sediment_wall;
+        // Per particle, then summed in a fixed order: independent of the thread count.
+        let per_particle: Vec<Vec<(u32, VecD<D>)>> = self.pool.install(|| {
+            (0..sed.len())
+                .into_par_iter()
+                .map(|i| {
+                    let xi = sed.position[i];
+                    let mut contrib: Vec<(u32, VecD<D>)> = Vec::new();
+                    for &w in lists.of(i) {
+                        let w = w as usize;
+                        let xiw = xi - walls.position[w];
+                        let gf = kernel.gradient_factor(xiw.norm());
+                        if gf != 0.0 {
+                            let coef = sed.mass[i] * wall_volume / sed.density[i] * gf;
+                            let f = (sed.piola_stress[i] + walls.piola_stress[w]) * (xiw * coef);
+                            contrib.push((walls.group[w], f));
+                        }
+                    }
+                    contrib
+                })
+                .collect()
+        });
+        for contrib in per_particle {
+            for (g, f) in contrib {
+                out[g as usize] += f;
+            }
+        }
+        out
+    }
+
+    /// Kinetic energy `sum m |v|^2 / 2` of the sediment (J; J/m in plane strain).
+    pub fn kinetic_energy(&self) -> Real {
+        self.sediment
+            .velocity
+            .iter()
+            .zip(&self.sediment.mass)
+            .map(|(v, m)| 0.5 * m * v.norm_squared())
+            .sum()
+    }
+
+    /// Cauchy stress `sigma = tau rho / rho_0` of each sediment particle (Pa).
+    pub fn cauchy_stress(&self) -> Vec<Mat3> {
+        let s = &self.sediment;
+        (0..s.len())
+            .map(|i| s.kirchhoff_stress[i] * (s.density[i] / s.reference_density[i]))
+            .collect()
+    }
+
+    /// Sediment kernel sum `sum_j V_j W_ij` (self included) at each sediment particle:
+    /// 1 inside the mass, less near a free surface (the deposit criterion of physics.md).
+    pub fn kernel_sum(&mut self) -> Result<Vec<Real>> {
+        self.prepare()?;
+        let s = &self.sediment;
+        let k = &self.kernel;
+        let lists = &self.neighbors.sediment_sediment;
+        Ok(self.pool.install(|| {
+            (0..s.len())
+                .into_par_iter()
+                .map(|i| {
+                    let own = s.volume(i) * k.value(0.0);
+                    own + lists
+                        .of(i)
+                        .iter()
+                        .map(|&j| {
+                            let j = j as usize;
+                            s.volume(j) * k.value((s.position[j] - s.position[i]).norm())
+                        })
+                        .sum::<Real>()
+                })
+                .collect()
+        }))
+    }
+
+    /// Total momentum `sum m v` of the sediment.
+    pub fn momentum(&self) -> VecD<D> {
+        self.sediment
+            .velocity
+            .iter()
+            .zip(&self.sediment.mass)
+            .map(|(v, m)| v * *m)
+            .sum()
+    }
+
+    /// The time step in use (s); 0 before the first step.
+    pub fn dt(&self) -> Real {
+        self.dt
+    }
+}
+
+fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<()> {
+    if let Some(i) = positions
+        .iter()
+        .position(|x| !x.iter().all(|c| c.is_finite()))
+    {
+        return Err(SphError::InvalidInput(format!(
+            "`{name}` row {i} has a non-finite coordinate"
+        )));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::{DruckerPragerMatch, MaterialParams};
+
+    fn sand() -> DruckerPrager {
+        DruckerPrager::new(MaterialParams {
+            density: 2016.0,
+            youngs_modulus: 20.16e6,
+            poisson_ratio: 0.3,
+            friction_angle: 37.0,
+            dilation_angle: 0.0,
+            cohesion: 0.0,
+            dp_match: DruckerPragerMatch::PlaneStrain,
+        })
+        .unwrap()
+    }
+
+    fn lattice(nx: usize, ny: usize, dx: f64, y0: f64) -> Vec<VecD<2>> {
+        (0..nx * ny)
+            .map(|k| {
+                VecD::<2>::new(
+                    ((k % nx) as f64 + 0.5) * dx,
+                    y0 + ((k / nx) as f64 + 0.5) * dx,
+                )
+            })
+            .collect()
+    }
+
+    fn column(threads: usize) -> Simulation<2> {
+        let dx = 0.02;
+        let mut sim = Simulation::<2>::new(Config::new(dx), Some(threads)).unwrap();
+        let floor: Vec<VecD<2>> = lattice(40, 3, dx, -3.0 * dx)
+            .into_iter()
+            .map(|x| x - VecD::<2>::new(10.0 * dx, 0.0))
+            .collect();
+        sim.add_wall(&floor, WallMotion::fixed()).unwrap();
+        sim.add_sediment(&lattice(10, 20, dx, 0.0), sand(), InitialStress::Geostatic)
+            .unwrap();
+        sim
+    }
+
+    #[test]
+    fn bit_identical_for_any_thread_count() {
+        let mut one = column(1);
+        let mut two = column(2);
+        one.step(400).unwrap();
+        two.step(400).unwrap();
+        assert_eq!(one.sediment.position, two.sediment.position);
+        assert_eq!(one.sediment.kirchhoff_stress, two.sediment.kirchhoff_stress);
+        assert!(one.kinetic_energy() > 0.0);
+    }
+
+    #[test]
+    fn momentum_is_conserved_without_gravity_or_walls() {
+        let mut config = Config::<2>::new(0.02);
+        config.gravity = VecD::<2>::zeros();
+        let mut sim = Simulation::<2>::new(config, Some(2)).unwrap();
+        let pts = lattice(12, 12, 0.02, 0.0);
+        let stress = vec![Mat3::from_diagonal(&Vec3::new(-3e3, -1e3, -2e3)); pts.len()];
+        sim.add_sediment(&pts, sand(), InitialStress::Prescribed(stress))
+            .unwrap();
+        let v: Vec<VecD<2>> = (0..pts.len())
+            .map(|i| VecD::<2>::new((i as f64 * 0.37).sin(), (i as f64 * 0.11).cos()) * 0.05)
+            .collect();
+        sim.set_velocities(&v).unwrap();
+        let p0 = sim.momentum();
+        sim.step(300).unwrap();
+        let scale: f64 = sim.sediment.mass.iter().sum::<f64>() * 0.05;
+        assert!((sim.momentum() - p0).norm() < 1e-12 * scale);
+    }
+
+    #[test]
+    fn geostatic_column_starts_in_equilibrium_with_the_floor() {
+        let mut sim = column(2);
+        sim.prepare().unwrap();
+        let weight: f64 = sim.sediment.mass.iter().sum::<f64>() * 9.81;
+        let floor = sim.wall_forces()[0];
+        assert!(
+            (floor[1] - weight).abs() < 0.02 * weight,
+            "{floor} vs {weight}"
+        );
+    }
+
+    #[test]
+    fn large_time_step_is_refused_unless_allowed() {
+        let mut config = Config::<2>::new(0.02);
+        config.dt = Some(1e-4);
+        let mut sim = Simulation::<2>::new(config.clone(), Some(1)).unwrap();
+        sim.add_sediment(&lattice(3, 3, 0.02, 0.0), sand(), InitialStress::None)
+            .unwrap();
+        assert!(matches!(
+            sim.step(1),
+            Err(SphError::TimeStepTooLarge { .. })
+        ));
+        config.allow_large_dt = true;
+        let mut ok = Simulation::<2>::new(config, Some(1)).unwrap();
+        ok.add_sediment(&lattice(3, 3, 0.02, 0.0), sand(), InitialStress::None)
+            .unwrap();
+        assert!(ok.step(1).is_ok());
+    }
+}

@@ -1,0 +1,412 @@
+//! The `Simulation` object: scene set-up, stepping with the GIL released, inspection.
+
+use crate::error::IntoPy;
+use crate::material::{read_tensors, write_tensors, PyDruckerPrager};
+use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use sph_core::boundary::WallMotion;
+use sph_core::material::ReturnBranch;
+use sph_core::math::{MatD, VecD};
+use sph_core::simulation::{Config, InitialStress, Simulation};
+use sph_core::{Result, SphError};
+
+enum Inner {
+    D2(Simulation<2>),
+    D3(Simulation<3>),
+}
+
+/// Runs `$body` with `$s` bound to the simulation of either dimension.
+macro_rules! with_sim {
+    ($self:expr, $s:ident => $body:expr) => {
+        match $self {
+            Inner::D2($s) => $body,
+            Inner::D3($s) => $body,
+        }
+    };
+}
+
+fn read_points<const D: usize>(name: &str, a: &PyReadonlyArray2<'_, f64>) -> Result<Vec<VecD<D>>> {
+    let view = a.as_array();
+    if view.shape()[1] != D {
+        return Err(SphError::InvalidInput(format!(
+            "`{name}` must have shape (N, {D}) in {D}D, got {:?}",
+            view.shape()
+        )));
+    }
+    Ok((0..view.shape()[0])
+        .map(|n| VecD::<D>::from_fn(|d, _| view[[n, d]]))
+        .collect())
+}
+
+fn write_points<'py, const D: usize>(py: Python<'py>, v: &[VecD<D>]) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((v.len(), D), |(n, d)| v[n][d]).into_pyarray(py)
+}
+
+fn write_blocks<'py, const D: usize>(py: Python<'py>, m: &[MatD<D>]) -> Bound<'py, PyArray3<f64>> {
+    Array3::from_shape_fn((m.len(), D, D), |(n, a, b)| m[n][(a, b)]).into_pyarray(py)
+}
+
+fn vector<const D: usize>(name: &'static str, v: &[f64]) -> Result<VecD<D>> {
+    if v.len() != D {
+        return Err(SphError::InvalidInput(format!(
+            "`{name}` must have {D} components in {D}D, got {}",
+            v.len()
+        )));
+    }
+    Ok(VecD::<D>::from_column_slice(v))
+}
+
+struct Options {
+    particle_spacing: f64,
+    smoothing_length: Option<f64>,
+    gravity: Option<Vec<f64>>,
+    cfl: f64,
+    dt: Option<f64>,
+    allow_large_dt: bool,
+    gradient_correction: bool,
+    skin: f64,
+    domain: Option<(Vec<f64>, Vec<f64>)>,
+    threads: Option<usize>,
+}
+
+fn build<const D: usize>(o: Options) -> Result<Simulation<D>> {
+    let mut c = Config::<D>::new(o.particle_spacing);
+    if let Some(h) = o.smoothing_length {
+        c.smoothing_length = h;
+    }
+    if let Some(g) = &o.gravity {
+        c.gravity = vector::<D>("gravity", g)?;
+    }
+    c.cfl = o.cfl;
+    c.dt = o.dt;
+    c.allow_large_dt = o.allow_large_dt;
+    c.gradient_correction = o.gradient_correction;
+    c.skin_fraction = o.skin;
+    if let Some((lo, hi)) = &o.domain {
+        let (lo, hi) = (vector::<D>("domain", lo)?, vector::<D>("domain", hi)?);
+        if (0..D).any(|d| hi[d] <= lo[d] || hi[d].is_nan() || lo[d].is_nan()) {
+            return Err(SphError::InvalidInput(
+                "`domain` must be (lower corner, upper corner) with upper > lower".into(),
+            ));
+        }
+        c.domain = Some((lo, hi));
+    }
+    Simulation::new(c, o.threads)
+}
+
+/// The compiled simulation; `granusph.Simulation` adds the documented Python API.
+#[pyclass(name = "Simulation", module = "granusph._core", subclass)]
+pub struct PySimulation {
+    inner: Inner,
+}
+
+#[pymethods]
+impl PySimulation {
+    #[new]
+    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, domain=None, threads=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        dim: i64,
+        particle_spacing: f64,
+        smoothing_length: Option<f64>,
+        gravity: Option<Vec<f64>>,
+        cfl: f64,
+        dt: Option<f64>,
+        allow_large_dt: bool,
+        gradient_correction: bool,
+        skin: f64,
+        domain: Option<(Vec<f64>, Vec<f64>)>,
+        threads: Option<i64>,
+    ) -> PyResult<Self> {
+        let threads = match threads {
+            Some(t) if t < 1 => {
+                return Err(SphError::InvalidParameter {
+                    name: "threads",
+                    value: t as f64,
+                    allowed: ">= 1, or None for all cores",
+                })
+                .py()
+            }
+            t => t.map(|t| t as usize),
+        };
+        let o = Options {
+            particle_spacing,
+            smoothing_length,
+            gravity,
+            cfl,
+            dt,
+            allow_large_dt,
+            gradient_correction,
+            skin,
+            domain,
+            threads,
+        };
+        let inner = match dim {
+            2 => Inner::D2(build::<2>(o).py()?),
+            3 => Inner::D3(build::<3>(o).py()?),
+            _ => {
+                return Err(SphError::InvalidParameter {
+                    name: "dim",
+                    value: dim as f64,
+                    allowed: "2 (plane strain) or 3",
+                })
+                .py()
+            }
+        };
+        Ok(Self { inner })
+    }
+
+    /// Spatial dimension (2 = plane strain, 3).
+    #[getter]
+    fn dim(&self) -> usize {
+        match self.inner {
+            Inner::D2(_) => 2,
+            Inner::D3(_) => 3,
+        }
+    }
+
+    #[pyo3(signature = (positions, material, initial_stress="geostatic", stress=None))]
+    fn _add_sediment(
+        &mut self,
+        positions: PyReadonlyArray2<'_, f64>,
+        material: PyRef<'_, PyDruckerPrager>,
+        initial_stress: &str,
+        stress: Option<PyReadonlyArray3<'_, f64>>,
+    ) -> PyResult<usize> {
+        let initial = match (initial_stress, &stress) {
+            ("geostatic", None) => InitialStress::Geostatic,
+            ("none", None) => InitialStress::None,
+            ("prescribed", Some(a)) => InitialStress::Prescribed(read_tensors("initial_stress", a).py()?),
+            (other, _) => {
+                return Err(SphError::InvalidInput(format!(
+                    "`initial_stress` must be \"geostatic\", \"none\" or an array of Cauchy stresses, got {other:?}"
+                )))
+                .py()
+            }
+        };
+        let mat = material.inner;
+        with_sim!(&mut self.inner, s => {
+            let pts = read_points("positions", &positions).py()?;
+            s.add_sediment(&pts, mat, initial).py()
+        })
+    }
+
+    #[pyo3(signature = (positions, times=None, displacements=None))]
+    fn _add_wall(
+        &mut self,
+        positions: PyReadonlyArray2<'_, f64>,
+        times: Option<PyReadonlyArray1<'_, f64>>,
+        displacements: Option<PyReadonlyArray2<'_, f64>>,
+    ) -> PyResult<usize> {
+        with_sim!(&mut self.inner, s => {
+            let pts = read_points("positions", &positions).py()?;
+            let motion = match (&times, &displacements) {
+                (Some(t), Some(u)) => WallMotion::piecewise_linear(
+                    t.as_array().to_vec(),
+                    read_points("motion displacements", u).py()?,
+                )
+                .py()?,
+                (None, None) => WallMotion::fixed(),
+                _ => return Err(SphError::InvalidInput(
+                    "wall motion needs both times and displacements".into(),
+                ))
+                .py(),
+            };
+            s.add_wall(&pts, motion).py()
+        })
+    }
+
+    /// Advance `n` steps with the GIL released.
+    #[pyo3(signature = (n=1))]
+    fn _step(&mut self, py: Python<'_>, n: i64) -> PyResult<()> {
+        if n < 0 {
+            return Err(SphError::InvalidParameter {
+                name: "n",
+                value: n as f64,
+                allowed: ">= 0",
+            })
+            .py();
+        }
+        let inner = &mut self.inner;
+        py.detach(move || with_sim!(inner, s => s.step(n as u64)))
+            .py()
+    }
+
+    /// Validate the scene and compute the initial state without stepping.
+    fn prepare(&mut self, py: Python<'_>) -> PyResult<()> {
+        let inner = &mut self.inner;
+        py.detach(move || with_sim!(inner, s => s.prepare())).py()
+    }
+
+    /// Simulated time (s).
+    #[getter]
+    fn time(&self) -> f64 {
+        with_sim!(&self.inner, s => s.time())
+    }
+    /// Number of steps taken.
+    #[getter]
+    fn step_count(&self) -> u64 {
+        with_sim!(&self.inner, s => s.step_count())
+    }
+    /// The time step (s): the requested one, or the CFL rule's.
+    #[getter]
+    fn dt(&self) -> PyResult<f64> {
+        with_sim!(&self.inner, s => s.time_step()).py()
+    }
+    /// The CFL rule's time step alpha h / c_v (s).
+    #[getter]
+    fn cfl_time_step(&self) -> Option<f64> {
+        with_sim!(&self.inner, s => s.cfl_time_step())
+    }
+    /// Worker threads of this simulation's pool.
+    #[getter]
+    fn threads(&self) -> usize {
+        with_sim!(&self.inner, s => s.threads())
+    }
+    /// Initial particle spacing dx (m).
+    #[getter]
+    fn particle_spacing(&self) -> f64 {
+        with_sim!(&self.inner, s => s.config().particle_spacing)
+    }
+    /// Smoothing length h (m).
+    #[getter]
+    fn smoothing_length(&self) -> f64 {
+        with_sim!(&self.inner, s => s.config().smoothing_length)
+    }
+    /// Gravity (m/s^2).
+    #[getter]
+    fn gravity(&self) -> Vec<f64> {
+        with_sim!(&self.inner, s => s.config().gravity.iter().copied().collect())
+    }
+    /// Number of sediment particles.
+    #[getter]
+    fn n_sediment(&self) -> usize {
+        with_sim!(&self.inner, s => s.sediment.len())
+    }
+    /// Number of wall particles.
+    #[getter]
+    fn n_walls(&self) -> usize {
+        with_sim!(&self.inner, s => s.walls.len())
+    }
+    /// Sediment positions (N, dim) (m), a copy.
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        with_sim!(&self.inner, s => write_points(py, &s.sediment.position))
+    }
+    /// Sediment velocities (N, dim) (m/s), a copy.
+    #[getter]
+    fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        with_sim!(&self.inner, s => write_points(py, &s.sediment.velocity))
+    }
+    /// Sediment accelerations (N, dim) (m/s^2) of the last step, a copy.
+    #[getter]
+    fn accelerations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        with_sim!(&self.inner, s => write_points(py, &s.sediment.acceleration))
+    }
+    /// Sediment densities (kg/m^3), a copy.
+    #[getter]
+    fn density<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        with_sim!(&self.inner, s => s.sediment.density.clone().into_pyarray(py))
+    }
+    /// Sediment masses (kg; kg per metre of depth in 2D), a copy.
+    #[getter]
+    fn masses<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        with_sim!(&self.inner, s => s.sediment.mass.clone().into_pyarray(py))
+    }
+    /// Cauchy stress (N, 3, 3) (Pa, tension-positive), a copy.
+    #[getter]
+    fn cauchy_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        with_sim!(&self.inner, s => write_tensors(py, &s.cauchy_stress()))
+    }
+    /// Kirchhoff stress (N, 3, 3) (Pa), a copy.
+    #[getter]
+    fn kirchhoff_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        with_sim!(&self.inner, s => write_tensors(py, &s.sediment.kirchhoff_stress))
+    }
+    /// Whether each particle's last update ended on the yield surface (cone or apex).
+    #[getter]
+    fn plastic<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        with_sim!(&self.inner, s => s.sediment.branch.iter().map(|b| *b != ReturnBranch::Elastic).collect::<Array1<bool>>().into_pyarray(py))
+    }
+    /// Whether each particle's last update went through the apex (tension cut-off).
+    #[getter]
+    fn apex<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        with_sim!(&self.inner, s => s.sediment.branch.iter().map(|b| *b == ReturnBranch::Apex).collect::<Array1<bool>>().into_pyarray(py))
+    }
+    /// Wall positions (M, dim) (m), a copy.
+    #[getter]
+    fn wall_positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        with_sim!(&self.inner, s => write_points(py, &s.walls.position))
+    }
+    /// Wall stress (M, dim, dim): the first Piola–Kirchhoff stress extrapolated from the
+    /// sediment (Pa); zero for wall particles out of contact.
+    #[getter]
+    fn wall_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        with_sim!(&self.inner, s => write_blocks(py, &s.walls.piola_stress))
+    }
+    /// Wall group (the index returned by add_wall) of each wall particle.
+    #[getter]
+    fn wall_groups<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u32>> {
+        with_sim!(&self.inner, s => s.walls.group.clone().into_pyarray(py))
+    }
+
+    /// Set the sediment velocities (N, dim) (m/s).
+    fn _set_velocities(&mut self, velocities: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        with_sim!(&mut self.inner, s => {
+            let v = read_points("velocities", &velocities).py()?;
+            s.set_velocities(&v).py()
+        })
+    }
+    /// Force (dim,) that each wall group exerts on the sediment at the last step
+    /// (N; N/m in 2D), shape (groups, dim).
+    fn wall_forces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        with_sim!(&self.inner, s => write_points(py, &s.wall_forces()))
+    }
+    /// Kinetic energy of the sediment (J; J/m in 2D).
+    fn kinetic_energy(&self) -> f64 {
+        with_sim!(&self.inner, s => s.kinetic_energy())
+    }
+    /// Total momentum of the sediment (kg m/s; per metre in 2D).
+    fn momentum(&self) -> Vec<f64> {
+        with_sim!(&self.inner, s => s.momentum().iter().copied().collect())
+    }
+    /// Sediment kernel sum sum_j V_j W_ij at each particle (1 inside the mass).
+    fn kernel_sum<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let v = with_sim!(&mut self.inner, s => s.kernel_sum()).py()?;
+        Ok(v.into_pyarray(py))
+    }
+    /// Deformation gradients (N, 3, 3) that a sediment displacement field (N, dim) would
+    /// produce at the current positions, walls held still (a diagnostic, not a step).
+    fn deformation_gradients<'py>(
+        &mut self,
+        py: Python<'py>,
+        displacements: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let f = with_sim!(&mut self.inner, s => {
+            let du = read_points("displacements", &displacements).py()?;
+            s.deformation_gradients(&du).py()?
+        });
+        Ok(write_tensors(py, &f))
+    }
+    /// Health counters: apex returns (last step, total), plastic particles, escaped
+    /// particles, particles inside walls, neighbour builds, geostatic returns.
+    fn diagnostics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = with_sim!(&self.inner, s => s.diagnostics().clone());
+        let out = PyDict::new(py);
+        out.set_item("step", self.step_count())?;
+        out.set_item("time", self.time())?;
+        out.set_item("apex_returns", d.apex_returns)?;
+        out.set_item("apex_returns_total", d.apex_returns_total)?;
+        out.set_item("plastic_particles", d.plastic_particles)?;
+        out.set_item("escaped", d.escaped)?;
+        out.set_item("inside_walls", d.inside_walls)?;
+        out.set_item("neighbor_builds", d.neighbor_builds)?;
+        out.set_item("geostatic_returned", d.geostatic_returned)?;
+        out.set_item("kinetic_energy", self.kinetic_energy())?;
+        Ok(out)
+    }
+}

@@ -1,0 +1,78 @@
+"""Type stubs of the compiled core (granusph._core)."""
+
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+__version__: str
+
+class DruckerPrager:
+    def __new__(cls, *, density: float, youngs_modulus: float, poisson_ratio: float,
+                friction_angle: float, dilation_angle: float = 0.0, cohesion: float = 0.0,
+                match: str = "plane_strain") -> "DruckerPrager": ...
+    density: float
+    youngs_modulus: float
+    poisson_ratio: float
+    friction_angle: float
+    dilation_angle: float
+    cohesion: float
+    match: str
+    alpha_phi: float
+    alpha_psi: float
+    kappa: float
+    bulk_modulus: float
+    shear_modulus: float
+    wave_speed: float
+    def _update(self, f: NDArray[np.float64], be: NDArray[np.float64], plane_strain: bool
+                ) -> Tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8]]: ...
+    def _yield_function(self, tau: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def _elastic_state_from_stress(self, tau: NDArray[np.float64], plane_strain: bool
+                                   ) -> NDArray[np.float64]: ...
+
+class Simulation:
+    def __new__(cls, dim: int = 2, *, particle_spacing: float,
+                smoothing_length: Optional[float] = None,
+                gravity: Optional[Sequence[float]] = None, cfl: float = 0.2,
+                dt: Optional[float] = None, allow_large_dt: bool = False,
+                gradient_correction: bool = False, skin: float = 0.1,
+                domain: Optional[Tuple[Sequence[float], Sequence[float]]] = None,
+                threads: Optional[int] = None) -> "Simulation": ...
+    dim: int
+    time: float
+    step_count: int
+    dt: float
+    cfl_time_step: Optional[float]
+    threads: int
+    particle_spacing: float
+    smoothing_length: float
+    gravity: list
+    n_sediment: int
+    n_walls: int
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    accelerations: NDArray[np.float64]
+    density: NDArray[np.float64]
+    masses: NDArray[np.float64]
+    cauchy_stress: NDArray[np.float64]
+    kirchhoff_stress: NDArray[np.float64]
+    plastic: NDArray[np.bool_]
+    apex: NDArray[np.bool_]
+    wall_positions: NDArray[np.float64]
+    wall_stress: NDArray[np.float64]
+    wall_groups: NDArray[np.uint32]
+    def _add_sediment(self, positions: NDArray[np.float64], material: DruckerPrager,
+                      initial_stress: str = "geostatic",
+                      stress: Optional[NDArray[np.float64]] = None) -> int: ...
+    def _add_wall(self, positions: NDArray[np.float64],
+                  times: Optional[NDArray[np.float64]] = None,
+                  displacements: Optional[NDArray[np.float64]] = None) -> int: ...
+    def _step(self, n: int = 1) -> None: ...
+    def _set_velocities(self, velocities: NDArray[np.float64]) -> None: ...
+    def prepare(self) -> None: ...
+    def kinetic_energy(self) -> float: ...
+    def momentum(self) -> list: ...
+    def kernel_sum(self) -> NDArray[np.float64]: ...
+    def deformation_gradients(self, displacements: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def wall_forces(self) -> NDArray[np.float64]: ...
+    def diagnostics(self) -> dict: ...

@@ -1,0 +1,165 @@
+"""The :class:`Simulation` object: set up a scene, step it, inspect it."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as _time
+from typing import Optional
+
+import numpy as np
+
+from . import _core
+from .errors import InputError, ParameterError
+
+__all__ = ["Simulation"]
+
+
+def _points(name: str, a, dim: int) -> np.ndarray:
+    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise InputError(f"`{name}` must have shape (N, {dim}), got {arr.shape}")
+    return arr
+
+
+class Simulation(_core.Simulation):
+    """An SPH simulation of dry granular flow (updated Lagrangian, Hencky–Drucker–Prager).
+
+    Parameters
+    ----------
+    dim : {2, 3}, default 2
+        Spatial dimension; 2 is plane strain (x horizontal, y vertical).
+    particle_spacing : float
+        Initial particle spacing ``dx`` (m); sediment mass is ``rho_0 dx^dim``, wall
+        particles have volume ``dx^dim``.
+    smoothing_length : float, optional
+        Smoothing length ``h`` (m), default ``1.5 dx``; the kernel support is ``2h``.
+    gravity : sequence of float, optional
+        Gravity (m/s^2), default ``-9.81`` along the last axis.
+    cfl : float, default 0.2
+        CFL number ``alpha`` of ``dt = alpha h / c_v``, ``c_v = sqrt(E / rho_0)``.
+    dt : float, optional
+        A fixed time step (s); an error if above the CFL limit unless
+        ``allow_large_dt=True``.
+    gradient_correction : bool, default False
+        First-order kernel-gradient correction in the deformation gradient.
+    skin : float, default 0.1
+        Verlet-list skin as a fraction of the kernel support.
+    domain : (lower, upper), optional
+        Box (m) outside which sediment counts as escaped; default the scene's bounding
+        box grown by its size on every side.
+    threads : int, optional
+        Worker threads of this simulation (its own pool); default
+        ``GRANUSPH_NUM_THREADS`` or all cores. Results do not depend on it.
+
+    Notes
+    -----
+    Arrays returned by the properties are copies in insertion order. Stresses are
+    tension-positive (Pa).
+    """
+
+    def add_sediment(self, positions, material, *, initial_stress="geostatic") -> int:
+        """Add sediment particles of one material; returns the index of the first.
+
+        Parameters
+        ----------
+        positions : array_like, shape (N, dim)
+            Particle centres (m), on the lattice of spacing ``particle_spacing``.
+        material : DruckerPrager
+        initial_stress : {"geostatic", "none"} or array_like
+            Geostatic: ``sigma_v = -rho_0 g (h_top - z)`` in each vertical column of
+            particles and ``K0 sigma_v`` laterally, returned onto the cone where it
+            violates it (counted in ``diagnostics()["geostatic_returned"]``). ``"none"``:
+            stress-free. An array: Cauchy stress (Pa), one (3, 3) for all particles or
+            (N, 3, 3), returned onto the cone where it violates it.
+        """
+        if not isinstance(material, _core.DruckerPrager):
+            raise InputError("`material` must be a granusph.DruckerPrager")
+        if self.dim == 3 and material.match == "plane_strain":
+            import warnings
+
+            warnings.warn(
+                "a plane-strain Drucker–Prager match in a 3D scene; the seed used "
+                "match='compression_cone' in 3D",
+                UserWarning,
+                stacklevel=2,
+            )
+        pos = _points("positions", positions, self.dim)
+        if isinstance(initial_stress, str):
+            return self._add_sediment(pos, material, initial_stress)
+        stress = np.asarray(initial_stress, dtype=np.float64)
+        if stress.shape == (3, 3):
+            stress = np.broadcast_to(stress, (len(pos), 3, 3))
+        if stress.shape != (len(pos), 3, 3):
+            raise InputError(f"`initial_stress` must have shape (3, 3) or ({len(pos)}, 3, 3), "
+                             f"got {stress.shape}")
+        return self._add_sediment(pos, material, "prescribed", np.ascontiguousarray(stress))
+
+    def set_velocities(self, velocities) -> None:
+        """Set the sediment velocities, shape (N, dim) (m/s)."""
+        self._set_velocities(_points("velocities", velocities, self.dim))
+
+    def add_wall(self, positions, motion=None) -> int:
+        """Add a group of wall (dummy) particles; returns the group index.
+
+        Parameters
+        ----------
+        positions : array_like, shape (M, dim)
+            Wall particle centres (m) at ``t = 0``, on the sediment lattice, with enough
+            layers to fill the kernel support (``ceil(2h / dx)``).
+        motion : (times, displacements), optional
+            A rigid, piecewise-linear prescribed displacement: ``times`` (K,) in s,
+            strictly increasing, and ``displacements`` (K, dim) in m from the initial
+            positions, held constant outside the knots. ``None``: a fixed wall.
+        """
+        pos = _points("positions", positions, self.dim)
+        if motion is None:
+            return self._add_wall(pos)
+        try:
+            times, disp = motion
+        except (TypeError, ValueError):
+            raise InputError("`motion` must be None or a (times, displacements) pair") from None
+        times = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
+        disp = _points("motion displacements", np.reshape(disp, (-1, self.dim)), self.dim)
+        return self._add_wall(pos, times, disp)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps (GIL released). Raises :class:`InstabilityError` at the
+        first non-finite value, naming the particle, the step and the quantity."""
+        self._step(int(n))
+
+    def run(self, until: float, *, progress: bool = True, chunk_seconds: float = 0.5,
+            callback=None) -> None:
+        """Advance to the simulated time ``until`` (s, absolute).
+
+        Steps in chunks of about ``chunk_seconds`` of wall time with the GIL released;
+        Ctrl-C is honoured between chunks. ``progress`` prints a line per chunk to
+        stderr; ``callback(sim)`` is called after each chunk.
+        """
+        if not np.isfinite(until):
+            raise ParameterError(f"invalid parameter `until` = {until}: must be finite (s)")
+        dt = self.dt
+        remaining = int(math.ceil((until - self.time) / dt - 1e-9))
+        chunk = 16
+        start = _time.perf_counter()
+        while remaining > 0:
+            n = min(chunk, remaining)
+            t0 = _time.perf_counter()
+            self._step(n)
+            elapsed = _time.perf_counter() - t0
+            remaining -= n
+            chunk = max(1, min(100_000, int(n * chunk_seconds / max(elapsed, 1e-6))))
+            if callback is not None:
+                callback(self)
+            if progress:
+                wall = _time.perf_counter() - start
+                print(f"\rt = {self.time:8.4f} s  step {self.step_count:9d}  "
+                      f"KE = {self.kinetic_energy():.3e}  wall {wall:7.1f} s",
+                      end="", file=sys.stderr, flush=True)
+        if progress:
+            print(file=sys.stderr)
+
+    def __repr__(self) -> str:
+        return (f"Simulation(dim={self.dim}, particle_spacing={self.particle_spacing}, "
+                f"sediment={self.n_sediment}, walls={self.n_walls}, t={self.time:.4g} s, "
+                f"steps={self.step_count})")

@@ -1,0 +1,275 @@
+"""The SPH solver: walls, kinematics of the deformation gradient, equilibrium,
+conservation, determinism and input checks (the solver issue's acceptance tests)."""
+
+import numpy as np
+import pytest
+
+import granusph
+from granusph import scenes
+from granusph.errors import InputError, InstabilityError, TimeStepError
+
+DX = 0.02
+RHO = 2016.0
+E = 20.16e6
+NU = 0.3
+G = 9.81
+
+
+def sand(phi=37.0, match="plane_strain"):
+    return granusph.DruckerPrager(density=RHO, youngs_modulus=E, poisson_ratio=NU,
+                                  friction_angle=phi, match=match)
+
+
+def layers(sim):
+    return scenes.wall_layers(sim.smoothing_length, sim.particle_spacing)
+
+
+# ---------------------------------------------------------------- walls
+
+
+def closed_box(stress, *, perturbation=0.0, seed=1):
+    """An elastic block filling a closed box of walls, g = 0 (phi = 60 deg: no yield)."""
+    sim = granusph.Simulation(2, particle_spacing=DX, gravity=(0.0, 0.0))
+    lo, hi = (0.0, 0.0), (0.2, 0.2)
+    sim.add_wall(scenes.box(lo, hi, DX, layers(sim), open_top=False))
+    pts = scenes.block(lo, hi, DX)
+    sim.add_sediment(pts, sand(phi=60.0), initial_stress=stress)
+    if perturbation:
+        v = np.random.default_rng(seed).uniform(-1, 1, pts.shape) * perturbation
+        sim.set_velocities(v)
+    return sim
+
+
+def test_precompressed_block_in_a_closed_box_stays_stable():
+    """4 kPa pre-compression, 1e-4 m/s random perturbation, no artificial viscosity:
+    over 2 s the kinetic energy never exceeds 10x its initial value."""
+    sim = closed_box(-4e3 * np.eye(3), perturbation=1e-4)
+    ke0 = sim.kinetic_energy()
+    peak = ke0
+    while sim.time < 2.0:
+        sim.run(min(2.0, sim.time + 0.1), progress=False)
+        peak = max(peak, sim.kinetic_energy())
+    assert peak <= 10 * ke0, f"kinetic energy grew to {peak / ke0:.2f}x"
+    d = sim.diagnostics()
+    assert d["plastic_particles"] == 0 and d["inside_walls"] == 0 and d["escaped"] == 0
+    # The pre-compression is kept (isotropic -4 kPa within 5%).
+    s = sim.cauchy_stress
+    np.testing.assert_allclose(s[:, 0, 0].mean(), -4e3, rtol=0.05)
+    np.testing.assert_allclose(s[:, 1, 1].mean(), -4e3, rtol=0.05)
+
+
+def test_stress_free_block_in_a_closed_box_stays_at_rest():
+    sim = closed_box("none")
+    sim.run(0.5, progress=False)
+    assert np.abs(sim.velocities).max() == 0.0
+    assert np.abs(sim.cauchy_stress).max() == 0.0
+
+
+def confined_column(width=0.2, height=0.4):
+    sim = granusph.Simulation(2, particle_spacing=DX)
+    L = layers(sim)
+    floor = sim.add_wall(scenes.floor(0.0, width, DX, L))
+    left = sim.add_wall(scenes.block([-L * DX, 0.0], [0.0, height + 2 * DX], DX))
+    right = sim.add_wall(scenes.block([width, 0.0], [width + L * DX, height + 2 * DX], DX))
+    sim.add_sediment(scenes.block([0.0, 0.0], [width, height], DX), sand())
+    return sim, (floor, left, right), height
+
+
+def test_confined_geostatic_column_stays_at_rest():
+    """Walls on both sides and below, released from its geostatic state: after 0.5 s the
+    vertical stress is rho g (h0 - y) within 3% in every row but the top one, the
+    horizontal over the vertical stress is K0 within 5% (in every row but the top two:
+    the second row from the free surface, at a vertical stress of 1.5 rho g dx, reads
+    5.8% high), the floor carries the weight within 2%, and the largest speed is below
+    1e-3 m/s."""
+    sim, (floor, left, right), h0 = confined_column()
+    sim.run(0.5, progress=False)
+    y = sim.positions[:, 1]
+    s = sim.cauchy_stress
+    rows = np.round((y - DX / 2) / DX).astype(int)
+    top = rows.max()
+    k0 = NU / (1 - NU)
+    for r in range(top):
+        m = rows == r
+        expected = -RHO * G * (h0 - (r + 0.5) * DX)
+        syy = s[m, 1, 1].mean()
+        assert syy == pytest.approx(expected, rel=0.03), f"row {r}: {syy} vs {expected}"
+        if r < top - 1:
+            assert s[m, 0, 0].mean() / syy == pytest.approx(k0, rel=0.05), f"row {r}"
+    weight = sim.masses.sum() * G
+    forces = sim.wall_forces()
+    # The floor pushes the sediment up by its weight; the side walls carry (almost) none.
+    assert forces[floor][1] == pytest.approx(weight, rel=0.02)
+    assert abs(forces[left][1] + forces[right][1]) < 0.02 * weight
+    assert np.linalg.norm(sim.velocities, axis=1).max() < 1e-3
+
+
+# ---------------------------------------------------------------- kinematics
+
+
+def free_block(**options):
+    sim = granusph.Simulation(2, particle_spacing=DX, gravity=(0.0, 0.0), **options)
+    pts = scenes.block([0.0, 0.0], [0.3, 0.3], DX)
+    sim.add_sediment(pts, sand(), initial_stress="none")
+    return sim, pts
+
+
+def interior(pts, margin):
+    return np.all((pts > margin) & (pts < 0.3 - margin), axis=1)
+
+
+def test_rigid_translation_produces_no_stress():
+    sim, pts = free_block()
+    f = sim.deformation_gradients(np.tile([1e-4, -3e-4], (len(pts), 1)))
+    np.testing.assert_array_equal(f, np.broadcast_to(np.eye(3), f.shape))
+    sim.set_velocities(np.tile([0.3, -0.1], (len(pts), 1)))
+    sim.step(200)
+    assert np.abs(sim.cauchy_stress).max() == 0.0
+    np.testing.assert_allclose(sim.velocities, np.tile([0.3, -0.1], (len(pts), 1)), rtol=1e-14)
+
+
+@pytest.mark.parametrize("kind", ["rotation", "stretch"])
+def test_linear_displacement_gives_the_analytic_f(kind):
+    """A rigid rotation or a uniform stretch: interior particles get the analytic f (to
+    the lattice moment 0.991 of physics.md: 1.5% of |f - 1|); with the first-order
+    correction every particle does, to 1e-10."""
+    if kind == "rotation":
+        c, s = np.cos(0.01), np.sin(0.01)
+        grad = np.array([[c - 1, -s], [s, c - 1]])
+    else:
+        grad = np.array([[0.004, 0.0], [0.0, -0.002]])
+    expected = np.eye(3)
+    expected[:2, :2] += grad
+    for correction in (False, True):
+        sim, pts = free_block(gradient_correction=correction)
+        du = (pts - 0.15) @ grad.T
+        f = sim.deformation_gradients(du)
+        err = np.linalg.norm(f - expected, axis=(1, 2)) / np.linalg.norm(grad)
+        if correction:
+            assert err.max() < 1e-10
+        else:
+            inner = interior(pts, 2 * sim.smoothing_length)
+            assert err[inner].max() < 0.015
+            # Surface particles, uncorrected, miss part of their support: a large error.
+            assert err[~inner].max() > 0.1
+
+
+def test_momentum_is_conserved_without_gravity_or_walls():
+    sim, pts = free_block()
+    rng = np.random.default_rng(3)
+    sim2 = granusph.Simulation(2, particle_spacing=DX, gravity=(0.0, 0.0))
+    stress = np.diag([-3e3, -1e3, -2e3])
+    sim2.add_sediment(pts, sand(), initial_stress=stress)
+    sim2.set_velocities(rng.normal(0, 0.05, pts.shape))
+    p0 = np.array(sim2.momentum())
+    scale = sim2.masses.sum() * 0.05
+    sim2.step(500)
+    assert np.abs(np.array(sim2.momentum()) - p0).max() < 1e-12 * scale
+    assert sim2.kinetic_energy() > 0
+
+
+# ---------------------------------------------------------------- the column collapse
+
+
+@pytest.fixture(scope="module")
+def collapsed_column():
+    """a = 1, phi = 37 deg at dx = d0/20 (0.01 m), run to rest."""
+    sim = scenes.column_collapse(aspect=1.0, particle_spacing=0.01)
+    peak = 0.0
+    t_end = 3.5 * np.sqrt(0.2 / G) + 0.5
+    while sim.time < t_end:
+        sim.run(sim.time + 0.05, progress=False)
+        peak = max(peak, sim.kinetic_energy())
+    return sim, peak
+
+
+def test_column_collapse_runs_to_rest_near_lube(collapsed_column):
+    sim, peak = collapsed_column
+    assert granusph.measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-4)
+    d = sim.diagnostics()
+    assert d["escaped"] == 0 and d["inside_walls"] == 0
+    assert np.all(np.isfinite(sim.positions)) and np.all(np.isfinite(sim.cauchy_stress))
+    d0 = sim.scene["d0"]
+    runout = granusph.measure.runout(sim) / d0
+    law = float(scenes.lube_2005_runout(1.0))
+    assert abs(runout - law) / law < 0.15, f"d_inf/d0 = {runout:.3f}, Lube {law:.3f}"
+    height = granusph.measure.final_height(sim) / d0
+    assert abs(height - 1.0) < 0.15, f"h_inf/d0 = {height:.3f}"
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    runs = []
+    for threads in (1, 2):
+        sim = scenes.column_collapse(aspect=2.0, threads=threads)
+        sim.step(1500)
+        runs.append((sim.positions, sim.cauchy_stress, sim.velocities))
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+
+
+# ---------------------------------------------------------------- input checks
+
+
+def test_time_step_above_the_cfl_limit_is_an_error():
+    sim = granusph.Simulation(2, particle_spacing=DX, dt=1e-4)
+    sim.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
+    with pytest.raises(TimeStepError) as info:
+        sim.step()
+    assert info.value.limit == pytest.approx(0.2 * 1.5 * DX / np.sqrt(E / RHO))
+    assert sim.step_count == 0
+    ok = granusph.Simulation(2, particle_spacing=DX, dt=1e-4, allow_large_dt=True)
+    ok.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
+    assert ok.dt == 1e-4
+
+
+def test_empty_scene_is_an_error_before_stepping():
+    sim = granusph.Simulation(2, particle_spacing=DX)
+    sim.add_wall(scenes.floor(0, 1, DX, 3))
+    with pytest.raises(InputError, match="no sediment"):
+        sim.step()
+
+
+def test_sediment_inside_a_wall_is_an_error_before_stepping():
+    sim = granusph.Simulation(2, particle_spacing=DX)
+    sim.add_wall(scenes.floor(0, 0.2, DX, 3))
+    # A block reaching down into the floor's layers.
+    sim.add_sediment(scenes.block([0.0, -0.04], [0.2, 0.1], DX), sand())
+    with pytest.raises(InputError, match="inside a wall"):
+        sim.step()
+
+
+@pytest.mark.parametrize("kwargs,name", [
+    (dict(particle_spacing=0.0), "particle_spacing"),
+    (dict(particle_spacing=DX, cfl=0.0), "cfl"),
+    (dict(particle_spacing=DX, cfl=1.5), "cfl"),
+    (dict(particle_spacing=DX, smoothing_length=10 * DX), "smoothing_length"),
+    (dict(particle_spacing=DX, threads=0), "threads"),
+    (dict(particle_spacing=DX, dt=-1.0), "dt"),
+])
+def test_bad_simulation_parameters(kwargs, name):
+    with pytest.raises(granusph.ParameterError) as info:
+        granusph.Simulation(2, **kwargs)
+    assert info.value.parameter == name
+
+
+def test_bad_dimension_and_shapes():
+    with pytest.raises(granusph.ParameterError, match="dim"):
+        granusph.Simulation(4, particle_spacing=DX)
+    sim = granusph.Simulation(2, particle_spacing=DX)
+    with pytest.raises(InputError, match="positions"):
+        sim.add_sediment(np.zeros((5, 3)), sand())
+    with pytest.raises(InputError, match="gravity"):
+        granusph.Simulation(2, particle_spacing=DX, gravity=(0, 0, -9.81))
+
+
+def test_non_finite_state_stops_with_a_diagnosis():
+    sim = granusph.Simulation(2, particle_spacing=DX, gravity=(0.0, 0.0))
+    sim.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
+    v = np.zeros((sim.n_sediment, 2))
+    v[7] = [1e300, 1e300]  # overflows in the first kinematic update
+    sim.set_velocities(v)
+    with pytest.raises(InstabilityError) as info:
+        sim.step(5)
+    assert info.value.step == 0
+    assert info.value.quantity
+    assert isinstance(info.value.particle, int)
