@@ -111,6 +111,19 @@ impl<const D: usize> Config<D> {
     }
 }
 
+/// A pass of the time step, for [`Simulation::run_pass`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pass {
+    /// Neighbour lists from scratch (cell grid and Verlet lists).
+    Neighbors,
+    /// Volumes and kernel gradients of the start-of-step positions.
+    Geometry,
+    /// Deformation gradient, material update, density and Piola stress (points 2b–5).
+    DeformationAndStress,
+    /// Accelerations (point 7).
+    Momentum,
+}
+
 /// Health counters of a run, updated every step at negligible cost.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Diagnostics {
@@ -135,6 +148,8 @@ pub struct Diagnostics {
 pub struct Simulation<const D: usize> {
     config: Config<D>,
     kernel: WendlandC6,
+    /// Squared support radius `H^2` (m^2).
+    support2: Real,
     materials: Vec<DruckerPrager>,
     /// Sediment particles.
     pub sediment: Sediment<D>,
@@ -152,6 +167,12 @@ pub struct Simulation<const D: usize> {
     threads: usize,
     // Scratch of the step, kept to avoid allocation.
     displacement: Vec<VecD<D>>,
+    /// Sediment volumes `m / rho` at the start of the step.
+    volume: Vec<Real>,
+    /// Kernel gradients `grad_i W_ij` of the sediment–sediment and sediment–wall pairs at
+    /// the start of the step (cached in 2D only, where they are cheap to store).
+    pair_gradient: Vec<VecD<D>>,
+    wall_pair_gradient: Vec<VecD<D>>,
     density_next: Vec<Real>,
     be_next: Vec<Mat3>,
     tau_next: Vec<Mat3>,
@@ -221,6 +242,7 @@ impl<const D: usize> Simulation<D> {
             })?;
         Ok(Self {
             kernel: WendlandC6::new(D, config.smoothing_length)?,
+            support2: (2.0 * config.smoothing_length).powi(2),
             config,
             materials: Vec::new(),
             sediment: Sediment::default(),
@@ -236,6 +258,9 @@ impl<const D: usize> Simulation<D> {
             pool: Arc::new(pool),
             threads,
             displacement: Vec::new(),
+            volume: Vec::new(),
+            pair_gradient: Vec::new(),
+            wall_pair_gradient: Vec::new(),
             density_next: Vec::new(),
             be_next: Vec::new(),
             tau_next: Vec::new(),
@@ -491,6 +516,7 @@ impl<const D: usize> Simulation<D> {
                     "sediment particle {i} lies inside a wall: {r:.3e} m from wall particle {w}, closer than particle_spacing/2"
                 )));
             }
+            self.start_of_step_geometry();
             // Initial Piola stress with f = 1: P = (rho/rho_0) tau.
             let s = &mut self.sediment;
             s.piola_stress
@@ -567,11 +593,109 @@ impl<const D: usize> Simulation<D> {
         self.motions.iter().map(|m| m.acceleration(t, dt)).collect()
     }
 
+    /// Volumes and (in 2D) kernel gradients of every pair at the start-of-step positions:
+    /// computed once, used by the deformation-gradient and momentum passes.
+    fn start_of_step_geometry(&mut self) {
+        let s = &self.sediment;
+        self.volume.resize(s.len(), 0.0);
+        self.volume
+            .par_iter_mut()
+            .zip(s.mass.par_iter().zip(s.density.par_iter()))
+            .for_each(|(v, (m, rho))| *v = m / rho);
+        if !Self::CACHE_GRADIENTS {
+            return;
+        }
+        let kernel = self.kernel;
+        let pairs = |list: &crate::neighbors::NeighborList,
+                     from: &[VecD<D>],
+                     to: &[VecD<D>],
+                     out: &mut Vec<VecD<D>>| {
+            out.resize(list.pair_count(), VecD::<D>::zeros());
+            out.par_iter_mut()
+                .zip(list.owners().par_iter().zip(list.indices().par_iter()))
+                .for_each(|(g, (&i, &j))| {
+                    let xij = from[i as usize] - to[j as usize];
+                    *g = xij * kernel.gradient_factor(xij.norm());
+                });
+        };
+        let nb = &self.neighbors;
+        pairs(
+            &nb.sediment_sediment,
+            &s.position,
+            &s.position,
+            &mut self.pair_gradient,
+        );
+        pairs(
+            &nb.sediment_wall,
+            &s.position,
+            &self.walls.position,
+            &mut self.wall_pair_gradient,
+        );
+    }
+
+    /// Whether pair gradients are stored (2D: 16 bytes a pair) or recomputed (3D, where
+    /// storing them would triple the memory per particle).
+    const CACHE_GRADIENTS: bool = D == 2;
+
+    /// Calls `visit(j, grad_i W_ij)` for the sediment neighbours of `i` inside the support.
+    #[inline]
+    fn for_each_sediment_pair(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>)) {
+        let list = &self.neighbors.sediment_sediment;
+        if Self::CACHE_GRADIENTS {
+            let r = list.range(i);
+            for (&j, g) in list.indices()[r.clone()].iter().zip(&self.pair_gradient[r]) {
+                if g[0] != 0.0 || g[1] != 0.0 {
+                    visit(j as usize, *g);
+                }
+            }
+        } else {
+            let x = &self.sediment.position;
+            let xi = x[i];
+            let h2 = self.support2;
+            for &j in list.of(i) {
+                let xij = xi - x[j as usize];
+                let r2 = xij.norm_squared();
+                if r2 < h2 {
+                    visit(j as usize, xij * self.kernel.gradient_factor(r2.sqrt()));
+                }
+            }
+        }
+    }
+
+    /// Calls `visit(w, grad_i W_iw)` for the wall neighbours of `i` inside the support.
+    #[inline]
+    fn for_each_wall_pair(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>)) {
+        let list = &self.neighbors.sediment_wall;
+        if Self::CACHE_GRADIENTS {
+            let r = list.range(i);
+            for (&w, g) in list.indices()[r.clone()]
+                .iter()
+                .zip(&self.wall_pair_gradient[r])
+            {
+                if g[0] != 0.0 || g[1] != 0.0 {
+                    visit(w as usize, *g);
+                }
+            }
+        } else {
+            let xi = self.sediment.position[i];
+            let xw = &self.walls.position;
+            let h2 = self.support2;
+            for &w in list.of(i) {
+                let xiw = xi - xw[w as usize];
+                let r2 = xiw.norm_squared();
+                if r2 < h2 {
+                    visit(w as usize, xiw * self.kernel.gradient_factor(r2.sqrt()));
+                }
+            }
+        }
+    }
+
     /// Shepard normalisation of each wall and its mirrored displacement
     /// `du_w = 2 du_wall - sum_s V_s du_s W~_ws` (physics.md, "Walls").
     fn wall_shepard_and_displacement(&mut self, group_du: &[VecD<D>]) {
         let kernel = self.kernel;
         let sed = &self.sediment;
+        let volume = &self.volume;
         let du = &self.displacement;
         let lists = &self.neighbors.wall_sediment;
         let w = &mut self.walls;
@@ -587,7 +711,7 @@ impl<const D: usize> Simulation<D> {
                     let s = s as usize;
                     let wk = kernel.value((sed.position[s] - xw).norm());
                     if wk > 0.0 {
-                        let vw = sed.volume(s) * wk;
+                        let vw = volume[s] * wk;
                         sum_w += vw;
                         sum_du += du[s] * vw;
                     }
@@ -608,6 +732,7 @@ impl<const D: usize> Simulation<D> {
         let kernel = self.kernel;
         let g = self.config.gravity;
         let sed = &self.sediment;
+        let volume = &self.volume;
         let lists = &self.neighbors.wall_sediment;
         let w = &mut self.walls;
         let (pos, shep, group) = (&w.position, &w.shepard, &w.group);
@@ -628,7 +753,7 @@ impl<const D: usize> Simulation<D> {
                     let r = sed.position[s] - xw;
                     let wk = kernel.value(r.norm());
                     if wk > 0.0 {
-                        let vw = sed.volume(s) * wk;
+                        let vw = volume[s] * wk;
                         sum += sed.piola_stress[s] * vw;
                         hydro += sed.density[s] * body.dot(&r) * vw;
                     }
@@ -637,48 +762,43 @@ impl<const D: usize> Simulation<D> {
             });
     }
 
-    /// Accelerations (point 7, Eq. 25) at the start-of-step positions and densities.
+    /// Accelerations (point 7, Eq. 25) at the start-of-step positions and densities:
+    /// `a_i = sum_j V_j (P_i + P_j) . grad W_ij / rho_i + g` (`m_j / rho_j = V_j`).
     fn accelerations(&mut self) -> Result<()> {
-        let kernel = self.kernel;
         let g = self.config.gravity;
-        let wall_volume = self.config.particle_spacing.powi(D as i32);
         let mut acc = std::mem::take(&mut self.sediment.acceleration);
-        let sed = &self.sediment;
-        let walls = &self.walls;
-        let nb = &self.neighbors;
+        let mut status = std::mem::take(&mut self.status);
+        let this = &*self;
         acc.par_iter_mut()
-            .zip(self.status.par_iter_mut())
+            .zip(status.par_iter_mut())
             .enumerate()
-            .for_each(|(i, (a, status))| {
-                let xi = sed.position[i];
-                let pi = sed.piola_stress[i];
-                let rho_i = sed.density[i];
-                let mut sum = VecD::<D>::zeros();
-                for &j in nb.sediment_sediment.of(i) {
-                    let j = j as usize;
-                    let xij = xi - sed.position[j];
-                    let gf = kernel.gradient_factor(xij.norm());
-                    if gf != 0.0 {
-                        let coef = sed.mass[j] / (rho_i * sed.density[j]);
-                        sum += (pi + sed.piola_stress[j]) * (xij * (gf * coef));
-                    }
-                }
-                for &w in nb.sediment_wall.of(i) {
-                    let w = w as usize;
-                    let xiw = xi - walls.position[w];
-                    let gf = kernel.gradient_factor(xiw.norm());
-                    if gf != 0.0 {
-                        let coef = wall_volume / rho_i;
-                        sum += (pi + walls.piola_stress[w]) * (xiw * (gf * coef));
-                    }
-                }
-                *a = sum + g;
+            .for_each(|(i, (a, st))| {
+                *a = this.acceleration_of(i) + g;
                 if !a.iter().all(|x| x.is_finite()) {
-                    *status = STATUS_ACCELERATION;
+                    *st = STATUS_ACCELERATION;
                 }
             });
         self.sediment.acceleration = acc;
+        self.status = status;
         self.check_status()
+    }
+
+    /// `sum_j V_j (P_i + P_j) . grad W_ij / rho_i` over sediment and wall neighbours.
+    #[inline]
+    fn acceleration_of(&self, i: usize) -> VecD<D> {
+        let sed = &self.sediment;
+        let volume = &self.volume;
+        let wall_p = &self.walls.piola_stress;
+        let wall_volume = self.config.particle_spacing.powi(D as i32);
+        let pi = sed.piola_stress[i];
+        let mut sum = VecD::<D>::zeros();
+        self.for_each_sediment_pair(i, |j, gw| {
+            sum += (pi + sed.piola_stress[j]) * (gw * volume[j]);
+        });
+        self.for_each_wall_pair(i, |w, gw| {
+            sum += (pi + wall_p[w]) * (gw * wall_volume);
+        });
+        sum / sed.density[i]
     }
 
     fn check_status(&mut self) -> Result<()> {
@@ -702,42 +822,32 @@ impl<const D: usize> Simulation<D> {
     /// Relative deformation gradients `f_i = 1 + sum_j V_j (du_j - du_i) (x) grad W_ij`
     /// (Eq. 24) for the sediment displacements in `self.displacement` and the walls'
     /// mirrored displacements, at the current positions.
+    #[inline]
     fn deformation_gradient_of(&self, i: usize) -> Mat3 {
-        let kernel = &self.kernel;
         let sed = &self.sediment;
         let walls = &self.walls;
-        let nb = &self.neighbors;
         let du = &self.displacement;
+        let volume = &self.volume;
         let wall_volume = self.config.particle_spacing.powi(D as i32);
         let xi = sed.position[i];
         let dui = du[i];
         let mut grad = MatD::<D>::zeros();
         let mut moment = MatD::<D>::zeros();
         let correct = self.config.gradient_correction;
-        for &j in nb.sediment_sediment.of(i) {
-            let j = j as usize;
-            let xij = xi - sed.position[j];
-            let gf = kernel.gradient_factor(xij.norm());
-            if gf != 0.0 {
-                let gw = xij * (gf * sed.volume(j));
-                grad += (du[j] - dui) * gw.transpose();
-                if correct {
-                    moment -= xij * gw.transpose();
-                }
+        self.for_each_sediment_pair(i, |j, gw| {
+            let gw = gw * volume[j];
+            grad += (du[j] - dui) * gw.transpose();
+            if correct {
+                moment += (sed.position[j] - xi) * gw.transpose();
             }
-        }
-        for &w in nb.sediment_wall.of(i) {
-            let w = w as usize;
-            let xiw = xi - walls.position[w];
-            let gf = kernel.gradient_factor(xiw.norm());
-            if gf != 0.0 {
-                let gw = xiw * (gf * wall_volume);
-                grad += (walls.mirrored_displacement[w] - dui) * gw.transpose();
-                if correct {
-                    moment -= xiw * gw.transpose();
-                }
+        });
+        self.for_each_wall_pair(i, |w, gw| {
+            let gw = gw * wall_volume;
+            grad += (walls.mirrored_displacement[w] - dui) * gw.transpose();
+            if correct {
+                moment += (walls.position[w] - xi) * gw.transpose();
             }
-        }
+        });
         if correct {
             // Corrected gradient M^-T grad W: exact for linear fields.
             if let Some(inv) = moment.try_inverse() {
@@ -763,6 +873,7 @@ impl<const D: usize> Simulation<D> {
         let saved = std::mem::replace(&mut self.displacement, du.to_vec());
         let zeros = vec![VecD::<D>::zeros(); self.motions.len()];
         let out = pool.install(|| {
+            self.start_of_step_geometry();
             self.wall_shepard_and_displacement(&zeros);
             (0..self.sediment.len())
                 .into_par_iter()
@@ -785,6 +896,80 @@ impl<const D: usize> Simulation<D> {
         })
     }
 
+    /// Points 2b–5 of the step: deformation gradient, material update, density and
+    /// Piola stress of every sediment particle, into the next-state buffers.
+    fn stress_pass(&mut self) -> Result<()> {
+        let plane_strain = D == 2;
+        let mut be_next = std::mem::take(&mut self.be_next);
+        let mut tau_next = std::mem::take(&mut self.tau_next);
+        let mut rho_next = std::mem::take(&mut self.density_next);
+        let mut branch_next = std::mem::take(&mut self.branch_next);
+        let mut piola = std::mem::take(&mut self.sediment.piola_stress);
+        let mut status = std::mem::take(&mut self.status);
+        let this = &*self;
+        be_next
+            .par_iter_mut()
+            .zip(tau_next.par_iter_mut())
+            .zip(rho_next.par_iter_mut())
+            .zip(branch_next.par_iter_mut())
+            .zip(piola.par_iter_mut())
+            .zip(status.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (((((be, tau), rho), branch), p), st))| {
+                let s = &this.sediment;
+                let f = this.deformation_gradient_of(i);
+                let mat = &this.materials[s.material[i] as usize];
+                match mat.update(&f, &s.elastic_left_cauchy_green[i], plane_strain) {
+                    Ok(u) => {
+                        let det = f.determinant();
+                        *be = u.elastic_left_cauchy_green;
+                        *tau = u.kirchhoff_stress;
+                        *branch = u.branch;
+                        *rho = s.density[i] / det;
+                        // P = det(f) sigma f^-T = (rho_n / rho_0) tau f^-T.
+                        let f_inv_t = f.try_inverse().unwrap_or_else(Mat3::zeros).transpose();
+                        let p3 =
+                            u.kirchhoff_stress * f_inv_t * (s.density[i] / s.reference_density[i]);
+                        *p = in_plane(&p3);
+                        *st = if p3.iter().all(|x| x.is_finite()) && rho.is_finite() {
+                            STATUS_OK
+                        } else {
+                            STATUS_STRESS
+                        };
+                    }
+                    Err(_) => *st = STATUS_DEFORMATION,
+                }
+            });
+        self.be_next = be_next;
+        self.tau_next = tau_next;
+        self.density_next = rho_next;
+        self.branch_next = branch_next;
+        self.sediment.piola_stress = piola;
+        self.status = status;
+        self.check_status()
+    }
+
+    /// Runs one pass of the step on the current state without advancing time, for
+    /// benchmarks and profiling. The state stays consistent: passes only recompute
+    /// what a step would.
+    pub fn run_pass(&mut self, pass: Pass) -> Result<()> {
+        self.prepare()?;
+        let pool = self.pool();
+        pool.install(|| match pass {
+            Pass::Neighbors => {
+                self.rebuild_neighbors();
+                self.start_of_step_geometry();
+                Ok(())
+            }
+            Pass::Geometry => {
+                self.start_of_step_geometry();
+                Ok(())
+            }
+            Pass::DeformationAndStress => self.stress_pass(),
+            Pass::Momentum => self.accelerations(),
+        })
+    }
+
     fn step_once(&mut self) -> Result<()> {
         let dt = self.dt;
         let t = self.time;
@@ -802,60 +987,11 @@ impl<const D: usize> Simulation<D> {
         }
         let group_du = self.wall_displacements(t, dt);
         let group_acc = self.wall_accelerations(t);
+        self.start_of_step_geometry();
         // 2a. Wall displacement mirrored from the sediment.
         self.wall_shepard_and_displacement(&group_du);
         // 2b–5. Deformation gradient, material update, density, Piola stress.
-        {
-            let plane_strain = D == 2;
-            let mut be_next = std::mem::take(&mut self.be_next);
-            let mut tau_next = std::mem::take(&mut self.tau_next);
-            let mut rho_next = std::mem::take(&mut self.density_next);
-            let mut branch_next = std::mem::take(&mut self.branch_next);
-            let mut piola = std::mem::take(&mut self.sediment.piola_stress);
-            let mut status = std::mem::take(&mut self.status);
-            let this = &*self;
-            be_next
-                .par_iter_mut()
-                .zip(tau_next.par_iter_mut())
-                .zip(rho_next.par_iter_mut())
-                .zip(branch_next.par_iter_mut())
-                .zip(piola.par_iter_mut())
-                .zip(status.par_iter_mut())
-                .enumerate()
-                .for_each(|(i, (((((be, tau), rho), branch), p), st))| {
-                    let s = &this.sediment;
-                    let f = this.deformation_gradient_of(i);
-                    let mat = &this.materials[s.material[i] as usize];
-                    match mat.update(&f, &s.elastic_left_cauchy_green[i], plane_strain) {
-                        Ok(u) => {
-                            let det = f.determinant();
-                            *be = u.elastic_left_cauchy_green;
-                            *tau = u.kirchhoff_stress;
-                            *branch = u.branch;
-                            *rho = s.density[i] / det;
-                            // P = det(f) sigma f^-T = (rho_n / rho_0) tau f^-T.
-                            let f_inv_t = f.try_inverse().unwrap_or_else(Mat3::zeros).transpose();
-                            let p3 = u.kirchhoff_stress
-                                * f_inv_t
-                                * (s.density[i] / s.reference_density[i]);
-                            *p = in_plane(&p3);
-                            *st = if p3.iter().all(|x| x.is_finite()) && rho.is_finite() {
-                                STATUS_OK
-                            } else {
-                                STATUS_STRESS
-                            };
-                        }
-                        Err(_) => *st = STATUS_DEFORMATION,
-                    }
-                });
-            self.be_next = be_next;
-            self.tau_next = tau_next;
-            self.density_next = rho_next;
-            self.branch_next = branch_next;
-            self.sediment.piola_stress = piola;
-            self.status = status;
-        }
-        self.check_status()?;
+        self.stress_pass()?;
         // 6. Wall stress from the new sediment stress.
         self.wall_stress(&group_acc);
         // 7. Accelerations at the start-of-step positions and densities.

@@ -35,9 +35,22 @@ pub fn plane_strain(m: &Mat3) -> Spectral {
     let (a, b, d) = (m[(0, 0)], 0.5 * (m[(0, 1)] + m[(1, 0)]), m[(1, 1)]);
     let mean = 0.5 * (a + d);
     let half_diff = 0.5 * (a - d);
-    let radius = half_diff.hypot(b);
-    let angle = 0.5 * b.atan2(half_diff);
-    let (s, c) = angle.sin_cos();
+    let radius = (half_diff * half_diff + b * b).sqrt();
+    // Rotation angle theta with cos(2 theta) = half_diff / radius, sin(2 theta) = b / radius,
+    // from half-angle formulas on whichever of cos, sin is far from zero (no cancellation).
+    let (c, s) = if radius == 0.0 {
+        (1.0, 0.0)
+    } else {
+        let (c2, s2) = (half_diff / radius, b / radius);
+        if c2 >= 0.0 {
+            let c = (0.5 * (1.0 + c2)).sqrt();
+            (c, s2 / (2.0 * c))
+        } else {
+            let s = (0.5 * (1.0 - c2)).sqrt().copysign(s2);
+            let s = if s2 == 0.0 { 1.0 } else { s };
+            (s2 / (2.0 * s), s)
+        }
+    };
     Spectral {
         values: Vec3::new(mean + radius, mean - radius, m[(2, 2)]),
         vectors: Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0),
@@ -116,6 +129,26 @@ mod tests {
         check(&m, &jacobi(&m));
         let ps = Mat3::new(2.0, 0.3, 0.0, 0.3, 1.5, 0.0, 0.0, 0.0, 0.7);
         check(&ps, &plane_strain(&ps));
+    }
+
+    #[test]
+    fn plane_strain_closed_form_covers_every_quadrant() {
+        for (a, b, d) in [
+            (2.0, 0.3, 1.5),
+            (1.5, 0.3, 2.0),
+            (1.5, -0.3, 2.0),
+            (2.0, -0.3, 1.5),
+            (1.0, 1e-12, 1.0 + 1e-3),
+            (1.0 + 1e-3, -1e-14, 1.0),
+            (1.0, 0.0, 2.0),
+            (2.0, 0.0, 1.0),
+            (1.0, 0.5, 1.0),
+        ] {
+            let m = Mat3::new(a, b, 0.0, b, d, 0.0, 0.0, 0.0, 0.9);
+            let e = plane_strain(&m);
+            check(&m, &e);
+            assert!(e.values[0] >= e.values[1]);
+        }
     }
 
     #[test]

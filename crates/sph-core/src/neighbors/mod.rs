@@ -18,6 +18,7 @@ use rayon::prelude::*;
 pub struct NeighborList {
     offsets: Vec<usize>,
     indices: Vec<u32>,
+    owners: Vec<u32>,
 }
 
 impl NeighborList {
@@ -38,6 +39,19 @@ impl NeighborList {
     pub fn pair_count(&self) -> usize {
         self.indices.len()
     }
+    /// Range of pair indices of particle `i` (into [`Self::indices`] and per-pair data).
+    #[inline]
+    pub fn range(&self, i: usize) -> std::ops::Range<usize> {
+        self.offsets[i]..self.offsets[i + 1]
+    }
+    /// The neighbour of every pair, in pair order.
+    pub fn indices(&self) -> &[u32] {
+        &self.indices
+    }
+    /// The particle that owns every pair, in pair order.
+    pub fn owners(&self) -> &[u32] {
+        &self.owners
+    }
 
     fn from_lists(lists: Vec<Vec<u32>>) -> Self {
         let mut offsets = Vec::with_capacity(lists.len() + 1);
@@ -48,10 +62,16 @@ impl NeighborList {
             offsets.push(total);
         }
         let mut indices = Vec::with_capacity(total);
-        for l in lists {
+        let mut owners = Vec::with_capacity(total);
+        for (i, l) in lists.into_iter().enumerate() {
             indices.extend_from_slice(&l);
+            owners.extend(std::iter::repeat_n(i as u32, l.len()));
         }
-        Self { offsets, indices }
+        Self {
+            offsets,
+            indices,
+            owners,
+        }
     }
 
     /// For each query point, the points of `grid` within `radius` (strictly closer),
