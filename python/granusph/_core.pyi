@@ -37,6 +37,9 @@ class Simulation:
                 dt: Optional[float] = None, allow_large_dt: bool = False,
                 gradient_correction: bool = False, skin: float = 0.1,
                 domain: Optional[Tuple[Sequence[float], Sequence[float]]] = None,
+                symmetry_planes: Optional[Sequence[Tuple[int, float]]] = None,
+                artificial_viscosity: Tuple[float, float] = (0.0, 0.0),
+                gravity_ramp: float = 0.0,
                 threads: Optional[int] = None) -> "Simulation": ...
     dim: int
     time: float
@@ -47,6 +50,8 @@ class Simulation:
     particle_spacing: float
     smoothing_length: float
     gravity: list
+    symmetry_planes: list
+    artificial_viscosity: Tuple[float, float]
     n_sediment: int
     n_walls: int
     positions: NDArray[np.float64]

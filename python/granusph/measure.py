@@ -6,7 +6,15 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["DEFAULT_DEPOSIT_THRESHOLD", "deposit_mask", "runout", "final_height", "at_rest"]
+__all__ = [
+    "DEFAULT_DEPOSIT_THRESHOLD",
+    "deposit_mask",
+    "runout",
+    "radial_runout",
+    "final_height",
+    "at_rest",
+    "impact_force",
+]
 
 #: Default deposit threshold on the kernel sum, as a fraction of the interior value.
 #: A particle above 0.9 has (nearly) full kernel support: it lies inside the deposit,
@@ -30,13 +38,17 @@ def deposit_mask(sim, *, threshold: float = DEFAULT_DEPOSIT_THRESHOLD) -> np.nda
     return ks >= threshold * np.percentile(ks, 95)
 
 
-def runout(sim, *, origin: float = 0.0, threshold: float = DEFAULT_DEPOSIT_THRESHOLD, side: str = "mean") -> float:
+def runout(sim, *, origin: float = 0.0, threshold: float = DEFAULT_DEPOSIT_THRESHOLD,
+           side: str = "auto") -> float:
     """Runout ``d_inf`` (m): distance from the centreline (or back wall) at ``x = origin``
     to the farthest deposit particle, plus ``dx/2``.
 
     ``side`` is ``"right"`` or ``"left"`` (one side of a symmetric column), ``"mean"``
-    (the mean of both, the default) or ``"max"``.
+    (the mean of both) or ``"max"``; ``"auto"`` (default) takes ``"right"`` against a
+    symmetry plane normal to x and ``"mean"`` otherwise.
     """
+    if side == "auto":
+        side = "right" if any(axis == 0 for axis, _ in sim.symmetry_planes) else "mean"
     x = sim.positions[:, 0] - origin
     keep = deposit_mask(sim, threshold=threshold)
     half = 0.5 * sim.particle_spacing
@@ -53,16 +65,54 @@ def runout(sim, *, origin: float = 0.0, threshold: float = DEFAULT_DEPOSIT_THRES
     raise ParameterError(f"invalid parameter `side` = {side!r}: must be right, left, mean or max")
 
 
-def final_height(sim, *, origin: float = 0.0) -> float:
+def radial_runout(sim, *, center=(0.0, 0.0), threshold: float = DEFAULT_DEPOSIT_THRESHOLD) -> float:
+    """Runout ``r_inf`` (m) of a 3D axisymmetric deposit: the largest horizontal distance
+    from the axis at ``center`` to a deposit particle, plus ``dx/2``."""
+    pos = sim.positions
+    r = np.hypot(pos[:, 0] - center[0], pos[:, 1] - center[1])
+    keep = deposit_mask(sim, threshold=threshold)
+    return float(r[keep].max(initial=0.0) + 0.5 * sim.particle_spacing)
+
+
+def final_height(sim, *, origin=0.0) -> float:
     """Final height ``h_inf`` (m): the highest sediment particle within ``dx`` of the
-    centreline (or back wall) at ``x = origin``, plus ``dx/2``. The vertical axis is
-    the last one."""
+    centreline (2D: ``x = origin``) or the axis (3D: ``(x, y) = origin``), plus ``dx/2``.
+    The vertical axis is the last one."""
     pos = sim.positions
     dx = sim.particle_spacing
-    near = np.abs(pos[:, 0] - origin) <= dx
+    if pos.shape[1] == 3:
+        cx, cy = (origin, origin) if np.isscalar(origin) else origin
+        near = np.hypot(pos[:, 0] - cx, pos[:, 1] - cy) <= dx
+    else:
+        near = np.abs(pos[:, 0] - origin) <= dx
     if not near.any():
         return 0.0
     return float(pos[near, -1].max() + 0.5 * dx)
+
+
+def impact_force(sim, sensor, normal, *, width: float = 1.0) -> float:
+    """Normal force (N) on a wall from its extrapolated stress (seed Eq. 41):
+    ``R = -sum_b P_b : (n (x) n) B dx`` over the ``sensor`` wall particles (those in
+    contact with the sand), compression counted positive. In 2D ``B`` is the
+    out-of-plane ``width`` (m); in 3D each particle's wall area is ``dx^2``.
+
+    Parameters
+    ----------
+    sensor : array of bool, shape (walls,)
+        Which wall particles form the sensor (for example ``sim.scene["sensor"]``).
+    normal : array_like, shape (dim,)
+        The wall's normal (either orientation).
+    """
+    stress = sim.wall_stress
+    sensor = np.asarray(sensor, bool)
+    if sensor.shape != (stress.shape[0],):
+        raise ParameterError(f"`sensor` must have one flag per wall particle ({stress.shape[0]})")
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    dx = sim.particle_spacing
+    area = width * dx if stress.shape[1] == 2 else dx * dx
+    normal_stress = np.einsum("bij,i,j->b", stress[sensor], n, n)
+    return float(-normal_stress.sum() * area)
 
 
 def at_rest(kinetic_energy: float, peak_kinetic_energy: float, *, fraction: float = 1e-4) -> bool:

@@ -22,8 +22,12 @@ __all__ = [
     "floor",
     "box",
     "column_collapse",
+    "axisymmetric_collapse",
+    "flume_impact",
     "lube_2005_runout",
     "lube_2005_height",
+    "lube_2004_runout",
+    "lube_2004_height",
 ]
 
 
@@ -112,20 +116,44 @@ def lube_2005_height(aspect, theta: float = 1.0):
     return np.where(a <= 1.15, a, theta * a**0.4)
 
 
+def lube_2004_runout(aspect):
+    """Lube et al. (2004) axisymmetric runout ``r_inf/r0``: ``1 + 1.24 a`` for
+    ``a <= 1.7``, ``1 + 1.6 a^(1/2)`` above (seed Eq. 37)."""
+    a = np.asarray(aspect, float)
+    return np.where(a <= 1.7, 1 + 1.24 * a, 1 + 1.6 * np.sqrt(a))
+
+
+def lube_2004_height(aspect):
+    """Lube et al. (2004) final height ``h_inf/r0``: ``a`` for ``a <= 1``,
+    ``0.88 a^(1/6)`` above (seed Eq. 38)."""
+    a = np.asarray(aspect, float)
+    return np.where(a <= 1.0, a, 0.88 * a ** (1.0 / 6.0))
+
+
+def _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle, cohesion,
+          match):
+    return DruckerPrager(density=density, youngs_modulus=youngs_modulus,
+                         poisson_ratio=poisson_ratio, friction_angle=friction_angle,
+                         dilation_angle=dilation_angle, cohesion=cohesion, match=match)
+
+
 def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
                     friction_angle: float = 37.0, particle_spacing: float = 0.02,
                     density: float = 2016.0, youngs_modulus: float = 20.16e6,
                     poisson_ratio: float = 0.3, dilation_angle: float = 0.0,
                     cohesion: float = 0.0, match: str = "plane_strain",
-                    initial_stress: str = "geostatic", floor_length: Optional[float] = None,
+                    initial_stress: str = "geostatic", half: bool = False,
+                    floor_length: Optional[float] = None,
                     **simulation_options) -> Simulation:
     """The seed's §4.1 plane-strain column collapse (Lube et al. 2005), ready to run.
 
     A symmetric column of full width ``2 d0`` and height ``aspect * d0`` centred on
     ``x = 0``, standing on a no-slip floor at ``y = 0``; the gate is removed at t = 0.
-    Defaults are the seed's (cases.md §1): ``dx = 0.02 m``, ``h = 1.5 dx``,
-    ``E = 20.16 MPa``, ``nu = 0.3``, ``c = 0``, ``psi = 0``, ``rho_0 = 2016 kg/m^3``
-    (implied by its ``dt``), plane-strain Drucker–Prager match.
+    With ``half=True`` only the half ``x > 0`` is modelled, against a mirror plane at
+    ``x = 0`` (the same problem at half the cost). Defaults are the seed's (cases.md §1):
+    ``dx = 0.02 m``, ``h = 1.5 dx``, ``E = 20.16 MPa``, ``nu = 0.3``, ``c = 0``,
+    ``psi = 0``, ``rho_0 = 2016 kg/m^3`` (implied by its ``dt``), plane-strain
+    Drucker–Prager match.
 
     Parameters
     ----------
@@ -141,25 +169,131 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     """
     if dim != 2:
         raise ParameterError(f"invalid parameter `dim` = {dim}: column_collapse is the "
-                             "plane-strain case, must be 2")
+                             "plane-strain case, must be 2 (see axisymmetric_collapse)")
     _positive("aspect", aspect, "dimensionless")
     _positive("d0", d0)
     _positive("particle_spacing", particle_spacing)
     dx = particle_spacing
-    material = DruckerPrager(density=density, youngs_modulus=youngs_modulus,
-                             poisson_ratio=poisson_ratio, friction_angle=friction_angle,
-                             dilation_angle=dilation_angle, cohesion=cohesion, match=match)
+    material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
+                     cohesion, match)
+    if half:
+        simulation_options.setdefault("symmetry_planes", [(0, 0.0)])
     sim = Simulation(2, particle_spacing=dx, **simulation_options)
     h0 = aspect * d0
-    sand = block([-d0, 0.0], [d0, h0], dx)
+    sand = block([0.0 if half else -d0, 0.0], [d0, h0], dx)
     if floor_length is None:
         floor_length = 1.5 * float(lube_2005_runout(aspect)) * d0 + 4 * dx
-    half = math.ceil(floor_length / dx) * dx
+    length = math.ceil(floor_length / dx) * dx
     layers = wall_layers(sim.smoothing_length, dx)
-    sim.add_wall(floor(-half, half, dx, layers))
+    start = -layers * dx if half else -length
+    sim.add_wall(floor(start, length, dx, layers))
     sim.add_sediment(sand, material, initial_stress=initial_stress)
     sim.scene = dict(case="column_collapse", dim=2, aspect=aspect, d0=d0, h0=h0,
                      friction_angle=friction_angle, match=match, particle_spacing=dx,
-                     initial_stress=initial_stress, floor_half_length=half,
-                     origin=0.0, material=material)
+                     initial_stress=initial_stress, floor_half_length=length, half=half,
+                     origin=0.0, runout_side="right" if half else "mean",
+                     material=material)
+    return sim
+
+
+def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
+                          friction_angle: float = 37.0, particle_spacing: float = 0.01,
+                          density: float = 2016.0, youngs_modulus: float = 20.16e6,
+                          poisson_ratio: float = 0.3, dilation_angle: float = 0.0,
+                          cohesion: float = 0.0, match: str = "compression_cone",
+                          initial_stress: str = "geostatic", quarter: bool = True,
+                          floor_radius: Optional[float] = None,
+                          **simulation_options) -> Simulation:
+    """The seed's §4.2 axisymmetric collapse of a sand cylinder (Lube et al. 2004).
+
+    A cylinder of radius ``r0`` and height ``aspect * r0`` on a no-slip floor at
+    ``z = 0``, axis at ``x = y = 0``. With ``quarter=True`` (default) only ``x, y > 0``
+    is modelled between two mirror planes. Defaults as the seed (cases.md §2):
+    ``dx = 0.01 m``, ``h = 1.5 dx``, the elastic constants of §4.1, compression-cone
+    Drucker–Prager match.
+    """
+    _positive("aspect", aspect, "dimensionless")
+    _positive("r0", r0)
+    _positive("particle_spacing", particle_spacing)
+    dx = particle_spacing
+    material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
+                     cohesion, match)
+    if quarter:
+        simulation_options.setdefault("symmetry_planes", [(0, 0.0), (1, 0.0)])
+    sim = Simulation(3, particle_spacing=dx, **simulation_options)
+    h0 = aspect * r0
+    pts = cylinder((0.0, 0.0), r0, h0, dx)
+    if quarter:
+        pts = pts[(pts[:, 0] > 0) & (pts[:, 1] > 0)]
+    if floor_radius is None:
+        floor_radius = 1.4 * float(lube_2004_runout(aspect)) * r0 + 4 * dx
+    extent = math.ceil(floor_radius / dx) * dx
+    layers = wall_layers(sim.smoothing_length, dx)
+    lo = -layers * dx if quarter else -extent
+    plate = block([lo, lo, -layers * dx], [extent, extent, 0.0], dx)
+    sim.add_wall(plate)
+    sim.add_sediment(pts, material, initial_stress=initial_stress)
+    sim.scene = dict(case="axisymmetric_collapse", dim=3, aspect=aspect, r0=r0, h0=h0,
+                     friction_angle=friction_angle, match=match, particle_spacing=dx,
+                     initial_stress=initial_stress, quarter=quarter, origin=(0.0, 0.0),
+                     material=material)
+    return sim
+
+
+def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
+                 particle_spacing: float = 0.01, flume_length: float = 2.4,
+                 block_length: float = 0.5, block_height: float = 0.3,
+                 wall_height: float = 0.3, width: float = 0.3, density: float = 1379.0,
+                 youngs_modulus: float = 21.6e6, poisson_ratio: float = 0.3,
+                 dilation_angle: float = 0.0, cohesion: float = 0.0,
+                 match: str = "plane_strain", initial_stress: str = "geostatic",
+                 **simulation_options) -> Simulation:
+    """The seed's §4.3 case: dry sand down an inclined flume onto a rigid wall
+    (Moriguchi et al. 2009), in plane strain.
+
+    The seed's text does not give the apparatus; this is the reconstruction of
+    cases.md §3, every number a keyword: a flume of ``flume_length`` (2.4 m) inclined
+    at ``slope`` (45 deg), a sand block ``block_length`` (0.5 m) along the flume by
+    ``block_height`` (0.3 m) held at its upper end by a back wall and released at
+    t = 0, and a rigid wall ``wall_height`` (0.3 m) high, normal to the bed, at its lower
+    end. Toyoura sand: ``rho = 1379 kg/m^3``, ``E = 21.6 MPa``, ``nu = 0.3``,
+    ``psi = 0``. The scene is built in flume coordinates: x runs down the bed, y is
+    normal to it, and gravity is ``g (sin(slope), -cos(slope))``.
+
+    ``sim.scene["sensor"]`` marks the wall particles of the impact wall's first layer
+    (in contact with the sand) and ``sim.scene["sensor_normal"]`` its normal, for
+    :func:`granusph.measure.impact_force` with the flume ``width`` (0.3 m).
+    """
+    for name, value in [("particle_spacing", particle_spacing), ("flume_length", flume_length),
+                        ("block_length", block_length), ("block_height", block_height),
+                        ("wall_height", wall_height), ("width", width)]:
+        _positive(name, value)
+    if not (0.0 <= slope < 90.0):
+        raise ParameterError(f"invalid parameter `slope` = {slope}: must be in [0, 90) degrees")
+    dx = particle_spacing
+    theta = math.radians(slope)
+    g = 9.81
+    simulation_options.setdefault("gravity", (g * math.sin(theta), -g * math.cos(theta)))
+    material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
+                     cohesion, match)
+    sim = Simulation(2, particle_spacing=dx, **simulation_options)
+    layers = wall_layers(sim.smoothing_length, dx)
+    pad = layers * dx
+    L = math.ceil(flume_length / dx) * dx
+    bed = block([-pad, -pad], [L + pad, 0.0], dx)
+    back = block([-pad, 0.0], [0.0, block_height + 4 * pad], dx)
+    wall = block([L, 0.0], [L + pad, math.ceil(wall_height / dx) * dx], dx)
+    sim.add_wall(bed)
+    sim.add_wall(back)
+    impact_group = sim.add_wall(wall)
+    sim.add_sediment(block([0.0, 0.0], [block_length, block_height], dx), material,
+                     initial_stress=initial_stress)
+    groups = sim.wall_groups
+    wpos = sim.wall_positions
+    sensor = (groups == impact_group) & (np.abs(wpos[:, 0] - (L + 0.5 * dx)) < 0.25 * dx)
+    sim.scene = dict(case="flume_impact", dim=2, friction_angle=friction_angle, slope=slope,
+                     particle_spacing=dx, flume_length=L, block_length=block_length,
+                     block_height=block_height, wall_height=wall_height, width=width,
+                     match=match, initial_stress=initial_stress, impact_group=impact_group,
+                     sensor=sensor, sensor_normal=np.array([-1.0, 0.0]), material=material)
     return sim

@@ -48,6 +48,15 @@ class Simulation(_core.Simulation):
     domain : (lower, upper), optional
         Box (m) outside which sediment counts as escaped; default the scene's bounding
         box grown by its size on every side.
+    symmetry_planes : sequence of (axis, position), optional
+        Mirror planes ``x[axis] = position`` (m), at most one per axis: the scene is the
+        half (quarter) of a symmetric one on one side of them; sediment that crosses a
+        plane counts as escaped. Walls should extend across a plane by their thickness.
+    artificial_viscosity : (alpha, beta), default (0, 0)
+        Monaghan artificial viscosity ``Pi_ij = (-alpha c h mu + beta mu^2) / rho`` for
+        approaching pairs, ``c = sqrt(E / rho_0)``; off by default (the seed used none).
+    gravity_ramp : float, default 0
+        Seconds over which gravity ramps up from zero (equilibration); 0: none.
     threads : int, optional
         Worker threads of this simulation (its own pool); default
         ``GRANUSPH_NUM_THREADS`` or all cores. Results do not depend on it.

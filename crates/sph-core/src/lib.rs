@@ -18,5 +18,6 @@ pub mod math;
 pub mod neighbors;
 pub mod particles;
 pub mod simulation;
+pub mod symmetry;
 
 pub use error::{Result, SphError};

@@ -15,6 +15,7 @@ use crate::material::{DruckerPrager, ReturnBranch};
 use crate::math::{Mat3, MatD, Real, Vec3, VecD};
 use crate::neighbors::SceneNeighbors;
 use crate::particles::{Sediment, Walls};
+use crate::symmetry::{self, Image, SymmetryPlane};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -54,6 +55,15 @@ pub struct Config<const D: usize> {
     /// The domain box; particles outside it are counted as escaped. `None`: the bounding
     /// box of the scene grown by its size on every side.
     pub domain: Option<(VecD<D>, VecD<D>)>,
+    /// Mirror symmetry planes (at most one per axis): the scene is one half (quarter)
+    /// of a symmetric one, the rest represented by images.
+    pub symmetry_planes: Vec<SymmetryPlane>,
+    /// Monaghan artificial viscosity `(alpha, beta)`; `(0, 0)` (default) is none, as in the
+    /// seed paper. `Pi_ij = (-alpha c h mu_ij + beta mu_ij^2) / rho_ij` for approaching pairs.
+    pub artificial_viscosity: (Real, Real),
+    /// Duration (s) over which gravity ramps up linearly from zero, for equilibration;
+    /// 0 (default): full gravity from the start.
+    pub gravity_ramp: Real,
 }
 
 impl<const D: usize> Config<D> {
@@ -72,6 +82,9 @@ impl<const D: usize> Config<D> {
             gradient_correction: false,
             skin_fraction: 0.1,
             domain: None,
+            symmetry_planes: Vec::new(),
+            artificial_viscosity: (0.0, 0.0),
+            gravity_ramp: 0.0,
         }
     }
 
@@ -101,6 +114,15 @@ impl<const D: usize> Config<D> {
         if let Some(dt) = self.dt {
             check("dt", dt, dt > 0.0, "> 0 (s)")?;
         }
+        let (alpha, beta) = self.artificial_viscosity;
+        check("artificial_viscosity alpha", alpha, alpha >= 0.0, ">= 0")?;
+        check("artificial_viscosity beta", beta, beta >= 0.0, ">= 0")?;
+        check(
+            "gravity_ramp",
+            self.gravity_ramp,
+            self.gravity_ramp >= 0.0,
+            ">= 0 (s)",
+        )?;
         check(
             "skin_fraction",
             self.skin_fraction,
@@ -151,6 +173,11 @@ pub struct Simulation<const D: usize> {
     /// Squared support radius `H^2` (m^2).
     support2: Real,
     materials: Vec<DruckerPrager>,
+    images: Vec<Image<D>>,
+    /// Largest elastic wave speed of the materials (m/s).
+    wave_speed: Real,
+    /// Which side of each symmetry plane the sediment lies on (+1 or -1).
+    plane_side: Vec<Real>,
     /// Sediment particles.
     pub sediment: Sediment<D>,
     /// Wall particles.
@@ -243,6 +270,9 @@ impl<const D: usize> Simulation<D> {
         Ok(Self {
             kernel: WendlandC6::new(D, config.smoothing_length)?,
             support2: (2.0 * config.smoothing_length).powi(2),
+            images: symmetry::images::<D>(&config.symmetry_planes)?,
+            plane_side: Vec::new(),
+            wave_speed: 0.0,
             config,
             materials: Vec::new(),
             sediment: Sediment::default(),
@@ -488,6 +518,11 @@ impl<const D: usize> Simulation<D> {
             ));
         }
         self.dt = self.time_step()?;
+        self.wave_speed = self
+            .materials
+            .iter()
+            .map(|m| m.wave_speed())
+            .fold(0.0, Real::max);
         self.domain = match self.config.domain {
             Some(d) => d,
             None => self.default_domain(),
@@ -499,16 +534,32 @@ impl<const D: usize> Simulation<D> {
         self.tau_next = self.sediment.kirchhoff_stress.clone();
         self.branch_next = self.sediment.branch.clone();
         self.status = vec![STATUS_OK; n];
+        self.plane_side = self
+            .config
+            .symmetry_planes
+            .iter()
+            .map(|p| {
+                let mean = self
+                    .sediment
+                    .position
+                    .iter()
+                    .map(|x| x[p.axis])
+                    .sum::<Real>()
+                    / n as Real;
+                if mean >= p.position {
+                    1.0
+                } else {
+                    -1.0
+                }
+            })
+            .collect();
         let pool = self.pool();
         pool.install(|| -> Result<()> {
             self.rebuild_neighbors();
             let (lo, hi) = self.domain;
-            if let Some(i) = (0..n).find(|&i| {
-                let x = self.sediment.position[i];
-                (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d])
-            }) {
+            if let Some(i) = (0..n).find(|&i| self.outside(&self.sediment.position[i], lo, hi)) {
                 return Err(SphError::InvalidInput(format!(
-                    "sediment particle {i} lies outside the domain box"
+                    "sediment particle {i} lies outside the domain box or on the wrong side of a symmetry plane"
                 )));
             }
             if let Some((i, w, r)) = self.first_inside_wall() {
@@ -534,6 +585,17 @@ impl<const D: usize> Simulation<D> {
         Ok(())
     }
 
+    /// Outside the domain box, or across a symmetry plane.
+    fn outside(&self, x: &VecD<D>, lo: VecD<D>, hi: VecD<D>) -> bool {
+        (0..D).any(|k| x[k] < lo[k] || x[k] > hi[k])
+            || self
+                .config
+                .symmetry_planes
+                .iter()
+                .zip(&self.plane_side)
+                .any(|(p, side)| (x[p.axis] - p.position) * side < 0.0)
+    }
+
     fn first_inside_wall(&self) -> Option<(usize, usize, Real)> {
         let limit = 0.5 * self.config.particle_spacing;
         (0..self.sediment.len()).find_map(|i| {
@@ -557,15 +619,33 @@ impl<const D: usize> Simulation<D> {
             self.config.skin_fraction * support,
             self.domain,
         );
+        let radius = self.neighbors.radius();
+        for image in &self.images {
+            let pos = &self.sediment.position;
+            let image_points: Vec<VecD<D>> = pos.par_iter().map(|x| image.point(x)).collect();
+            let candidates: Vec<u32> = (0..pos.len() as u32)
+                .filter(|&j| image.near(&pos[j as usize], &self.config.symmetry_planes, radius))
+                .collect();
+            self.neighbors.add_image(
+                &self.sediment.position,
+                &self.walls.position,
+                &image_points,
+                &candidates,
+                self.domain,
+            );
+        }
         let (lo, hi) = self.domain;
+        let escaped = {
+            let this = &*self;
+            this.sediment
+                .position
+                .par_iter()
+                .filter(|x| this.outside(x, lo, hi))
+                .count()
+        };
         let d = &mut self.diagnostics;
         d.neighbor_builds = self.neighbors.builds;
-        d.escaped = self
-            .sediment
-            .position
-            .par_iter()
-            .filter(|x| (0..D).any(|k| x[k] < lo[k] || x[k] > hi[k]))
-            .count();
+        d.escaped = escaped;
         let limit = 0.5 * self.config.particle_spacing;
         let (sed, walls, lists) = (&self.sediment, &self.walls, &self.neighbors.sediment_wall);
         d.inside_walls = (0..sed.len())
@@ -591,6 +671,16 @@ impl<const D: usize> Simulation<D> {
     fn wall_accelerations(&self, t: Real) -> Vec<VecD<D>> {
         let dt = if self.dt > 0.0 { self.dt } else { 1e-6 };
         self.motions.iter().map(|m| m.acceleration(t, dt)).collect()
+    }
+
+    /// Gravity at time `t`, with the optional linear ramp.
+    fn gravity_at(&self, t: Real) -> VecD<D> {
+        let ramp = self.config.gravity_ramp;
+        if ramp > 0.0 && t < ramp {
+            self.config.gravity * (t / ramp)
+        } else {
+            self.config.gravity
+        }
     }
 
     /// Volumes and (in 2D) kernel gradients of every pair at the start-of-step positions:
@@ -662,6 +752,27 @@ impl<const D: usize> Simulation<D> {
         }
     }
 
+    /// Calls `visit(image, j, grad_i W_ij')` for the image neighbours `j'` of sediment
+    /// particle `i` inside the support (none without symmetry planes).
+    #[inline]
+    fn for_each_image_pair(&self, i: usize, mut visit: impl FnMut(&Image<D>, usize, VecD<D>)) {
+        let x = &self.sediment.position;
+        let xi = x[i];
+        for (image, list) in self.images.iter().zip(&self.neighbors.sediment_image) {
+            for &j in list.of(i) {
+                let xij = xi - image.point(&x[j as usize]);
+                let r2 = xij.norm_squared();
+                if r2 < self.support2 {
+                    visit(
+                        image,
+                        j as usize,
+                        xij * self.kernel.gradient_factor(r2.sqrt()),
+                    );
+                }
+            }
+        }
+    }
+
     /// Calls `visit(w, grad_i W_iw)` for the wall neighbours of `i` inside the support.
     #[inline]
     fn for_each_wall_pair(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>)) {
@@ -698,6 +809,7 @@ impl<const D: usize> Simulation<D> {
         let volume = &self.volume;
         let du = &self.displacement;
         let lists = &self.neighbors.wall_sediment;
+        let (images, image_lists) = (&self.images, &self.neighbors.wall_image);
         let w = &mut self.walls;
         w.shepard
             .par_iter_mut()
@@ -716,6 +828,17 @@ impl<const D: usize> Simulation<D> {
                         sum_du += du[s] * vw;
                     }
                 }
+                for (image, list) in images.iter().zip(image_lists) {
+                    for &s in list.of(k) {
+                        let s = s as usize;
+                        let wk = kernel.value((image.point(&sed.position[s]) - xw).norm());
+                        if wk > 0.0 {
+                            let vw = volume[s] * wk;
+                            sum_w += vw;
+                            sum_du += image.vector(&du[s]) * vw;
+                        }
+                    }
+                }
                 let prescribed = group_du[w.group[k] as usize];
                 if sum_w > 0.0 {
                     *shepard = 1.0 / sum_w;
@@ -730,10 +853,11 @@ impl<const D: usize> Simulation<D> {
     /// Wall stress (point 6): `P_w = sum_s V_s [P_s + rho_s ((g - a_w).(x_s - x_w)) 1] W~_ws`.
     fn wall_stress(&mut self, group_acc: &[VecD<D>]) {
         let kernel = self.kernel;
-        let g = self.config.gravity;
+        let g = self.gravity_at(self.time);
         let sed = &self.sediment;
         let volume = &self.volume;
         let lists = &self.neighbors.wall_sediment;
+        let (images, image_lists) = (&self.images, &self.neighbors.wall_image);
         let w = &mut self.walls;
         let (pos, shep, group) = (&w.position, &w.shepard, &w.group);
         w.piola_stress
@@ -758,6 +882,18 @@ impl<const D: usize> Simulation<D> {
                         hydro += sed.density[s] * body.dot(&r) * vw;
                     }
                 }
+                for (image, list) in images.iter().zip(image_lists) {
+                    for &s in list.of(k) {
+                        let s = s as usize;
+                        let r = image.point(&sed.position[s]) - xw;
+                        let wk = kernel.value(r.norm());
+                        if wk > 0.0 {
+                            let vw = volume[s] * wk;
+                            sum += image.tensor(&sed.piola_stress[s]) * vw;
+                            hydro += sed.density[s] * body.dot(&r) * vw;
+                        }
+                    }
+                }
                 *pw = (sum + MatD::<D>::identity() * hydro) * shep[k];
             });
     }
@@ -765,7 +901,7 @@ impl<const D: usize> Simulation<D> {
     /// Accelerations (point 7, Eq. 25) at the start-of-step positions and densities:
     /// `a_i = sum_j V_j (P_i + P_j) . grad W_ij / rho_i + g` (`m_j / rho_j = V_j`).
     fn accelerations(&mut self) -> Result<()> {
-        let g = self.config.gravity;
+        let g = self.gravity_at(self.time);
         let mut acc = std::mem::take(&mut self.sediment.acceleration);
         let mut status = std::mem::take(&mut self.status);
         let this = &*self;
@@ -798,7 +934,56 @@ impl<const D: usize> Simulation<D> {
         self.for_each_wall_pair(i, |w, gw| {
             sum += (pi + wall_p[w]) * (gw * wall_volume);
         });
-        sum / sed.density[i]
+        self.for_each_image_pair(i, |image, j, gw| {
+            sum += (pi + image.tensor(&sed.piola_stress[j])) * (gw * volume[j]);
+        });
+        let (alpha, beta) = self.config.artificial_viscosity;
+        if alpha > 0.0 || beta > 0.0 {
+            sum / sed.density[i] + self.viscous_acceleration(i, alpha, beta)
+        } else {
+            sum / sed.density[i]
+        }
+    }
+
+    /// Monaghan artificial viscosity `-sum_j m_j Pi_ij grad W_ij` (off by default). Walls
+    /// take part with their mirrored velocity and the sediment's density.
+    fn viscous_acceleration(&self, i: usize, alpha: Real, beta: Real) -> VecD<D> {
+        let sed = &self.sediment;
+        let h = self.config.smoothing_length;
+        let c = self.wave_speed;
+        let eps = 0.01 * h * h;
+        let (xi, vi, rho_i) = (sed.position[i], sed.velocity[i], sed.density[i]);
+        let pi_ij = |xij: VecD<D>, vij: VecD<D>, rho_bar: Real| {
+            let vr = vij.dot(&xij);
+            if vr >= 0.0 {
+                return 0.0;
+            }
+            let mu = h * vr / (xij.norm_squared() + eps);
+            (-alpha * c * mu + beta * mu * mu) / rho_bar
+        };
+        let mut a = VecD::<D>::zeros();
+        self.for_each_sediment_pair(i, |j, gw| {
+            let p = pi_ij(
+                xi - sed.position[j],
+                vi - sed.velocity[j],
+                0.5 * (rho_i + sed.density[j]),
+            );
+            a -= gw * (sed.mass[j] * p);
+        });
+        let wall_mass = rho_i * self.config.particle_spacing.powi(D as i32);
+        let inv_dt = if self.dt > 0.0 { 1.0 / self.dt } else { 0.0 };
+        self.for_each_wall_pair(i, |w, gw| {
+            let vw = self.walls.mirrored_displacement[w] * inv_dt;
+            let p = pi_ij(xi - self.walls.position[w], vi - vw, rho_i);
+            a -= gw * (wall_mass * p);
+        });
+        self.for_each_image_pair(i, |image, j, gw| {
+            let xj = image.point(&sed.position[j]);
+            let vj = image.vector(&sed.velocity[j]);
+            let p = pi_ij(xi - xj, vi - vj, 0.5 * (rho_i + sed.density[j]));
+            a -= gw * (sed.mass[j] * p);
+        });
+        a
     }
 
     fn check_status(&mut self) -> Result<()> {
@@ -846,6 +1031,13 @@ impl<const D: usize> Simulation<D> {
             grad += (walls.mirrored_displacement[w] - dui) * gw.transpose();
             if correct {
                 moment += (walls.position[w] - xi) * gw.transpose();
+            }
+        });
+        self.for_each_image_pair(i, |image, j, gw| {
+            let gw = gw * volume[j];
+            grad += (image.vector(&du[j]) - dui) * gw.transpose();
+            if correct {
+                moment += (image.point(&sed.position[j]) - xi) * gw.transpose();
             }
         });
         if correct {
@@ -1126,14 +1318,30 @@ impl<const D: usize> Simulation<D> {
                 .into_par_iter()
                 .map(|i| {
                     let own = s.volume(i) * k.value(0.0);
-                    own + lists
-                        .of(i)
+                    let mirrored: Real = self
+                        .images
                         .iter()
-                        .map(|&j| {
-                            let j = j as usize;
-                            s.volume(j) * k.value((s.position[j] - s.position[i]).norm())
+                        .zip(&self.neighbors.sediment_image)
+                        .map(|(image, list)| {
+                            list.of(i)
+                                .iter()
+                                .map(|&j| {
+                                    let j = j as usize;
+                                    let r = (image.point(&s.position[j]) - s.position[i]).norm();
+                                    s.volume(j) * k.value(r)
+                                })
+                                .sum::<Real>()
                         })
-                        .sum::<Real>()
+                        .sum();
+                    own + mirrored
+                        + lists
+                            .of(i)
+                            .iter()
+                            .map(|&j| {
+                                let j = j as usize;
+                                s.volume(j) * k.value((s.position[j] - s.position[i]).norm())
+                            })
+                            .sum::<Real>()
                 })
                 .collect()
         }))

@@ -12,6 +12,7 @@ use sph_core::boundary::WallMotion;
 use sph_core::material::ReturnBranch;
 use sph_core::math::{MatD, VecD};
 use sph_core::simulation::{Config, InitialStress, Simulation};
+use sph_core::symmetry::SymmetryPlane;
 use sph_core::{Result, SphError};
 
 enum Inner {
@@ -70,6 +71,9 @@ struct Options {
     gradient_correction: bool,
     skin: f64,
     domain: Option<(Vec<f64>, Vec<f64>)>,
+    symmetry_planes: Vec<(usize, f64)>,
+    artificial_viscosity: (f64, f64),
+    gravity_ramp: f64,
     threads: Option<usize>,
 }
 
@@ -95,6 +99,13 @@ fn build<const D: usize>(o: Options) -> Result<Simulation<D>> {
         }
         c.domain = Some((lo, hi));
     }
+    c.artificial_viscosity = o.artificial_viscosity;
+    c.gravity_ramp = o.gravity_ramp;
+    c.symmetry_planes = o
+        .symmetry_planes
+        .iter()
+        .map(|&(axis, position)| SymmetryPlane { axis, position })
+        .collect();
     Simulation::new(c, o.threads)
 }
 
@@ -107,7 +118,7 @@ pub struct PySimulation {
 #[pymethods]
 impl PySimulation {
     #[new]
-    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, domain=None, threads=None))]
+    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, threads=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dim: i64,
@@ -120,6 +131,9 @@ impl PySimulation {
         gradient_correction: bool,
         skin: f64,
         domain: Option<(Vec<f64>, Vec<f64>)>,
+        symmetry_planes: Option<Vec<(usize, f64)>>,
+        artificial_viscosity: (f64, f64),
+        gravity_ramp: f64,
         threads: Option<i64>,
     ) -> PyResult<Self> {
         let threads = match threads {
@@ -143,6 +157,9 @@ impl PySimulation {
             gradient_correction,
             skin,
             domain,
+            symmetry_planes: symmetry_planes.unwrap_or_default(),
+            artificial_viscosity,
+            gravity_ramp,
             threads,
         };
         let inner = match dim {
@@ -276,6 +293,16 @@ impl PySimulation {
     #[getter]
     fn smoothing_length(&self) -> f64 {
         with_sim!(&self.inner, s => s.config().smoothing_length)
+    }
+    /// Monaghan artificial viscosity (alpha, beta); (0, 0) is none.
+    #[getter]
+    fn artificial_viscosity(&self) -> (f64, f64) {
+        with_sim!(&self.inner, s => s.config().artificial_viscosity)
+    }
+    /// Mirror symmetry planes as (axis, position) pairs.
+    #[getter]
+    fn symmetry_planes(&self) -> Vec<(usize, f64)> {
+        with_sim!(&self.inner, s => s.config().symmetry_planes.iter().map(|p| (p.axis, p.position)).collect())
     }
     /// Gravity (m/s^2).
     #[getter]

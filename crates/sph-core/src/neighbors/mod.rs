@@ -113,6 +113,11 @@ pub struct SceneNeighbors<const D: usize> {
     pub sediment_wall: NeighborList,
     /// Sediment neighbours of each wall particle.
     pub wall_sediment: NeighborList,
+    /// Image-sediment neighbours of each sediment particle, one list per image (the
+    /// neighbour index is the sediment particle whose image it is).
+    pub sediment_image: Vec<NeighborList>,
+    /// Image-sediment neighbours of each wall particle, one list per image.
+    pub wall_image: Vec<NeighborList>,
     /// Sediment positions at the last build.
     sediment_at_build: Vec<VecD<D>>,
     /// Wall positions at the last build.
@@ -142,11 +147,57 @@ impl<const D: usize> SceneNeighbors<D> {
         self.sediment_sediment = NeighborList::build(sediment, &sed_grid, sediment, radius, true);
         self.sediment_wall = NeighborList::build(sediment, &wall_grid, walls, radius, false);
         self.wall_sediment = NeighborList::build(walls, &sed_grid, sediment, radius, false);
+        self.sediment_image.clear();
+        self.wall_image.clear();
         self.sediment_at_build = sediment.to_vec();
         self.wall_at_build = walls.to_vec();
         self.radius = radius;
         self.skin = skin;
         self.builds += 1;
+    }
+
+    /// Adds the lists of one image: `image_points[j]` is the image of sediment particle
+    /// `j`, and only the particles in `candidates` (those near the planes) are searched.
+    pub fn add_image(
+        &mut self,
+        sediment: &[VecD<D>],
+        walls: &[VecD<D>],
+        image_points: &[VecD<D>],
+        candidates: &[u32],
+        domain: (VecD<D>, VecD<D>),
+    ) {
+        let subset: Vec<VecD<D>> = candidates
+            .iter()
+            .map(|&j| image_points[j as usize])
+            .collect();
+        let grid = CellGrid::new(&subset, self.radius, domain);
+        let remap = |list: NeighborList| NeighborList {
+            indices: list
+                .indices
+                .iter()
+                .map(|&k| candidates[k as usize])
+                .collect(),
+            ..list
+        };
+        self.sediment_image.push(remap(NeighborList::build(
+            sediment,
+            &grid,
+            &subset,
+            self.radius,
+            false,
+        )));
+        self.wall_image.push(remap(NeighborList::build(
+            walls,
+            &grid,
+            &subset,
+            self.radius,
+            false,
+        )));
+    }
+
+    /// Search radius `H + skin` of the last build (m).
+    pub fn radius(&self) -> Real {
+        self.radius
     }
 
     /// Whether the lists must be rebuilt: a particle moved more than half the skin since

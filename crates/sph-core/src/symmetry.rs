@@ -1,0 +1,135 @@
+//! Mirror symmetry planes: model half (or a quarter) of a symmetric scene.
+//!
+//! A plane normal to an axis at a coordinate reflects the sediment into image particles
+//! that take part in every sum of the step (deformation gradient, momentum, wall
+//! extrapolation, kernel sums). An image of particle j has the reflected position,
+//! the reflected displacement `S du_j` and the reflected stress `S P_j S`, with `S` the
+//! diagonal of signs. With two planes there are three images (each plane and both).
+
+use crate::error::{Result, SphError};
+use crate::math::{MatD, Real, VecD};
+
+/// A mirror plane `x[axis] = position` (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SymmetryPlane {
+    /// The axis normal to the plane.
+    pub axis: usize,
+    /// The plane's coordinate along that axis (m).
+    pub position: Real,
+}
+
+/// The reflection by a set of planes: `x -> S x + offset`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Image<const D: usize> {
+    sign: VecD<D>,
+    offset: VecD<D>,
+    /// The planes this image reflects by, as the bits of their indices.
+    mask: u32,
+}
+
+impl<const D: usize> Image<D> {
+    /// Image position of `x`.
+    #[inline]
+    pub fn point(&self, x: &VecD<D>) -> VecD<D> {
+        x.component_mul(&self.sign) + self.offset
+    }
+    /// Image of a vector (displacement, velocity).
+    #[inline]
+    pub fn vector(&self, v: &VecD<D>) -> VecD<D> {
+        v.component_mul(&self.sign)
+    }
+    /// Image of a tensor: `S P S`.
+    #[inline]
+    pub fn tensor(&self, p: &MatD<D>) -> MatD<D> {
+        p.component_mul(&(self.sign * self.sign.transpose()))
+    }
+    /// Whether particle `x` can have image neighbours within `radius`: it lies within
+    /// `radius` of every plane this image reflects by.
+    #[inline]
+    pub fn near(&self, x: &VecD<D>, planes: &[SymmetryPlane], radius: Real) -> bool {
+        planes
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| self.mask & (1 << k) != 0)
+            .all(|(_, p)| (x[p.axis] - p.position).abs() < radius)
+    }
+}
+
+/// Checks the planes (distinct axes below `D`) and returns every image.
+pub fn images<const D: usize>(planes: &[SymmetryPlane]) -> Result<Vec<Image<D>>> {
+    for (k, p) in planes.iter().enumerate() {
+        if p.axis >= D || !p.position.is_finite() {
+            return Err(SphError::InvalidInput(format!(
+                "symmetry plane {k}: the axis must be below {D} and the position finite"
+            )));
+        }
+        if planes[..k].iter().any(|q| q.axis == p.axis) {
+            return Err(SphError::InvalidInput(format!(
+                "symmetry plane {k}: two planes normal to axis {}",
+                p.axis
+            )));
+        }
+    }
+    Ok((1u32..(1 << planes.len()))
+        .map(|mask| {
+            let mut sign = VecD::<D>::repeat(1.0);
+            let mut offset = VecD::<D>::zeros();
+            for (k, p) in planes.iter().enumerate() {
+                if mask & (1 << k) != 0 {
+                    sign[p.axis] = -1.0;
+                    offset[p.axis] = 2.0 * p.position;
+                }
+            }
+            Image { sign, offset, mask }
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_planes_give_three_images() {
+        let planes = [
+            SymmetryPlane {
+                axis: 0,
+                position: 0.0,
+            },
+            SymmetryPlane {
+                axis: 1,
+                position: 1.0,
+            },
+        ];
+        let im = images::<3>(&planes).unwrap();
+        assert_eq!(im.len(), 3);
+        let x = VecD::<3>::new(0.2, 0.9, 0.5);
+        assert_eq!(im[2].point(&x), VecD::<3>::new(-0.2, 1.1, 0.5));
+        let p = MatD::<3>::from_fn(|a, b| (a * 3 + b) as f64 + 1.0);
+        let q = im[0].tensor(&p);
+        assert_eq!(q[(0, 1)], -p[(0, 1)]);
+        assert_eq!(q[(0, 0)], p[(0, 0)]);
+        assert_eq!(q[(1, 2)], p[(1, 2)]);
+        assert!(im[2].near(&x, &planes, 0.25) && !im[2].near(&x, &planes, 0.15));
+    }
+
+    #[test]
+    fn rejects_bad_planes() {
+        let same = [
+            SymmetryPlane {
+                axis: 0,
+                position: 0.0,
+            },
+            SymmetryPlane {
+                axis: 0,
+                position: 1.0,
+            },
+        ];
+        assert!(images::<2>(&same).is_err());
+        assert!(images::<2>(&[SymmetryPlane {
+            axis: 2,
+            position: 0.0
+        }])
+        .is_err());
+    }
+}

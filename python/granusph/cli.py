@@ -1,0 +1,48 @@
+"""The ``granusph`` command line: ``granusph validate`` and ``granusph bench``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["main"]
+
+
+def _validate(args) -> int:
+    from . import validation
+
+    cases = validation.full_cases() if args.full else validation.quick_cases()
+    print(f"granusph validate: {'full' if args.full else 'quick'} suite, {len(cases)} runs, "
+          f"output in {args.output}")
+    validation.run_suite(cases, args.output, threads=args.threads)
+    return 0
+
+
+def _bench(args) -> int:
+    from . import benchmark
+
+    benchmark.main(["--output", args.output] + (["--quick"] if args.quick else []))
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="granusph", description="granusph command line")
+    sub = parser.add_subparsers(dest="command", required=True)
+    v = sub.add_parser("validate", help="run the validation cases against the experiments")
+    mode = v.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true", help="coarse subset, minutes (default)")
+    mode.add_argument("--full", action="store_true",
+                      help="every case at the paper's resolution and the resolution studies")
+    v.add_argument("--output", default="granusph-validation", help="output folder")
+    v.add_argument("--threads", type=int, default=None)
+    v.set_defaults(func=_validate)
+    b = sub.add_parser("bench", help="throughput table (particle-steps/s against size)")
+    b.add_argument("--quick", action="store_true", help="small sizes only")
+    b.add_argument("--output", default="granusph-bench.json", help="JSON output file")
+    b.set_defaults(func=_bench)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

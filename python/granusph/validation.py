@@ -1,0 +1,346 @@
+"""The validation suite: the seed paper's three experiments (cases.md §1–3).
+
+Each runner builds a scene, runs it, measures it against the experiment's law and
+returns a plain dict (JSON-ready): parameters, Drucker–Prager match, particles, steps,
+wall time, threads, particle-steps/s, the measured values, the law's values and the
+relative errors. :func:`run_suite` runs a set of cases and writes ``results.json``, a
+Markdown table ``results.md`` and the plots into an output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import time
+from typing import Dict, Iterable, List, Optional
+
+import numpy as np
+
+from . import measure, scenes
+
+__all__ = [
+    "TABLE_1",
+    "TABLE_2",
+    "FLUME_FRICTION_ANGLES",
+    "score_runout_2d",
+    "run_column_2d",
+    "run_column_3d",
+    "run_flume",
+    "run_suite",
+]
+
+G = 9.81
+#: The seed's Table 1: plane-strain columns (aspect, friction angle).
+TABLE_1 = [(a, phi) for phi in (37.0, 33.0) for a in (0.5, 1.0, 1.5, 2.0, 4.0, 6.0, 8.0, 10.0)]
+#: The seed's Table 2: axisymmetric columns (aspect, friction angle).
+TABLE_2 = [(a, phi) for phi in (37.0, 33.0) for a in (0.5, 1.0, 2.0, 4.0)]
+#: The friction angles of the seed's flume runs (§4.3).
+FLUME_FRICTION_ANGLES = (33.0, 35.0, 44.0)
+
+
+def score_runout_2d(aspect: float, value: float) -> float:
+    """Relative error of a plane-strain runout ``d_inf/d0`` against Lube (2005). In the
+    transition band 1.8 < a < 2.8, where the two branches do not meet, a value between
+    the branches scores 0 and one outside scores its distance to the nearer branch."""
+    low = 1 + 1.2 * aspect
+    high = 1 + 1.9 * aspect ** (2.0 / 3.0)
+    if 1.8 < aspect < 2.8:
+        lo, hi = min(low, high), max(low, high)
+        if lo <= value <= hi:
+            return 0.0
+        ref = lo if value < lo else hi
+        return abs(value - ref) / ref
+    law = float(scenes.lube_2005_runout(aspect))
+    return abs(value - law) / law
+
+
+def _run_to_rest(sim, until: float, *, fraction: float = 1e-4, min_time: float = 0.2,
+                 chunk: float = 0.05):
+    peak = 0.0
+    start = time.perf_counter()
+    ended = "end time"
+    while sim.time < until - 0.5 * sim.dt:
+        sim.run(min(until, sim.time + chunk), progress=False)
+        ke = sim.kinetic_energy()
+        peak = max(peak, ke)
+        if sim.time > min_time and peak > 0 and measure.at_rest(ke, peak, fraction=fraction):
+            ended = f"at rest (kinetic energy below {fraction:g} of its peak)"
+            break
+    return time.perf_counter() - start, ended
+
+
+def _cost(sim, wall: float) -> Dict:
+    return dict(particles=int(sim.n_sediment), walls=int(sim.n_walls), steps=int(sim.step_count),
+                wall_time_s=wall, threads=int(sim.threads), dt_s=float(sim.dt),
+                particle_steps_per_s=sim.n_sediment * sim.step_count / max(wall, 1e-9))
+
+
+def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spacing: float = 0.02,
+                  half: bool = True, match: str = "plane_strain", threads: Optional[int] = None,
+                  until: Optional[float] = None, keep_positions: bool = False, **options) -> Dict:
+    """One plane-strain column collapse (seed §4.1) run to rest and scored."""
+    d0 = 0.4 if aspect == 0.5 else 0.2
+    sim = scenes.column_collapse(aspect=aspect, d0=d0, friction_angle=friction_angle,
+                                 particle_spacing=particle_spacing, half=half, match=match,
+                                 threads=threads, **options)
+    h0 = aspect * d0
+    until = 3.5 * math.sqrt(h0 / G) + 0.5 if until is None else until
+    wall, ended = _run_to_rest(sim, until)
+    runout = measure.runout(sim) / d0
+    height = measure.final_height(sim) / d0
+    law_h = float(scenes.lube_2005_height(aspect))
+    out = dict(case="column_2d", aspect=aspect, friction_angle=friction_angle, match=match,
+               particle_spacing=particle_spacing, d0=d0, half=half, ended=ended,
+               time_s=float(sim.time), runout=runout,
+               runout_law=float(scenes.lube_2005_runout(aspect)),
+               runout_error=score_runout_2d(aspect, runout), height=height, height_law=law_h,
+               height_error=abs(height - law_h) / law_h,
+               deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
+               diagnostics=sim.diagnostics(), **_cost(sim, wall))
+    if keep_positions:
+        out["positions"] = sim.positions.tolist()
+    return out
+
+
+def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spacing: float = 0.01,
+                  quarter: bool = True, match: str = "compression_cone",
+                  threads: Optional[int] = None, until: Optional[float] = None,
+                  **options) -> Dict:
+    """One axisymmetric collapse (seed §4.2) run to rest and scored."""
+    r0 = 0.2
+    sim = scenes.axisymmetric_collapse(aspect=aspect, r0=r0, friction_angle=friction_angle,
+                                       particle_spacing=particle_spacing, quarter=quarter,
+                                       match=match, threads=threads, **options)
+    until = 3.5 * math.sqrt(aspect * r0 / G) + 0.5 if until is None else until
+    wall, ended = _run_to_rest(sim, until)
+    runout = measure.radial_runout(sim) / r0
+    height = measure.final_height(sim) / r0
+    law_r = float(scenes.lube_2004_runout(aspect))
+    law_h = float(scenes.lube_2004_height(aspect))
+    return dict(case="column_3d", aspect=aspect, friction_angle=friction_angle, match=match,
+                particle_spacing=particle_spacing, r0=r0, quarter=quarter, ended=ended,
+                time_s=float(sim.time), runout=runout, runout_law=law_r,
+                runout_error=abs(runout - law_r) / law_r, height=height, height_law=law_h,
+                height_error=abs(height - law_h) / law_h,
+                deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
+                diagnostics=sim.diagnostics(), **_cost(sim, wall))
+
+
+def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
+              duration: float = 3.0, sample_interval: float = 0.005,
+              threads: Optional[int] = None, snapshots: Iterable[float] = (),
+              **options) -> Dict:
+    """The flume impact (seed §4.3): the wall force as a time series.
+
+    Two force measures are recorded: ``force_eq41`` (seed Eq. 41, from the extrapolated
+    stress of the wall's first layer) and ``force_contact`` (the wall's share of the
+    momentum balance, Eq. 25's wall terms), both in N for the flume width. The impulse
+    check compares the time integral of all wall forces plus gravity with the sand's
+    momentum change (trapezoidal rule on the samples).
+    """
+    sim = scenes.flume_impact(friction_angle=friction_angle, particle_spacing=particle_spacing,
+                              threads=threads, **options)
+    sc = sim.scene
+    width = sc["width"]
+    mass = float(sim.masses.sum())
+    gravity = np.array(sim.gravity)
+    p0 = np.array(sim.momentum())
+    times, eq41, contact, total_force, momentum = [], [], [], [], []
+    shots = {}
+    wanted = sorted(snapshots)
+    start = time.perf_counter()
+    while sim.time < duration - 0.5 * sim.dt:
+        sim.run(min(duration, sim.time + sample_interval), progress=False)
+        forces = sim.wall_forces()
+        times.append(sim.time)
+        eq41.append(measure.impact_force(sim, sc["sensor"], sc["sensor_normal"], width=width))
+        contact.append(float(-forces[sc["impact_group"]][0] * width))
+        total_force.append(forces.sum(axis=0) + mass * gravity)
+        momentum.append(np.array(sim.momentum()))
+        while wanted and sim.time >= wanted[0] - 0.5 * sim.dt:
+            shots[f"{wanted.pop(0):g}"] = dict(positions=sim.positions.tolist(),
+                                               speed=np.linalg.norm(sim.velocities, axis=1).tolist())
+    wall = time.perf_counter() - start
+    t = np.array([0.0] + times)
+    f = np.array([total_force[0]] + total_force)
+    impulse = np.trapezoid(f, t, axis=0) if hasattr(np, "trapezoid") else np.trapz(f, t, axis=0)
+    dp = momentum[-1] - p0
+    scale = max(np.abs(dp).max(), 1e-12)
+    contact_arr = np.array(contact)
+    k = int(np.argmax(contact_arr))
+    # A static wedge: sand at rest against the impact wall at the end.
+    pos = sim.positions
+    speed = np.linalg.norm(sim.velocities, axis=1)
+    near = pos[:, 0] > sc["flume_length"] - 0.1
+    wedge = int(np.sum(near & (speed < 0.05)))
+    return dict(case="flume", friction_angle=friction_angle, match=sc["match"],
+                particle_spacing=particle_spacing, slope=sc["slope"], duration_s=duration,
+                time=times, force_eq41=eq41, force_contact=contact,
+                peak_force=float(contact_arr[k]), time_of_peak_s=float(times[k]),
+                peak_force_eq41=float(np.max(eq41)),
+                impulse_error=float(np.abs(impulse - dp).max() / scale),
+                wedge_particles=wedge, snapshots=shots,
+                diagnostics=sim.diagnostics(), **_cost(sim, wall))
+
+
+def _markdown(results: List[Dict]) -> str:
+    lines = []
+    cols = [r for r in results if r["case"] in ("column_2d", "column_3d")]
+    if cols:
+        lines += ["| case | a | phi | match | dx (m) | particles | steps | wall (s) | threads | "
+                  "p-steps/s | runout | law | error | height | law | error |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in cols:
+            lines.append(
+                f"| {r['case']} | {r['aspect']:g} | {r['friction_angle']:g} | {r['match']} | "
+                f"{r['particle_spacing']:g} | {r['particles']} | {r['steps']} | "
+                f"{r['wall_time_s']:.1f} | {r['threads']} | {r['particle_steps_per_s']:.2e} | "
+                f"{r['runout']:.3f} | {r['runout_law']:.3f} | {r['runout_error']:.1%} | "
+                f"{r['height']:.3f} | {r['height_law']:.3f} | {r['height_error']:.1%} |")
+    fl = [r for r in results if r["case"] == "flume"]
+    if fl:
+        lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | "
+                  "peak force (N) | time of peak (s) | peak Eq. 41 (N) | impulse error | "
+                  "wedge particles |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in fl:
+            lines.append(
+                f"| {r['friction_angle']:g} | {r['particle_spacing']:g} | {r['particles']} | "
+                f"{r['steps']} | {r['wall_time_s']:.1f} | {r['particle_steps_per_s']:.2e} | "
+                f"{r['peak_force']:.1f} | {r['time_of_peak_s']:.3f} | "
+                f"{r['peak_force_eq41']:.1f} | {r['impulse_error']:.2%} | "
+                f"{r['wedge_particles']} |")
+    return "\n".join(lines) + "\n"
+
+
+def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for case, law_r, law_h, fit, name in [
+        ("column_2d", scenes.lube_2005_runout, scenes.lube_2005_height,
+         lambda a: np.where(a <= 2.3, np.nan, 1 + 1.83 * a**0.69), "runout_height_2d.png"),
+        ("column_3d", scenes.lube_2004_runout, scenes.lube_2004_height, None,
+         "runout_height_3d.png"),
+    ]:
+        rs = [r for r in results if r["case"] == case]
+        if not rs:
+            continue
+        a = np.linspace(0.3, 11 if case == "column_2d" else 4.5, 200)
+        fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+        ax[0].plot(a, law_r(a), "k-", label="Lube's law")
+        if fit is not None:
+            ax[0].plot(a, fit(a), "k:", label="seed fit (phi = 37)")
+        ax[1].plot(a, law_h(a), "k-", label="Lube's law")
+        for phi, marker in ((37.0, "o"), (33.0, "s")):
+            sel = [r for r in rs if r["friction_angle"] == phi]
+            if sel:
+                ax[0].plot([r["aspect"] for r in sel], [r["runout"] for r in sel], marker,
+                           label=f"granusph, phi = {phi:g}")
+                ax[1].plot([r["aspect"] for r in sel], [r["height"] for r in sel], marker,
+                           label=f"granusph, phi = {phi:g}")
+        ax[0].set_xlabel("a = h0 / d0")
+        ax[0].set_ylabel("runout / d0")
+        ax[1].set_xlabel("a")
+        ax[1].set_ylabel("final height / d0")
+        for x in ax:
+            x.legend()
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        written.append(name)
+    fl = [r for r in results if r["case"] == "flume"]
+    if fl:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for r in fl:
+            ax.plot(r["time"], r["force_contact"],
+                    label=f"phi = {r['friction_angle']:g}, dx = {r['particle_spacing']:g}")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("impact force (N)")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "flume_force.png", dpi=110)
+        plt.close(fig)
+        written.append("flume_force.png")
+        shots = [(r, t, s) for r in fl for t, s in r["snapshots"].items()]
+        if shots:
+            fig, axes = plt.subplots(len(shots), 1, figsize=(8, 2.2 * len(shots)), squeeze=False)
+            for (r, t, s), ax in zip(shots, axes[:, 0]):
+                p = np.array(s["positions"])
+                sc = ax.scatter(p[:, 0], p[:, 1], c=s["speed"], s=2, cmap="viridis")
+                ax.set_title(f"phi = {r['friction_angle']:g}, t = {t} s (flume frame)")
+                ax.set_aspect("equal")
+                fig.colorbar(sc, ax=ax, label="speed (m/s)")
+            fig.tight_layout()
+            fig.savefig(out / "flume_snapshots.png", dpi=110)
+            plt.close(fig)
+            written.append("flume_snapshots.png")
+    return written
+
+
+def quick_cases() -> List[Dict]:
+    """The quick subset (minutes): 2D a = 1 and 4 (half columns, dx = 0.01 m), 3D a = 1
+    (quarter, dx = 0.02 m), and the flume at phi = 35 deg (dx = 0.02 m, 1.5 s)."""
+    return [
+        dict(kind="column_2d", aspect=1.0, friction_angle=37.0, particle_spacing=0.01),
+        dict(kind="column_2d", aspect=4.0, friction_angle=37.0, particle_spacing=0.01),
+        dict(kind="column_3d", aspect=1.0, friction_angle=37.0, particle_spacing=0.02),
+        dict(kind="flume", friction_angle=35.0, particle_spacing=0.02, duration=1.5,
+             snapshots=(0.5, 1.0, 1.5)),
+    ]
+
+
+def full_cases() -> List[Dict]:
+    """Every case at the paper's resolution, both plane-strain matches in 2D, and the
+    resolution studies (2D a = 2 and a = 8 at dx = 0.04, 0.02, 0.01 m; the flume at
+    dx = 0.02, 0.01, 0.005 m)."""
+    cases = []
+    for match in ("plane_strain", "plane_strain_psi0"):
+        cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, match=match)
+                  for a, phi in TABLE_1]
+    cases += [dict(kind="column_3d", aspect=a, friction_angle=phi) for a, phi in TABLE_2]
+    cases += [dict(kind="flume", friction_angle=phi, snapshots=(0.5, 1.0, 2.0, 3.0))
+              for phi in FLUME_FRICTION_ANGLES]
+    for a in (2.0, 8.0):
+        cases += [dict(kind="column_2d", aspect=a, friction_angle=37.0, particle_spacing=dx,
+                       study="resolution") for dx in (0.04, 0.01)]
+    cases += [dict(kind="flume", friction_angle=35.0, particle_spacing=dx, study="resolution")
+              for dx in (0.02, 0.005)]
+    return cases
+
+
+def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
+              echo=print) -> List[Dict]:
+    """Runs ``cases`` (dicts with ``kind`` and the runner's keywords) and writes
+    ``results.json``, ``results.md`` and the plots into ``output``."""
+    out = pathlib.Path(output)
+    out.mkdir(parents=True, exist_ok=True)
+    runners = dict(column_2d=run_column_2d, column_3d=run_column_3d, flume=run_flume)
+    results = []
+    for spec in cases:
+        spec = dict(spec)
+        kind = spec.pop("kind")
+        study = spec.pop("study", None)
+        result = runners[kind](threads=threads, **spec)
+        if study:
+            result["study"] = study
+        results.append(result)
+        if kind == "flume":
+            echo(f"flume phi={result['friction_angle']:g} dx={result['particle_spacing']:g}: "
+                 f"peak {result['peak_force']:.1f} N at {result['time_of_peak_s']:.3f} s, "
+                 f"impulse error {result['impulse_error']:.2%}, {result['wall_time_s']:.1f} s")
+        else:
+            echo(f"{kind} a={result['aspect']:g} phi={result['friction_angle']:g} "
+                 f"dx={result['particle_spacing']:g}: runout {result['runout']:.3f} "
+                 f"(law {result['runout_law']:.3f}, {result['runout_error']:.1%}), height "
+                 f"{result['height']:.3f} (law {result['height_law']:.3f}, "
+                 f"{result['height_error']:.1%}), {result['wall_time_s']:.1f} s")
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
+    (out / "results.md").write_text(_markdown(results))
+    for name in _plots(results, out):
+        echo(f"wrote {out / name}")
+    echo(f"wrote {out / 'results.json'} and {out / 'results.md'}")
+    return results
