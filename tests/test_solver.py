@@ -210,16 +210,23 @@ def test_results_do_not_depend_on_the_thread_count():
 # ---------------------------------------------------------------- input checks
 
 
-def test_time_step_above_the_cfl_limit_is_an_error():
-    sim = granusph.Simulation(2, particle_spacing=DX, dt=1e-4)
-    sim.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
-    with pytest.raises(TimeStepError) as info:
-        sim.step()
-    assert info.value.limit == pytest.approx(0.2 * 1.5 * DX / np.sqrt(E / RHO))
-    assert sim.step_count == 0
-    ok = granusph.Simulation(2, particle_spacing=DX, dt=1e-4, allow_large_dt=True)
+def test_time_step_above_the_safe_limit_is_an_error():
+    """The safe limit is alpha = 0.6 (half the largest stable value measured): a dt or a
+    cfl above it is refused before any step unless allow_large_dt=True."""
+    limit = granusph.MAX_SAFE_CFL * 1.5 * DX / np.sqrt(E / RHO)
+    for kwargs in (dict(dt=1.01 * limit), dict(cfl=0.7)):
+        sim = granusph.Simulation(2, particle_spacing=DX, **kwargs)
+        sim.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
+        with pytest.raises(TimeStepError) as info:
+            sim.step()
+        assert info.value.limit == pytest.approx(limit)
+        assert sim.step_count == 0
+    ok = granusph.Simulation(2, particle_spacing=DX, dt=2 * limit, allow_large_dt=True)
     ok.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
-    assert ok.dt == 1e-4
+    assert ok.dt == 2 * limit
+    default = granusph.Simulation(2, particle_spacing=DX)
+    default.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
+    assert default.dt == pytest.approx(0.2 * 1.5 * DX / np.sqrt(E / RHO))
 
 
 def test_empty_scene_is_an_error_before_stepping():
@@ -241,7 +248,7 @@ def test_sediment_inside_a_wall_is_an_error_before_stepping():
 @pytest.mark.parametrize("kwargs,name", [
     (dict(particle_spacing=0.0), "particle_spacing"),
     (dict(particle_spacing=DX, cfl=0.0), "cfl"),
-    (dict(particle_spacing=DX, cfl=1.5), "cfl"),
+    (dict(particle_spacing=DX, cfl=3.5), "cfl"),
     (dict(particle_spacing=DX, smoothing_length=10 * DX), "smoothing_length"),
     (dict(particle_spacing=DX, threads=0), "threads"),
     (dict(particle_spacing=DX, dt=-1.0), "dt"),

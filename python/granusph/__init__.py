@@ -6,7 +6,7 @@ throughout, angles in degrees, stress tension-positive unless a name says otherw
 """
 
 from . import errors, measure, scenes
-from ._core import __version__
+from ._core import MAX_SAFE_CFL, __version__
 from .element_tests import StressPath, plot_stress_path, simple_shear, triaxial_compression
 from .errors import (
     DeformationError,
@@ -21,6 +21,7 @@ from .simulation import Simulation
 
 __all__ = [
     "__version__",
+    "MAX_SAFE_CFL",
     "errors",
     "measure",
     "scenes",

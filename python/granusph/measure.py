@@ -14,6 +14,8 @@ __all__ = [
     "final_height",
     "at_rest",
     "impact_force",
+    "checkerboard_index",
+    "total_energy",
 ]
 
 #: Default deposit threshold on the kernel sum, as a fraction of the interior value.
@@ -120,3 +122,26 @@ def at_rest(kinetic_energy: float, peak_kinetic_energy: float, *, fraction: floa
     if not (fraction > 0):
         raise ParameterError(f"invalid parameter `fraction` = {fraction}: must be > 0")
     return kinetic_energy <= fraction * peak_kinetic_energy
+
+
+def checkerboard_index(sim, *, threshold: float = DEFAULT_DEPOSIT_THRESHOLD) -> float:
+    """How much each particle's mean stress departs from its neighbours' (a checkerboard
+    or zig-zag stress field shows as a large value): the RMS over interior particles
+    (kernel sum at least ``threshold`` of the interior value) of ``p_i - pbar_i``, over
+    the RMS of ``pbar_i``, where ``pbar_i`` is the Shepard average of the neighbours'
+    ``p``. A smooth field gives a few hundredths; a checkerboard gives order one."""
+    p = np.trace(sim.cauchy_stress, axis1=1, axis2=2) / 3.0
+    pbar = np.asarray(sim.neighbor_mean_stress())
+    keep = deposit_mask(sim, threshold=threshold)
+    if not keep.any():
+        return 0.0
+    scale = np.sqrt(np.mean(pbar[keep] ** 2))
+    if scale == 0.0:
+        return 0.0
+    return float(np.sqrt(np.mean((p[keep] - pbar[keep]) ** 2)) / scale)
+
+
+def total_energy(sim) -> float:
+    """Kinetic plus gravitational plus stored elastic energy of the sediment (J; J/m in
+    2D). Plastic flow dissipates it; it must never grow by more than round-off."""
+    return float(sim.kinetic_energy() + sim.potential_energy() + sim.elastic_energy())

@@ -39,8 +39,11 @@ class Simulation(_core.Simulation):
     cfl : float, default 0.2
         CFL number ``alpha`` of ``dt = alpha h / c_v``, ``c_v = sqrt(E / rho_0)``.
     dt : float, optional
-        A fixed time step (s); an error if above the CFL limit unless
-        ``allow_large_dt=True``.
+        A fixed time step (s) instead of the CFL rule.
+    allow_large_dt : bool, default False
+        Accept a ``dt`` (or ``cfl``) above the safe limit ``MAX_SAFE_CFL h / c_v``
+        (``MAX_SAFE_CFL = 0.6``, half the largest stable value measured); otherwise the
+        first step raises :class:`TimeStepError`.
     gradient_correction : bool, default False
         First-order kernel-gradient correction in the deformation gradient.
     skin : float, default 0.1

@@ -22,7 +22,7 @@ pub enum SphError {
     #[error("invalid input: {0}")]
     InvalidInput(String),
     /// The time step asked for is larger than the stable limit.
-    #[error("time step dt = {requested:.6e} s exceeds the stable limit {limit:.6e} s (CFL alpha = {alpha}); pass a smaller dt or allow it explicitly")]
+    #[error("time step dt = {requested:.6e} s exceeds the safe limit {limit:.6e} s (CFL alpha = {alpha}); pass a smaller dt or cfl, or allow_large_dt=True")]
     TimeStepTooLarge {
         /// The requested time step (s).
         requested: f64,
@@ -40,7 +40,7 @@ pub enum SphError {
         step: u64,
         /// Index of the particle (in insertion order).
         particle: usize,
-        /// Which quantity went non-finite.
+        /// What went wrong, and in which quantity.
         quantity: &'static str,
     },
 }

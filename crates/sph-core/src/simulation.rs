@@ -33,6 +33,11 @@ pub enum InitialStress {
     Prescribed(Vec<Mat3>),
 }
 
+/// The largest CFL number `alpha` a step may use unless explicitly allowed: half the
+/// largest stable value measured (the 2D column and the flume at dx = 0.02 m ran stably
+/// at alpha = 1.2 and went unstable within 25 steps at 1.5; `docs/stability.md`).
+pub const MAX_SAFE_CFL: Real = 0.6;
+
 /// Settings of a simulation (SI units).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config<const D: usize> {
@@ -105,8 +110,8 @@ impl<const D: usize> Config<D> {
         check(
             "cfl",
             self.cfl,
-            self.cfl > 0.0 && self.cfl <= 1.0,
-            "in (0, 1]",
+            self.cfl > 0.0 && self.cfl <= 3.0,
+            "in (0, 3] (above 0.6 only with allow_large_dt)",
         )?;
         for g in self.gravity.iter() {
             check("gravity", *g, true, "finite (m/s^2)")?;
@@ -344,18 +349,31 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// The time step the simulation uses (s): the requested one, or the CFL rule's.
+    ///
+    /// Either must stay within the safe limit `MAX_SAFE_CFL h / c_v` unless
+    /// `allow_large_dt` is set.
     pub fn time_step(&self) -> Result<Real> {
-        let limit = self
-            .cfl_time_step()
-            .ok_or_else(|| SphError::InvalidInput("the scene has no sediment particles".into()))?;
-        match self.config.dt {
-            None => Ok(limit),
-            Some(dt) if dt <= limit * (1.0 + 1e-12) || self.config.allow_large_dt => Ok(dt),
-            Some(dt) => Err(SphError::TimeStepTooLarge {
+        let cv = self
+            .materials
+            .iter()
+            .map(|m| m.wave_speed())
+            .fold(0.0, Real::max);
+        if cv == 0.0 {
+            return Err(SphError::InvalidInput(
+                "the scene has no sediment particles".into(),
+            ));
+        }
+        let h = self.config.smoothing_length;
+        let dt = self.config.dt.unwrap_or(self.config.cfl * h / cv);
+        let limit = MAX_SAFE_CFL * h / cv;
+        if dt <= limit * (1.0 + 1e-12) || self.config.allow_large_dt {
+            Ok(dt)
+        } else {
+            Err(SphError::TimeStepTooLarge {
                 requested: dt,
                 limit,
-                alpha: self.config.cfl,
-            }),
+                alpha: MAX_SAFE_CFL,
+            })
         }
     }
 
@@ -990,10 +1008,10 @@ impl<const D: usize> Simulation<D> {
         if let Some(i) = self.status.par_iter().position_first(|&s| s != STATUS_OK) {
             let quantity = match self.status[i] {
                 STATUS_DEFORMATION => {
-                    "deformation gradient (det f <= 0, non-finite, or be not positive definite)"
+                    "the deformation gradient is inverted or non-finite (det f <= 0 or NaN), or be is not positive definite"
                 }
-                STATUS_STRESS => "stress",
-                _ => "acceleration",
+                STATUS_STRESS => "the stress or the density is not finite",
+                _ => "the acceleration is not finite",
             };
             return Err(SphError::NonFinite {
                 step: self.step_count,
@@ -1288,6 +1306,85 @@ impl<const D: usize> Simulation<D> {
         out
     }
 
+    /// Stored elastic (Hencky) energy `sum V_0 (K eps_v^2 / 2 + mu |dev eps|^2)` of the
+    /// sediment, from the principal logarithmic elastic strains of `be` (J; J/m in 2D).
+    pub fn elastic_energy(&self) -> Real {
+        let s = &self.sediment;
+        let plane_strain = D == 2;
+        self.pool.install(|| {
+            (0..s.len())
+                .into_par_iter()
+                .map(|i| {
+                    let mat = &self.materials[s.material[i] as usize];
+                    let be = &s.elastic_left_cauchy_green[i];
+                    let spec = if plane_strain {
+                        crate::material::eigen::plane_strain(be)
+                    } else {
+                        crate::material::eigen::general(be)
+                    };
+                    let eps = spec.values.map(|l| 0.5 * l.max(Real::MIN_POSITIVE).ln());
+                    let ev = eps.sum();
+                    let dev2: Real = eps.iter().map(|e| (e - ev / 3.0).powi(2)).sum();
+                    let v0 = s.mass[i] / s.reference_density[i];
+                    v0 * (0.5 * mat.bulk_modulus() * ev * ev + mat.shear_modulus() * dev2)
+                })
+                .sum::<Real>()
+        })
+    }
+
+    /// Gravitational potential energy `-sum m g . x` of the sediment (J; J/m in 2D),
+    /// relative to the origin.
+    pub fn potential_energy(&self) -> Real {
+        let g = self.config.gravity;
+        self.sediment
+            .position
+            .iter()
+            .zip(&self.sediment.mass)
+            .map(|(x, m)| -m * g.dot(x))
+            .sum()
+    }
+
+    /// Shepard average `sum_j V_j W_ij p_j / sum_j V_j W_ij` of the mean stress
+    /// `p = tr(sigma)/3` around each sediment particle, itself excluded (Pa): the
+    /// neighbourhood value against which a checkerboard stress field shows.
+    pub fn neighbor_mean_stress(&mut self) -> Result<Vec<Real>> {
+        self.prepare()?;
+        let s = &self.sediment;
+        let k = &self.kernel;
+        let lists = &self.neighbors.sediment_sediment;
+        let p: Vec<Real> = (0..s.len())
+            .map(|i| s.kirchhoff_stress[i].trace() / 3.0 * s.density[i] / s.reference_density[i])
+            .collect();
+        Ok(self.pool.install(|| {
+            (0..s.len())
+                .into_par_iter()
+                .map(|i| {
+                    let (mut num, mut den) = (0.0, 0.0);
+                    for &j in lists.of(i) {
+                        let j = j as usize;
+                        let w = s.volume(j) * k.value((s.position[j] - s.position[i]).norm());
+                        num += w * p[j];
+                        den += w;
+                    }
+                    for (image, list) in self.images.iter().zip(&self.neighbors.sediment_image) {
+                        for &j in list.of(i) {
+                            let j = j as usize;
+                            let r = (image.point(&s.position[j]) - s.position[i]).norm();
+                            let w = s.volume(j) * k.value(r);
+                            num += w * p[j];
+                            den += w;
+                        }
+                    }
+                    if den > 0.0 {
+                        num / den
+                    } else {
+                        p[i]
+                    }
+                })
+                .collect()
+        }))
+    }
+
     /// Kinetic energy `sum m |v|^2 / 2` of the sediment (J; J/m in plane strain).
     pub fn kinetic_energy(&self) -> Real {
         self.sediment
@@ -1462,7 +1559,7 @@ mod tests {
     #[test]
     fn large_time_step_is_refused_unless_allowed() {
         let mut config = Config::<2>::new(0.02);
-        config.dt = Some(1e-4);
+        config.dt = Some(2e-4);
         let mut sim = Simulation::<2>::new(config.clone(), Some(1)).unwrap();
         sim.add_sediment(&lattice(3, 3, 0.02, 0.0), sand(), InitialStress::None)
             .unwrap();

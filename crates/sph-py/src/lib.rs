@@ -14,6 +14,7 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("MAX_SAFE_CFL", sph_core::simulation::MAX_SAFE_CFL)?;
     m.add_class::<material::PyDruckerPrager>()?;
     m.add_class::<simulation::PySimulation>()?;
     Ok(())

@@ -397,6 +397,23 @@ impl PySimulation {
     fn kinetic_energy(&self) -> f64 {
         with_sim!(&self.inner, s => s.kinetic_energy())
     }
+    /// Stored elastic (Hencky) energy of the sediment (J; J/m in 2D).
+    fn elastic_energy(&self) -> f64 {
+        with_sim!(&self.inner, s => s.elastic_energy())
+    }
+    /// Gravitational potential energy -sum m g.x of the sediment (J; J/m in 2D).
+    fn potential_energy(&self) -> f64 {
+        with_sim!(&self.inner, s => s.potential_energy())
+    }
+    /// Shepard average of the neighbours' mean stress p = tr(sigma)/3 at each particle,
+    /// itself excluded (Pa): compare with each particle's own p to see a checkerboard.
+    fn neighbor_mean_stress<'py>(
+        &mut self,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let v = with_sim!(&mut self.inner, s => s.neighbor_mean_stress()).py()?;
+        Ok(v.into_pyarray(py))
+    }
     /// Total momentum of the sediment (kg m/s; per metre in 2D).
     fn momentum(&self) -> Vec<f64> {
         with_sim!(&self.inner, s => s.momentum().iter().copied().collect())

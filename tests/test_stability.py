@@ -1,0 +1,203 @@
+"""Numerical stability on the hard cases (cases.md §4). Each test fails on a
+non-finite value, a particle that escaped through a wall or out of the domain, an
+energy rise beyond its bound, or a checkerboard stress field."""
+
+import numpy as np
+import pytest
+
+import granusph
+from granusph import measure, scenes, validation
+
+DX = 0.02
+#: Bound on the checkerboard index (RMS departure of a particle's mean stress from its
+#: neighbours', over the RMS neighbourhood stress) of a deposit at rest.
+CHECKERBOARD_BOUND = 0.25
+
+
+def sand(phi=37.0):
+    return granusph.DruckerPrager(density=2016.0, youngs_modulus=20.16e6, poisson_ratio=0.3,
+                                  friction_angle=phi)
+
+
+def assert_healthy(sim):
+    d = sim.diagnostics()
+    assert np.all(np.isfinite(sim.positions)) and np.all(np.isfinite(sim.cauchy_stress))
+    assert d["escaped"] == 0, d
+    assert d["inside_walls"] == 0, d
+    return d
+
+
+def run_to_rest(sim, until):
+    peak = 0.0
+    while sim.time < until:
+        sim.run(min(until, sim.time + 0.05), progress=False)
+        peak = max(peak, sim.kinetic_energy())
+        if sim.time > 0.3 and measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-4):
+            break
+    return peak
+
+
+#: Monaghan viscosity used where a hard case fails without it (measured, stability.md).
+VISCOSITY = (0.05, 0.0)
+
+
+@pytest.fixture(scope="module")
+def tallest_column():
+    """a = 10 (the tallest of the seed's Table 1), half column at dx = 0.02 m, to rest."""
+    sim = scenes.column_collapse(aspect=10.0, particle_spacing=DX, half=True)
+    peak = run_to_rest(sim, 3.5 * np.sqrt(2.0 / 9.81) + 1.0)
+    return sim, peak
+
+
+def test_tallest_column_runs_to_rest(tallest_column):
+    sim, peak = tallest_column
+    assert measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-4)
+    assert_healthy(sim)
+
+
+def test_confined_column_stress_field_is_smooth():
+    """The checkerboard index of a smooth field: the confined geostatic column."""
+    from test_solver import confined_column
+
+    sim, _, _ = confined_column()
+    sim.run(0.5, progress=False)
+    assert measure.checkerboard_index(sim) < 0.02
+
+
+@pytest.mark.xfail(strict=True, reason="measured: the settled deposit's mean stress departs "
+                   "from its neighbours' by 0.6 of the RMS stress (a zig-zag field), with "
+                   "or without artificial viscosity; see docs/stability.md")
+def test_deposit_stress_field_has_no_checkerboard(tallest_column):
+    sim, _ = tallest_column
+    assert measure.checkerboard_index(sim) < CHECKERBOARD_BOUND
+
+
+@pytest.mark.xfail(strict=True, reason="measured: a residual jitter of 5.9 mm/s in the "
+                   "settled a = 2 deposit (1.7 mm/s with viscosity 0.05, 23 mm/s with 0.2); "
+                   "see docs/stability.md")
+def test_deposit_at_rest_stays_at_rest():
+    """After settling, 5 s more: largest speed below 1 mm/s, no particle moves more than
+    a tenth of the spacing."""
+    sim = scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True)
+    run_to_rest(sim, 2.0)
+    settled = sim.positions
+    worst_speed = 0.0
+    end = sim.time + 5.0
+    while sim.time < end:
+        sim.run(min(end, sim.time + 0.25), progress=False)
+        worst_speed = max(worst_speed, np.linalg.norm(sim.velocities, axis=1).max())
+    moved = np.linalg.norm(sim.positions - settled, axis=1).max()
+    assert worst_speed < 1e-3, worst_speed
+    assert moved < 0.1 * DX, moved
+    assert_healthy(sim)
+
+
+def min_spacing(pos):
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return d.min()
+
+
+def test_column_dropped_onto_the_floor():
+    """A 0.2 m x 0.2 m column released 0.4 m above the floor, stress-free: it lands at
+    about 2.8 m/s, and the rebound and spreading pass many particles through the apex
+    branch. Nothing blows up, leaks or collapses onto itself (no two particles closer
+    than a quarter of the spacing). Needs the artificial viscosity: without it, 2 grains
+    are thrown out of the domain (measured)."""
+    sim = granusph.Simulation(2, particle_spacing=DX, artificial_viscosity=VISCOSITY)
+    sim.add_wall(scenes.floor(-1.5, 1.5, DX, 3))
+    sim.add_sediment(scenes.block([-0.1, 0.4], [0.1, 0.6], DX), sand(), initial_stress="none")
+    run_to_rest(sim, 1.5)
+    d = assert_healthy(sim)
+    assert d["apex_returns_total"] > 10 * sim.n_sediment
+    assert min_spacing(sim.positions) > 0.25 * DX
+
+
+def test_block_pulled_apart_over_an_edge():
+    """A block half on a ledge, half over a drop: the overhang tears off under gravity
+    (tension, apex returns) and falls to a lower floor."""
+    sim = granusph.Simulation(2, particle_spacing=DX)
+    sim.add_wall(scenes.box([-0.2, 0.3], [0.0, 0.32], DX, 3, sides=[False]))  # ledge
+    sim.add_wall(scenes.floor(-0.6, 1.5, DX, 3))  # lower floor
+    sim.add_sediment(scenes.block([-0.2, 0.32], [0.2, 0.42], DX), sand(), initial_stress="none")
+    sim.run(0.8, progress=False)
+    d = assert_healthy(sim)
+    assert d["apex_returns_total"] > sim.n_sediment
+    fallen = sim.positions[:, 1] < 0.3
+    assert fallen.sum() > 0.25 * sim.n_sediment
+    assert min_spacing(sim.positions) > 0.25 * DX
+
+
+def test_steep_flume_high_speed_impact():
+    """The flume at 65 deg (dx = 0.02 m, 1.2 s): a faster impact than the seed's 45."""
+    r = validation.run_flume(35.0, particle_spacing=DX, duration=1.2, slope=65.0)
+    assert r["peak_force"] > 0
+    assert r["diagnostics"]["escaped"] == 0
+    assert r["impulse_error"] < 0.05
+
+
+def test_long_flume_run_without_energy_drift():
+    """100,000 steps of the flume (dx = 0.02 m): the total energy (kinetic, potential,
+    elastic) never grows by more than 1% of what has been dissipated so far. Needs the
+    artificial viscosity: without it the largest rise is 1.27% (measured)."""
+    sim = scenes.flume_impact(friction_angle=35.0, particle_spacing=DX,
+                              artificial_viscosity=VISCOSITY)
+    e0 = measure.total_energy(sim)
+    lowest = e0
+    worst = 0.0
+    while sim.step_count < 100_000:
+        sim.step(500)
+        e = measure.total_energy(sim)
+        lowest = min(lowest, e)
+        dissipated = e0 - lowest
+        if dissipated > 0:
+            worst = max(worst, (e - lowest) / dissipated)
+    assert np.all(np.isfinite(sim.positions))
+    assert worst <= 0.01, worst
+    assert e0 - lowest > 0
+
+
+def test_coarse_3d_column_runs_to_rest():
+    """3D, a = 2, quarter cylinder at dx = 0.04 m (r0 = 5 dx). Needs the artificial
+    viscosity: without it 4 particles end inside the floor (measured)."""
+    sim = scenes.axisymmetric_collapse(aspect=2.0, particle_spacing=0.04,
+                                       artificial_viscosity=VISCOSITY)
+    peak = run_to_rest(sim, 3.5 * np.sqrt(0.4 / 9.81) + 1.0)
+    assert measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-3)
+    assert_healthy(sim)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: halving dt moves the runout by 2.8% "
+                   "(a = 2, dx = 0.02 m: 0.494 -> 0.508 m; a = 4, dx = 0.01 m: 5.80 -> "
+                   "5.96 d0; the final height by 0.3%); see docs/stability.md")
+def test_halving_the_time_step_changes_the_runout_by_under_1_percent():
+    got = []
+    for cfl in (0.2, 0.1):
+        sim = scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True, cfl=cfl)
+        run_to_rest(sim, 2.0)
+        got.append(measure.runout(sim))
+    assert got[1] == pytest.approx(got[0], rel=0.01)
+
+
+@pytest.mark.parametrize("case", ["column", "flume"])
+def test_safe_time_step_limit_is_half_the_stable_one(case):
+    """The largest stable CFL number is between 1.2 and 1.5 for the 2D column and the
+    flume (dx = 0.02 m): 1.2 runs 400 steps of the violent start, 1.5 blows up within
+    them and is caught with a diagnosis. The safe limit MAX_SAFE_CFL is half of 1.2."""
+    assert granusph.MAX_SAFE_CFL <= 0.5 * 1.2
+
+    def build(alpha):
+        cv = np.sqrt(20.16e6 / 2016.0) if case == "column" else np.sqrt(21.6e6 / 1379.0)
+        dt = alpha * 1.5 * DX / cv
+        if case == "column":
+            return scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True, dt=dt,
+                                          allow_large_dt=True)
+        return scenes.flume_impact(particle_spacing=DX, dt=dt, allow_large_dt=True)
+
+    stable = build(1.2)
+    stable.step(400)
+    assert np.all(np.isfinite(stable.positions))
+    unstable = build(1.5)
+    with pytest.raises(granusph.InstabilityError) as info:
+        unstable.step(400)
+    assert info.value.step < 400 and "deformation gradient" in str(info.value)
