@@ -280,3 +280,12 @@ def test_non_finite_state_stops_with_a_diagnosis():
     assert info.value.step == 0
     assert info.value.quantity
     assert isinstance(info.value.particle, int)
+
+
+def test_a_vast_domain_box_does_not_exhaust_memory():
+    """The cell grid coarsens its cells for a huge domain instead of allocating them."""
+    sim = granusph.Simulation(2, particle_spacing=DX, domain=((-1e6, -1e6), (1e6, 1e6)))
+    sim.add_wall(scenes.floor(-0.2, 0.2, DX, 3))
+    sim.add_sediment(scenes.block([-0.1, 0.0], [0.1, 0.1], DX), sand())
+    sim.step(20)
+    assert np.all(np.isfinite(sim.positions))

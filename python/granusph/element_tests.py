@@ -91,6 +91,12 @@ def _check_driver(name: str, value: float, lo: float, allowed: str):
         raise ParameterError(f"invalid parameter `{name}` = {value}: must be {allowed}")
 
 
+def _check_increments(increments) -> int:
+    if int(increments) < 1:
+        raise ParameterError(f"invalid parameter `increments` = {increments}: must be >= 1")
+    return int(increments)
+
+
 def triaxial_compression(
     material: DruckerPrager,
     *,
@@ -122,9 +128,7 @@ def triaxial_compression(
     """
     _check_driver("confining_pressure", confining_pressure, 0.0, "> 0 (Pa)")
     _check_driver("axial_strain", axial_strain, 0.0, "> 0")
-    if int(increments) < 1:
-        raise ParameterError(f"invalid parameter `increments` = {increments}: must be >= 1")
-    increments = int(increments)
+    increments = _check_increments(increments)
     sigma_c = float(confining_pressure)
     d_eps = axial_strain / increments
 
@@ -179,9 +183,7 @@ def simple_shear(
     """
     _check_driver("normal_stress", normal_stress, 0.0, "> 0 (Pa)")
     _check_driver("shear_strain", shear_strain, 0.0, "> 0")
-    if int(increments) < 1:
-        raise ParameterError(f"invalid parameter `increments` = {increments}: must be >= 1")
-    increments = int(increments)
+    increments = _check_increments(increments)
     sigma_n = float(normal_stress)
     d_gamma = shear_strain / increments
     k0 = material.earth_pressure_at_rest

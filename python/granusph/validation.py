@@ -235,13 +235,18 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
         if fit is not None:
             ax[0].plot(a, fit(a), "k:", label="seed fit (phi = 37)")
         ax[1].plot(a, law_h(a), "k-", label="Lube's law")
+        default_match = "plane_strain" if case == "column_2d" else "compression_cone"
         for phi, marker in ((37.0, "o"), (33.0, "s")):
-            sel = [r for r in rs if r["friction_angle"] == phi]
-            if sel:
-                ax[0].plot([r["aspect"] for r in sel], [r["runout"] for r in sel], marker,
-                           label=f"granusph, phi = {phi:g}")
-                ax[1].plot([r["aspect"] for r in sel], [r["height"] for r in sel], marker,
-                           label=f"granusph, phi = {phi:g}")
+            for match, fill in ((default_match, "full"), ("other", "none")):
+                sel = [r for r in rs if r["friction_angle"] == phi and "study" not in r
+                       and ((r["match"] == match) if match != "other" else
+                            (r["match"] != default_match))]
+                if not sel:
+                    continue
+                label = f"phi = {phi:g}, " + (match if match != "other" else sel[0]["match"])
+                style = dict(marker=marker, linestyle="none", fillstyle=fill, label=label)
+                ax[0].plot([r["aspect"] for r in sel], [r["runout"] for r in sel], **style)
+                ax[1].plot([r["aspect"] for r in sel], [r["height"] for r in sel], **style)
         ax[0].set_xlabel("a = h0 / d0")
         ax[0].set_ylabel("runout / d0")
         ax[1].set_xlabel("a")

@@ -1350,8 +1350,6 @@ impl<const D: usize> Simulation<D> {
     pub fn neighbor_mean_stress(&mut self) -> Result<Vec<Real>> {
         self.prepare()?;
         let s = &self.sediment;
-        let k = &self.kernel;
-        let lists = &self.neighbors.sediment_sediment;
         let p: Vec<Real> = (0..s.len())
             .map(|i| s.kirchhoff_stress[i].trace() / 3.0 * s.density[i] / s.reference_density[i])
             .collect();
@@ -1360,21 +1358,10 @@ impl<const D: usize> Simulation<D> {
                 .into_par_iter()
                 .map(|i| {
                     let (mut num, mut den) = (0.0, 0.0);
-                    for &j in lists.of(i) {
-                        let j = j as usize;
-                        let w = s.volume(j) * k.value((s.position[j] - s.position[i]).norm());
+                    self.for_each_kernel_weight(i, |j, w| {
                         num += w * p[j];
                         den += w;
-                    }
-                    for (image, list) in self.images.iter().zip(&self.neighbors.sediment_image) {
-                        for &j in list.of(i) {
-                            let j = j as usize;
-                            let r = (image.point(&s.position[j]) - s.position[i]).norm();
-                            let w = s.volume(j) * k.value(r);
-                            num += w * p[j];
-                            den += w;
-                        }
-                    }
+                    });
                     if den > 0.0 {
                         num / den
                     } else {
@@ -1408,40 +1395,38 @@ impl<const D: usize> Simulation<D> {
     pub fn kernel_sum(&mut self) -> Result<Vec<Real>> {
         self.prepare()?;
         let s = &self.sediment;
-        let k = &self.kernel;
-        let lists = &self.neighbors.sediment_sediment;
+        let w0 = self.kernel.value(0.0);
         Ok(self.pool.install(|| {
             (0..s.len())
                 .into_par_iter()
                 .map(|i| {
-                    let own = s.volume(i) * k.value(0.0);
-                    let mirrored: Real = self
-                        .images
-                        .iter()
-                        .zip(&self.neighbors.sediment_image)
-                        .map(|(image, list)| {
-                            list.of(i)
-                                .iter()
-                                .map(|&j| {
-                                    let j = j as usize;
-                                    let r = (image.point(&s.position[j]) - s.position[i]).norm();
-                                    s.volume(j) * k.value(r)
-                                })
-                                .sum::<Real>()
-                        })
-                        .sum();
-                    own + mirrored
-                        + lists
-                            .of(i)
-                            .iter()
-                            .map(|&j| {
-                                let j = j as usize;
-                                s.volume(j) * k.value((s.position[j] - s.position[i]).norm())
-                            })
-                            .sum::<Real>()
+                    let mut sum = s.volume(i) * w0;
+                    self.for_each_kernel_weight(i, |_, w| sum += w);
+                    sum
                 })
                 .collect()
         }))
+    }
+
+    /// Calls `visit(j, V_j W_ij)` for the sediment neighbours of `i` and their images
+    /// (itself excluded), at the current positions and densities.
+    fn for_each_kernel_weight(&self, i: usize, mut visit: impl FnMut(usize, Real)) {
+        let s = &self.sediment;
+        let k = &self.kernel;
+        let xi = s.position[i];
+        for &j in self.neighbors.sediment_sediment.of(i) {
+            let j = j as usize;
+            visit(j, s.volume(j) * k.value((s.position[j] - xi).norm()));
+        }
+        for (image, list) in self.images.iter().zip(&self.neighbors.sediment_image) {
+            for &j in list.of(i) {
+                let j = j as usize;
+                visit(
+                    j,
+                    s.volume(j) * k.value((image.point(&s.position[j]) - xi).norm()),
+                );
+            }
+        }
     }
 
     /// Total momentum `sum m v` of the sediment.

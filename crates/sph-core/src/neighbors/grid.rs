@@ -15,8 +15,10 @@ pub struct CellGrid<const D: usize> {
     sorted: Vec<u32>,
 }
 
-/// Most cells along one axis; a larger domain gets larger cells (still exact).
+/// Most cells along one axis, and in all; a larger domain gets larger cells (still
+/// exact, only slower), so that a vast domain box cannot exhaust memory.
 const MAX_CELLS_PER_AXIS: usize = 1 << 14;
+const MAX_CELLS: usize = 1 << 24;
 
 impl<const D: usize> CellGrid<D> {
     /// Bins `points` into cells of side `>= cell` over `domain = (lo, hi)`. Points outside
@@ -29,9 +31,17 @@ impl<const D: usize> CellGrid<D> {
         if longest / cell > MAX_CELLS_PER_AXIS as Real {
             cell = longest / MAX_CELLS_PER_AXIS as Real;
         }
-        let mut dims = [1usize; D];
-        for d in 0..D {
-            dims[d] = ((extent[d] / cell).floor() as usize).max(1);
+        let dims_for = |cell: Real| {
+            let mut dims = [1usize; D];
+            for d in 0..D {
+                dims[d] = ((extent[d] / cell).floor() as usize).max(1);
+            }
+            dims
+        };
+        let mut dims = dims_for(cell);
+        while dims.iter().product::<usize>() > MAX_CELLS {
+            cell *= 2.0;
+            dims = dims_for(cell);
         }
         let mut grid = Self {
             origin: lo,
