@@ -129,8 +129,8 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
 
 def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
               duration: float = 3.0, sample_interval: float = 0.005,
-              threads: Optional[int] = None, snapshots: Iterable[float] = (),
-              **options) -> Dict:
+              peak_window: float = 0.05, threads: Optional[int] = None,
+              snapshots: Iterable[float] = (), **options) -> Dict:
     """The flume impact (seed §4.3): the wall force as a time series.
 
     Two force measures are recorded: ``force_eq41`` (seed Eq. 41, from the extrapolated
@@ -138,6 +138,10 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     momentum balance, Eq. 25's wall terms), both in N for the flume width. The impulse
     check compares the time integral of all wall forces plus gravity with the sand's
     momentum change (trapezoidal rule on the samples).
+
+    ``peak_force`` is the peak of the contact force averaged over ``peak_window``
+    (50 ms, centred; a load cell's bandwidth), ``peak_force_instantaneous`` the peak of
+    the raw samples.
     """
     sim = scenes.flume_impact(friction_angle=friction_angle, particle_spacing=particle_spacing,
                               threads=threads, **options)
@@ -168,7 +172,11 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     dp = momentum[-1] - p0
     scale = max(np.abs(dp).max(), 1e-12)
     contact_arr = np.array(contact)
-    k = int(np.argmax(contact_arr))
+    # The contact force is noisy at the particle scale; a load cell sees it through its
+    # bandwidth. The peak is that of the 50 ms centred moving average.
+    window = max(1, int(round(peak_window / sample_interval)))
+    smooth = np.convolve(contact_arr, np.ones(window) / window, mode="valid")
+    k = int(np.argmax(smooth)) + (window - 1) // 2
     # A static wedge: sand at rest against the impact wall at the end.
     pos = sim.positions
     speed = np.linalg.norm(sim.velocities, axis=1)
@@ -177,7 +185,9 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     return dict(case="flume", friction_angle=friction_angle, match=sc["match"],
                 particle_spacing=particle_spacing, slope=sc["slope"], duration_s=duration,
                 time=times, force_eq41=eq41, force_contact=contact,
-                peak_force=float(contact_arr[k]), time_of_peak_s=float(times[k]),
+                peak_force=float(smooth.max()), time_of_peak_s=float(times[k]),
+                peak_window_s=window * sample_interval,
+                peak_force_instantaneous=float(contact_arr.max()),
                 peak_force_eq41=float(np.max(eq41)),
                 impulse_error=float(np.abs(impulse - dp).max() / scale),
                 wedge_particles=wedge, snapshots=shots,
@@ -201,13 +211,15 @@ def _markdown(results: List[Dict]) -> str:
     fl = [r for r in results if r["case"] == "flume"]
     if fl:
         lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | "
-                  "peak force (N) | time of peak (s) | peak Eq. 41 (N) | impulse error | "
-                  "wedge particles |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "peak force, 50 ms (N) | time of peak (s) | raw peak (N) | peak Eq. 41 (N) | "
+                  "impulse error | wedge particles |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in fl:
             lines.append(
                 f"| {r['friction_angle']:g} | {r['particle_spacing']:g} | {r['particles']} | "
                 f"{r['steps']} | {r['wall_time_s']:.1f} | {r['particle_steps_per_s']:.2e} | "
                 f"{r['peak_force']:.1f} | {r['time_of_peak_s']:.3f} | "
+                f"{r['peak_force_instantaneous']:.1f} | "
                 f"{r['peak_force_eq41']:.1f} | {r['impulse_error']:.2%} | "
                 f"{r['wedge_particles']} |")
     return "\n".join(lines) + "\n"
