@@ -289,3 +289,36 @@ def test_a_vast_domain_box_does_not_exhaust_memory():
     sim.add_sediment(scenes.block([-0.1, 0.0], [0.1, 0.1], DX), sand())
     sim.step(20)
     assert np.all(np.isfinite(sim.positions))
+
+
+def test_scene_errors_caught_before_stepping():
+    sim = granusph.Simulation(2, particle_spacing=DX)
+    with pytest.raises(InputError, match="no particle"):
+        sim.add_wall(np.empty((0, 2)))
+    with pytest.raises(InputError, match="not symmetric"):
+        sim.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand(),
+                         initial_stress=np.array([[-1e3, 10.0, 0], [0, -1e3, 0], [0, 0, -1e3]]))
+    on_plane = granusph.Simulation(2, particle_spacing=DX, symmetry_planes=[(0, 0.01)])
+    on_plane.add_sediment(scenes.block([0.0, 0.0], [0.1, 0.1], DX), sand())
+    with pytest.raises(InputError, match="lies on symmetry plane"):
+        on_plane.step()
+    tilted = granusph.Simulation(2, particle_spacing=DX, symmetry_planes=[(0, 0.0)],
+                                 gravity=(1.0, -9.81))
+    tilted.add_sediment(scenes.block([0.0, 0.0], [0.1, 0.1], DX), sand())
+    with pytest.raises(InputError, match="gravity"):
+        tilted.step()
+
+
+def test_moving_wall_follows_its_prescribed_motion():
+    """A gate lifted at 1 m/s from t = 0.01 s: its particles sit exactly at x0 + u(t)."""
+    sim = granusph.Simulation(2, particle_spacing=DX)
+    sim.add_wall(scenes.floor(-0.1, 0.6, DX, 3))
+    gate0 = scenes.block([0.2, 0.0], [0.2 + 3 * DX, 0.3], DX)
+    gate = sim.add_wall(gate0, motion=([0.0, 0.01, 1.0], [[0, 0], [0, 0], [0, 0.99]]))
+    sim.add_sediment(scenes.block([0.0, 0.0], [0.2, 0.2], DX), sand())
+    sim.run(0.2, progress=False)
+    lift = np.interp(sim.time, [0.0, 0.01, 1.0], [0.0, 0.0, 0.99])
+    moved = sim.wall_positions[sim.wall_groups == gate]
+    np.testing.assert_allclose(moved, gate0 + [0.0, lift], atol=1e-12)
+    assert np.all(np.isfinite(sim.positions))
+    assert sim.diagnostics()["inside_walls"] == 0

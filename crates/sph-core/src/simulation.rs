@@ -210,6 +210,8 @@ pub struct Simulation<const D: usize> {
     tau_next: Vec<Mat3>,
     branch_next: Vec<ReturnBranch>,
     status: Vec<u8>,
+    /// Per sediment particle and wall group, the wall force of the last accelerations.
+    wall_force: Vec<VecD<D>>,
 }
 
 const STATUS_OK: u8 = 0;
@@ -301,6 +303,7 @@ impl<const D: usize> Simulation<D> {
             tau_next: Vec::new(),
             branch_next: Vec::new(),
             status: Vec::new(),
+            wall_force: Vec::new(),
         })
     }
 
@@ -406,6 +409,14 @@ impl<const D: usize> Simulation<D> {
                         "the initial stress must have one tensor per particle ({}), got {}",
                         positions.len(),
                         s.len()
+                    )));
+                }
+                if let Some(k) = s
+                    .iter()
+                    .position(|t| (t - t.transpose()).norm() > 1e-12 * t.norm())
+                {
+                    return Err(SphError::InvalidInput(format!(
+                        "the initial stress of particle {k} is not symmetric"
                     )));
                 }
                 if D == 2
@@ -571,6 +582,23 @@ impl<const D: usize> Simulation<D> {
                 }
             })
             .collect();
+        let dx = self.config.particle_spacing;
+        let g = self.config.gravity;
+        for (k, p) in self.config.symmetry_planes.iter().enumerate() {
+            if g[p.axis].abs() > 1e-12 * g.norm() {
+                return Err(SphError::InvalidInput(format!(
+                    "symmetry plane {k} is normal to axis {}, along which gravity has a component: the scene is not symmetric",
+                    p.axis
+                )));
+            }
+            if let Some(i) =
+                (0..n).find(|&i| (self.sediment.position[i][p.axis] - p.position).abs() < 0.25 * dx)
+            {
+                return Err(SphError::InvalidInput(format!(
+                    "sediment particle {i} lies on symmetry plane {k} (closer than particle_spacing/4): it would coincide with its own image; place particles at cell centres"
+                )));
+            }
+        }
         let pool = self.pool();
         pool.install(|| -> Result<()> {
             self.rebuild_neighbors();
@@ -593,10 +621,10 @@ impl<const D: usize> Simulation<D> {
                 .zip(s.kirchhoff_stress.par_iter())
                 .zip(s.density.par_iter().zip(s.reference_density.par_iter()))
                 .for_each(|((p, tau), (rho, rho0))| *p = in_plane(&(tau * (rho / rho0))));
-            self.wall_shepard_and_displacement(&vec![VecD::<D>::zeros(); self.walls.len()]);
+            self.wall_shepard_and_displacement(&vec![VecD::<D>::zeros(); self.motions.len()]);
             let wall_acc = self.wall_accelerations(0.0);
-            self.wall_stress(&wall_acc);
-            self.accelerations()?;
+            self.wall_stress(&wall_acc, 0.0);
+            self.accelerations(0.0)?;
             Ok(())
         })?;
         self.prepared = true;
@@ -638,17 +666,34 @@ impl<const D: usize> Simulation<D> {
             self.domain,
         );
         let radius = self.neighbors.radius();
+        // Walls extend across a plane: a wall particle at depth d behind it needs the
+        // images of sediment up to d + radius from the plane.
+        let planes = &self.config.symmetry_planes;
+        let wall_depth = planes
+            .iter()
+            .zip(&self.plane_side)
+            .flat_map(|(p, side)| {
+                self.walls
+                    .position
+                    .iter()
+                    .map(move |x| ((p.position - x[p.axis]) * side).max(0.0))
+            })
+            .fold(0.0, Real::max);
         for image in &self.images {
             let pos = &self.sediment.position;
             let image_points: Vec<VecD<D>> = pos.par_iter().map(|x| image.point(x)).collect();
-            let candidates: Vec<u32> = (0..pos.len() as u32)
-                .filter(|&j| image.near(&pos[j as usize], &self.config.symmetry_planes, radius))
-                .collect();
+            let near = |r: Real| -> Vec<u32> {
+                (0..pos.len() as u32)
+                    .filter(|&j| image.near(&pos[j as usize], planes, r))
+                    .collect()
+            };
+            let (for_sediment, for_walls) = (near(radius), near(radius + wall_depth));
             self.neighbors.add_image(
                 &self.sediment.position,
                 &self.walls.position,
                 &image_points,
-                &candidates,
+                &for_sediment,
+                &for_walls,
                 self.domain,
             );
         }
@@ -869,9 +914,9 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Wall stress (point 6): `P_w = sum_s V_s [P_s + rho_s ((g - a_w).(x_s - x_w)) 1] W~_ws`.
-    fn wall_stress(&mut self, group_acc: &[VecD<D>]) {
+    fn wall_stress(&mut self, group_acc: &[VecD<D>], t: Real) {
         let kernel = self.kernel;
-        let g = self.gravity_at(self.time);
+        let g = self.gravity_at(t);
         let sed = &self.sediment;
         let volume = &self.volume;
         let lists = &self.neighbors.wall_sediment;
@@ -918,22 +963,37 @@ impl<const D: usize> Simulation<D> {
 
     /// Accelerations (point 7, Eq. 25) at the start-of-step positions and densities:
     /// `a_i = sum_j V_j (P_i + P_j) . grad W_ij / rho_i + g` (`m_j / rho_j = V_j`).
-    fn accelerations(&mut self) -> Result<()> {
-        let g = self.gravity_at(self.time);
+    fn accelerations(&mut self, t: Real) -> Result<()> {
+        let g = self.gravity_at(t);
+        let groups = self.motions.len().max(1);
         let mut acc = std::mem::take(&mut self.sediment.acceleration);
         let mut status = std::mem::take(&mut self.status);
+        let mut wall_force = std::mem::take(&mut self.wall_force);
+        wall_force.resize(acc.len() * groups, VecD::<D>::zeros());
         let this = &*self;
+        let wall_volume = self.config.particle_spacing.powi(D as i32);
         acc.par_iter_mut()
             .zip(status.par_iter_mut())
+            .zip(wall_force.par_chunks_mut(groups))
             .enumerate()
-            .for_each(|(i, (a, st))| {
+            .for_each(|(i, ((a, st), forces))| {
                 *a = this.acceleration_of(i) + g;
                 if !a.iter().all(|x| x.is_finite()) {
                     *st = STATUS_ACCELERATION;
                 }
+                // The wall terms of Eq. 25 as forces on particle i, by wall group.
+                forces.fill(VecD::<D>::zeros());
+                let sed = &this.sediment;
+                let pi = sed.piola_stress[i];
+                let coef = sed.mass[i] * wall_volume / sed.density[i];
+                this.for_each_wall_pair(i, |w, gw| {
+                    let group = this.walls.group[w] as usize;
+                    forces[group] += (pi + this.walls.piola_stress[w]) * (gw * coef);
+                });
             });
         self.sediment.acceleration = acc;
         self.status = status;
+        self.wall_force = wall_force;
         self.check_status()
     }
 
@@ -1176,7 +1236,7 @@ impl<const D: usize> Simulation<D> {
                 Ok(())
             }
             Pass::DeformationAndStress => self.stress_pass(),
-            Pass::Momentum => self.accelerations(),
+            Pass::Momentum => self.accelerations(self.time),
         })
     }
 
@@ -1196,16 +1256,18 @@ impl<const D: usize> Simulation<D> {
                 });
         }
         let group_du = self.wall_displacements(t, dt);
-        let group_acc = self.wall_accelerations(t);
+        // The accelerations built in this step drive the next one, from t + dt: the wall
+        // acceleration and the gravity ramp are taken there.
+        let group_acc = self.wall_accelerations(t + dt);
         self.start_of_step_geometry();
         // 2a. Wall displacement mirrored from the sediment.
         self.wall_shepard_and_displacement(&group_du);
         // 2b–5. Deformation gradient, material update, density, Piola stress.
         self.stress_pass()?;
         // 6. Wall stress from the new sediment stress.
-        self.wall_stress(&group_acc);
+        self.wall_stress(&group_acc, t + dt);
         // 7. Accelerations at the start-of-step positions and densities.
-        self.accelerations()?;
+        self.accelerations(t + dt)?;
         // 8. Commit the step and move.
         let s = &mut self.sediment;
         std::mem::swap(&mut s.elastic_left_cauchy_green, &mut self.be_next);
@@ -1264,43 +1326,20 @@ impl<const D: usize> Simulation<D> {
         Ok(())
     }
 
-    /// The force (N; N/m in plane strain) that each wall group exerts on the sediment,
-    /// from the wall terms of Eq. 25 at the last step: `sum_i sum_{w in group} m_i V_w
-    /// (P_i + P_w)/rho_i grad W_iw`. Its negative is the reaction the wall carries.
+    /// The force (N; N/m in plane strain) that each wall group exerts on the sediment in
+    /// the accelerations of the last step: the wall terms of Eq. 25,
+    /// `sum_i sum_{w in group} m_i V_w (P_i + P_w)/rho_i grad W_iw`, at the positions and
+    /// densities the step used. Its negative is the reaction the wall carries.
     pub fn wall_forces(&self) -> Vec<VecD<D>> {
-        let mut out = vec![VecD::<D>::zeros(); self.motions.len()];
-        if !self.prepared {
+        let groups = self.motions.len();
+        let mut out = vec![VecD::<D>::zeros(); groups];
+        if groups == 0 {
             return out;
         }
-        let kernel = &self.kernel;
-        let sed = &self.sediment;
-        let walls = &self.walls;
-        let wall_volume = self.config.particle_spacing.powi(D as i32);
-        let lists = &self.neighbors.sediment_wall;
-        // Per particle, then summed in a fixed order: independent of the thread count.
-        let per_particle: Vec<Vec<(u32, VecD<D>)>> = self.pool.install(|| {
-            (0..sed.len())
-                .into_par_iter()
-                .map(|i| {
-                    let xi = sed.position[i];
-                    let mut contrib: Vec<(u32, VecD<D>)> = Vec::new();
-                    for &w in lists.of(i) {
-                        let w = w as usize;
-                        let xiw = xi - walls.position[w];
-                        let gf = kernel.gradient_factor(xiw.norm());
-                        if gf != 0.0 {
-                            let coef = sed.mass[i] * wall_volume / sed.density[i] * gf;
-                            let f = (sed.piola_stress[i] + walls.piola_stress[w]) * (xiw * coef);
-                            contrib.push((walls.group[w], f));
-                        }
-                    }
-                    contrib
-                })
-                .collect()
-        });
-        for contrib in per_particle {
-            for (g, f) in contrib {
-                out[g as usize] += f;
+        // Summed in particle order: independent of the thread count.
+        for forces in self.wall_force.chunks(groups) {
+            for (o, f) in out.iter_mut().zip(forces) {
+                *o += f;
             }
         }
         out
@@ -1311,25 +1350,28 @@ impl<const D: usize> Simulation<D> {
     pub fn elastic_energy(&self) -> Real {
         let s = &self.sediment;
         let plane_strain = D == 2;
-        self.pool.install(|| {
-            (0..s.len())
-                .into_par_iter()
-                .map(|i| {
-                    let mat = &self.materials[s.material[i] as usize];
-                    let be = &s.elastic_left_cauchy_green[i];
-                    let spec = if plane_strain {
-                        crate::material::eigen::plane_strain(be)
-                    } else {
-                        crate::material::eigen::general(be)
-                    };
-                    let eps = spec.values.map(|l| 0.5 * l.max(Real::MIN_POSITIVE).ln());
-                    let ev = eps.sum();
-                    let dev2: Real = eps.iter().map(|e| (e - ev / 3.0).powi(2)).sum();
-                    let v0 = s.mass[i] / s.reference_density[i];
-                    v0 * (0.5 * mat.bulk_modulus() * ev * ev + mat.shear_modulus() * dev2)
-                })
-                .sum::<Real>()
-        })
+        self.pool
+            .install(|| {
+                (0..s.len())
+                    .into_par_iter()
+                    .map(|i| {
+                        let mat = &self.materials[s.material[i] as usize];
+                        let be = &s.elastic_left_cauchy_green[i];
+                        let spec = if plane_strain {
+                            crate::material::eigen::plane_strain(be)
+                        } else {
+                            crate::material::eigen::general(be)
+                        };
+                        let eps = spec.values.map(|l| 0.5 * l.max(Real::MIN_POSITIVE).ln());
+                        let ev = eps.sum();
+                        let dev2: Real = eps.iter().map(|e| (e - ev / 3.0).powi(2)).sum();
+                        let v0 = s.mass[i] / s.reference_density[i];
+                        v0 * (0.5 * mat.bulk_modulus() * ev * ev + mat.shear_modulus() * dev2)
+                    })
+                    .collect::<Vec<Real>>()
+            })
+            .iter()
+            .sum()
     }
 
     /// Gravitational potential energy `-sum m g . x` of the sediment (J; J/m in 2D),
@@ -1446,6 +1488,11 @@ impl<const D: usize> Simulation<D> {
 }
 
 fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<()> {
+    if positions.is_empty() {
+        return Err(SphError::InvalidInput(format!(
+            "`{name}` holds no particle: add at least one"
+        )));
+    }
     if let Some(i) = positions
         .iter()
         .position(|x| !x.iter().all(|c| c.is_finite()))

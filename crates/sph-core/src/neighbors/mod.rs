@@ -157,42 +157,38 @@ impl<const D: usize> SceneNeighbors<D> {
     }
 
     /// Adds the lists of one image: `image_points[j]` is the image of sediment particle
-    /// `j`, and only the particles in `candidates` (those near the planes) are searched.
+    /// `j`; only the particles in `sediment_candidates` are searched for sediment
+    /// queries and those in `wall_candidates` for wall queries (the particles near the
+    /// planes, the latter reaching further since walls extend across a plane).
     pub fn add_image(
         &mut self,
         sediment: &[VecD<D>],
         walls: &[VecD<D>],
         image_points: &[VecD<D>],
-        candidates: &[u32],
+        sediment_candidates: &[u32],
+        wall_candidates: &[u32],
         domain: (VecD<D>, VecD<D>),
     ) {
-        let subset: Vec<VecD<D>> = candidates
-            .iter()
-            .map(|&j| image_points[j as usize])
-            .collect();
-        let grid = CellGrid::new(&subset, self.radius, domain);
-        let remap = |list: NeighborList| NeighborList {
-            indices: list
-                .indices
+        let lists = |queries: &[VecD<D>], candidates: &[u32]| {
+            let subset: Vec<VecD<D>> = candidates
                 .iter()
-                .map(|&k| candidates[k as usize])
-                .collect(),
-            ..list
+                .map(|&j| image_points[j as usize])
+                .collect();
+            let grid = CellGrid::new(&subset, self.radius, domain);
+            let list = NeighborList::build(queries, &grid, &subset, self.radius, false);
+            NeighborList {
+                indices: list
+                    .indices
+                    .iter()
+                    .map(|&k| candidates[k as usize])
+                    .collect(),
+                ..list
+            }
         };
-        self.sediment_image.push(remap(NeighborList::build(
-            sediment,
-            &grid,
-            &subset,
-            self.radius,
-            false,
-        )));
-        self.wall_image.push(remap(NeighborList::build(
-            walls,
-            &grid,
-            &subset,
-            self.radius,
-            false,
-        )));
+        let for_sediment = lists(sediment, sediment_candidates);
+        let for_walls = lists(walls, wall_candidates);
+        self.sediment_image.push(for_sediment);
+        self.wall_image.push(for_walls);
     }
 
     /// Search radius `H + skin` of the last build (m).
