@@ -94,3 +94,22 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
     assert "| column_2d | 1 | 37 |" in (tmp_path / "results.md").read_text()
     for name in ("runout_height_2d.png", "flume_force.png", "flume_snapshots.png"):
         assert (tmp_path / name).stat().st_size > 5000
+
+
+def test_a_particle_crossing_a_symmetry_plane_is_replaced_by_its_image():
+    """Sediment thrown across a mirror plane comes back as the twin from the other side:
+    reflected position and velocity, and counted."""
+    sim = granusph.Simulation(2, particle_spacing=0.02, gravity=(0.0, 0.0),
+                              symmetry_planes=[(0, 0.0)])
+    pts = scenes.block([0.0, 0.0], [0.1, 0.1], 0.02)
+    sim.add_sediment(pts, granusph.DruckerPrager(density=2016, youngs_modulus=20.16e6,
+                                                 poisson_ratio=0.3, friction_angle=37),
+                     initial_stress="none")
+    v = np.zeros_like(pts)
+    v[0] = [-100.0, 0.0]  # particle 0 sits at x = dx/2: across the plane in one step
+    sim.set_velocities(v)
+    sim.step(1)
+    assert sim.positions[0, 0] > 0.0
+    assert sim.velocities[0, 0] > 0.0
+    d = sim.diagnostics()
+    assert d["plane_reflections"] == 1 and d["escaped"] == 0

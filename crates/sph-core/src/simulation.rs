@@ -169,6 +169,8 @@ pub struct Diagnostics {
     pub neighbor_builds: u64,
     /// Particles whose geostatic stress violated the cone and was returned onto it.
     pub geostatic_returned: usize,
+    /// Sediment particles that crossed a symmetry plane and were replaced by their image.
+    pub plane_reflections: u64,
 }
 
 /// A granular-flow simulation in `D` dimensions (2 = plane strain, 3).
@@ -629,6 +631,37 @@ impl<const D: usize> Simulation<D> {
         })?;
         self.prepared = true;
         Ok(())
+    }
+
+    /// A particle that crossed a symmetry plane is replaced by its image, which is the
+    /// twin that crossed from the other side in the full scene: position, velocity,
+    /// acceleration and tensors are reflected.
+    fn reflect_across_planes(&mut self) {
+        let planes = &self.config.symmetry_planes;
+        if planes.is_empty() {
+            return;
+        }
+        let s = &mut self.sediment;
+        let mut crossed = 0;
+        for (k, (plane, side)) in planes.iter().zip(&self.plane_side).enumerate() {
+            let image = &self.images[(1usize << k) - 1];
+            let mut sign3 = Vec3::repeat(1.0);
+            sign3[plane.axis] = -1.0;
+            let s3 = sign3 * sign3.transpose();
+            for i in 0..s.len() {
+                if (s.position[i][plane.axis] - plane.position) * side < 0.0 {
+                    s.position[i] = image.point(&s.position[i]);
+                    s.velocity[i] = image.vector(&s.velocity[i]);
+                    s.acceleration[i] = image.vector(&s.acceleration[i]);
+                    s.piola_stress[i] = image.tensor(&s.piola_stress[i]);
+                    s.kirchhoff_stress[i] = s.kirchhoff_stress[i].component_mul(&s3);
+                    s.elastic_left_cauchy_green[i] =
+                        s.elastic_left_cauchy_green[i].component_mul(&s3);
+                    crossed += 1;
+                }
+            }
+        }
+        self.diagnostics.plane_reflections += crossed;
     }
 
     /// Outside the domain box, or across a symmetry plane.
@@ -1278,6 +1311,7 @@ impl<const D: usize> Simulation<D> {
             .par_iter_mut()
             .zip(self.displacement.par_iter())
             .for_each(|(x, du)| *x += du);
+        self.reflect_across_planes();
         self.time = t + dt;
         self.step_count += 1;
         let time = self.time;
@@ -1290,6 +1324,7 @@ impl<const D: usize> Simulation<D> {
                 .zip(w.group.par_iter())
                 .for_each(|((x, x0), g)| *x = x0 + motions[*g as usize].displacement(time));
         }
+        let s = &self.sediment;
         let apex = s
             .branch
             .par_iter()

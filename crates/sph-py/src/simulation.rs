@@ -450,6 +450,7 @@ impl PySimulation {
         out.set_item("inside_walls", d.inside_walls)?;
         out.set_item("neighbor_builds", d.neighbor_builds)?;
         out.set_item("geostatic_returned", d.geostatic_returned)?;
+        out.set_item("plane_reflections", d.plane_reflections)?;
         out.set_item("kinetic_energy", self.kinetic_energy())?;
         Ok(out)
     }
