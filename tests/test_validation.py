@@ -106,7 +106,7 @@ def test_a_particle_crossing_a_symmetry_plane_is_replaced_by_its_image():
                                                  poisson_ratio=0.3, friction_angle=37),
                      initial_stress="none")
     v = np.zeros_like(pts)
-    v[0] = [-100.0, 0.0]  # particle 0 sits at x = dx/2: across the plane in one step
+    v[0] = [-400.0, 0.0]  # particle 0 at x = dx/2 moves 0.024 m: across the plane
     sim.set_velocities(v)
     sim.step(1)
     assert sim.positions[0, 0] > 0.0
