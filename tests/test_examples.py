@@ -36,3 +36,21 @@ def test_column_collapse_example(tmp_path, capsys):
     assert float(line.group(1)) == round(result["runout"], 3)
     assert "escaped 0, inside walls 0" in out
     assert (tmp_path / "column_collapse_a1.png").exists()
+
+
+def test_axisymmetric_example(capsys):
+    r = load("axisymmetric_collapse_3d").main(["--aspect", "0.5", "--dx", "0.05",
+                                                "--until", "0.3"])
+    out = capsys.readouterr().out
+    line = re.search(r"r_inf/r0 = ([0-9.]+)\s+Lube ([0-9.]+)", out)
+    assert line and float(line.group(2)) == 1.62
+    assert float(line.group(1)) == round(r["runout"], 3)
+
+
+def test_flume_example(tmp_path, capsys):
+    r = load("flume_impact").main(["--dx", "0.04", "--duration", "0.6",
+                                   "--output", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert re.search(r"peak force \(50 ms\) = [0-9.]+ N", out)
+    assert f"{r['impulse_error']:.2%}" in out
+    assert (tmp_path / "flume" / "flume_force.png").exists()
