@@ -1004,25 +1004,15 @@ impl<const D: usize> Simulation<D> {
         let mut wall_force = std::mem::take(&mut self.wall_force);
         wall_force.resize(acc.len() * groups, VecD::<D>::zeros());
         let this = &*self;
-        let wall_volume = self.config.particle_spacing.powi(D as i32);
         acc.par_iter_mut()
             .zip(status.par_iter_mut())
             .zip(wall_force.par_chunks_mut(groups))
             .enumerate()
             .for_each(|(i, ((a, st), forces))| {
-                *a = this.acceleration_of(i) + g;
+                *a = this.acceleration_of(i, forces) + g;
                 if !a.iter().all(|x| x.is_finite()) {
                     *st = STATUS_ACCELERATION;
                 }
-                // The wall terms of Eq. 25 as forces on particle i, by wall group.
-                forces.fill(VecD::<D>::zeros());
-                let sed = &this.sediment;
-                let pi = sed.piola_stress[i];
-                let coef = sed.mass[i] * wall_volume / sed.density[i];
-                this.for_each_wall_pair(i, |w, gw| {
-                    let group = this.walls.group[w] as usize;
-                    forces[group] += (pi + this.walls.piola_stress[w]) * (gw * coef);
-                });
             });
         self.sediment.acceleration = acc;
         self.status = status;
@@ -1030,9 +1020,11 @@ impl<const D: usize> Simulation<D> {
         self.check_status()
     }
 
-    /// `sum_j V_j (P_i + P_j) . grad W_ij / rho_i` over sediment and wall neighbours.
+    /// `sum_j V_j (P_i + P_j) . grad W_ij / rho_i` over sediment, wall and image
+    /// neighbours; the wall terms, as forces on particle i (`m_i` times them), are also
+    /// written into `wall_force` by wall group.
     #[inline]
-    fn acceleration_of(&self, i: usize) -> VecD<D> {
+    fn acceleration_of(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
         let sed = &self.sediment;
         let volume = &self.volume;
         let wall_p = &self.walls.piola_stress;
@@ -1042,9 +1034,16 @@ impl<const D: usize> Simulation<D> {
         self.for_each_sediment_pair(i, |j, gw| {
             sum += (pi + sed.piola_stress[j]) * (gw * volume[j]);
         });
+        wall_force.fill(VecD::<D>::zeros());
         self.for_each_wall_pair(i, |w, gw| {
-            sum += (pi + wall_p[w]) * (gw * wall_volume);
+            let term = (pi + wall_p[w]) * (gw * wall_volume);
+            sum += term;
+            wall_force[self.walls.group[w] as usize] += term;
         });
+        let to_force = sed.mass[i] / sed.density[i];
+        for f in wall_force.iter_mut() {
+            *f *= to_force;
+        }
         self.for_each_image_pair(i, |image, j, gw| {
             sum += (pi + image.tensor(&sed.piola_stress[j])) * (gw * volume[j]);
         });
