@@ -342,14 +342,18 @@ impl<const D: usize> Simulation<D> {
         self.domain
     }
 
+    /// The largest elastic wave speed `sqrt(E / rho_0)` of the materials (m/s); 0 without.
+    fn max_wave_speed(&self) -> Real {
+        self.materials
+            .iter()
+            .map(|m| m.wave_speed())
+            .fold(0.0, Real::max)
+    }
+
     /// The stable time step `alpha h / c_v` of the CFL rule (Eqs. 22–23), with `c_v` the
     /// largest elastic wave speed of the materials; `None` without sediment.
     pub fn cfl_time_step(&self) -> Option<Real> {
-        let cv = self
-            .materials
-            .iter()
-            .map(|m| m.wave_speed())
-            .fold(0.0, Real::max);
+        let cv = self.max_wave_speed();
         (cv > 0.0).then(|| self.config.cfl * self.config.smoothing_length / cv)
     }
 
@@ -358,11 +362,7 @@ impl<const D: usize> Simulation<D> {
     /// Either must stay within the safe limit `MAX_SAFE_CFL h / c_v` unless
     /// `allow_large_dt` is set.
     pub fn time_step(&self) -> Result<Real> {
-        let cv = self
-            .materials
-            .iter()
-            .map(|m| m.wave_speed())
-            .fold(0.0, Real::max);
+        let cv = self.max_wave_speed();
         if cv == 0.0 {
             return Err(SphError::InvalidInput(
                 "the scene has no sediment particles".into(),
@@ -549,11 +549,7 @@ impl<const D: usize> Simulation<D> {
             ));
         }
         self.dt = self.time_step()?;
-        self.wave_speed = self
-            .materials
-            .iter()
-            .map(|m| m.wave_speed())
-            .fold(0.0, Real::max);
+        self.wave_speed = self.max_wave_speed();
         self.domain = match self.config.domain {
             Some(d) => d,
             None => self.default_domain(),
@@ -675,18 +671,21 @@ impl<const D: usize> Simulation<D> {
                 .any(|(p, side)| (x[p.axis] - p.position) * side < 0.0)
     }
 
-    fn first_inside_wall(&self) -> Option<(usize, usize, Real)> {
+    /// The first wall particle closer than `dx/2` to sediment particle `i` (at or
+    /// beyond the wall's face), with its distance.
+    fn wall_too_close(&self, i: usize) -> Option<(usize, Real)> {
         let limit = 0.5 * self.config.particle_spacing;
-        (0..self.sediment.len()).find_map(|i| {
-            let xi = self.sediment.position[i];
-            self.neighbors
-                .sediment_wall
-                .of(i)
-                .iter()
-                .map(|&w| (w as usize, (self.walls.position[w as usize] - xi).norm()))
-                .find(|&(_, r)| r < limit)
-                .map(|(w, r)| (i, w, r))
-        })
+        let xi = self.sediment.position[i];
+        self.neighbors
+            .sediment_wall
+            .of(i)
+            .iter()
+            .map(|&w| (w as usize, (self.walls.position[w as usize] - xi).norm()))
+            .find(|&(_, r)| r < limit)
+    }
+
+    fn first_inside_wall(&self) -> Option<(usize, usize, Real)> {
+        (0..self.sediment.len()).find_map(|i| self.wall_too_close(i).map(|(w, r)| (i, w, r)))
     }
 
     fn rebuild_neighbors(&mut self) {
@@ -742,17 +741,14 @@ impl<const D: usize> Simulation<D> {
         let d = &mut self.diagnostics;
         d.neighbor_builds = self.neighbors.builds;
         d.escaped = escaped;
-        let limit = 0.5 * self.config.particle_spacing;
-        let (sed, walls, lists) = (&self.sediment, &self.walls, &self.neighbors.sediment_wall);
-        d.inside_walls = (0..sed.len())
-            .into_par_iter()
-            .filter(|&i| {
-                lists
-                    .of(i)
-                    .iter()
-                    .any(|&w| (walls.position[w as usize] - sed.position[i]).norm() < limit)
-            })
-            .count();
+        let inside = {
+            let this = &*self;
+            (0..this.sediment.len())
+                .into_par_iter()
+                .filter(|&i| this.wall_too_close(i).is_some())
+                .count()
+        };
+        self.diagnostics.inside_walls = inside;
     }
 
     /// Per wall group: prescribed displacement over `[t, t + dt]`.
