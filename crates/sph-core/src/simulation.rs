@@ -13,7 +13,7 @@ use crate::error::{check, Result, SphError};
 use crate::kernel::{Kernel, WendlandC6};
 use crate::material::{DruckerPrager, ReturnBranch};
 use crate::math::{Mat3, MatD, Real, Vec3, VecD};
-use crate::neighbors::SceneNeighbors;
+use crate::neighbors::{ActivePairs, SceneNeighbors};
 use crate::particles::{Sediment, Walls};
 use crate::symmetry::{self, Image, SymmetryPlane};
 use rayon::prelude::*;
@@ -203,10 +203,11 @@ pub struct Simulation<const D: usize> {
     displacement: Vec<VecD<D>>,
     /// Sediment volumes `m / rho` at the start of the step.
     volume: Vec<Real>,
-    /// Kernel gradients `grad_i W_ij` of the sediment–sediment and sediment–wall pairs at
-    /// the start of the step (cached in 2D only, where they are cheap to store).
-    pair_gradient: Vec<VecD<D>>,
-    wall_pair_gradient: Vec<VecD<D>>,
+    /// The sediment–sediment and sediment–wall pairs inside the support at the start of
+    /// the step, with their kernel gradients `grad_i W_ij` in 2D (where they are cheap to
+    /// store; 3D recomputes them).
+    sediment_pairs: ActivePairs<D>,
+    wall_pairs: ActivePairs<D>,
     density_next: Vec<Real>,
     be_next: Vec<Mat3>,
     tau_next: Vec<Mat3>,
@@ -220,6 +221,44 @@ const STATUS_OK: u8 = 0;
 const STATUS_DEFORMATION: u8 = 1;
 const STATUS_STRESS: u8 = 2;
 const STATUS_ACCELERATION: u8 = 3;
+/// No particle (for "first failed particle" reductions).
+const NONE: usize = usize::MAX;
+
+/// Return branches of one stress pass, and its first failed particle, reduced in the
+/// pass's own parallel region.
+#[derive(Debug, Clone, Copy)]
+struct BranchTally {
+    apex: usize,
+    plastic: usize,
+    first_bad: usize,
+}
+
+impl Default for BranchTally {
+    fn default() -> Self {
+        Self {
+            apex: 0,
+            plastic: 0,
+            first_bad: NONE,
+        }
+    }
+}
+
+impl BranchTally {
+    fn of(i: usize, branch: ReturnBranch, status: u8) -> Self {
+        Self {
+            apex: usize::from(branch == ReturnBranch::Apex),
+            plastic: usize::from(branch != ReturnBranch::Elastic),
+            first_bad: if status == STATUS_OK { NONE } else { i },
+        }
+    }
+    fn merge(a: Self, b: Self) -> Self {
+        Self {
+            apex: a.apex + b.apex,
+            plastic: a.plastic + b.plastic,
+            first_bad: a.first_bad.min(b.first_bad),
+        }
+    }
+}
 
 #[inline]
 fn padded<const D: usize>(m: &MatD<D>) -> Mat3 {
@@ -298,8 +337,8 @@ impl<const D: usize> Simulation<D> {
             threads,
             displacement: Vec::new(),
             volume: Vec::new(),
-            pair_gradient: Vec::new(),
-            wall_pair_gradient: Vec::new(),
+            sediment_pairs: ActivePairs::default(),
+            wall_pairs: ActivePairs::default(),
             density_next: Vec::new(),
             be_next: Vec::new(),
             tau_next: Vec::new(),
@@ -632,10 +671,10 @@ impl<const D: usize> Simulation<D> {
     /// A particle that crossed a symmetry plane is replaced by its image, which is the
     /// twin that crossed from the other side in the full scene: position, velocity,
     /// acceleration and tensors are reflected.
-    fn reflect_across_planes(&mut self) {
+    fn reflect_across_planes(&mut self) -> u64 {
         let planes = &self.config.symmetry_planes;
         if planes.is_empty() {
-            return;
+            return 0;
         }
         let s = &mut self.sediment;
         let mut crossed = 0;
@@ -658,6 +697,7 @@ impl<const D: usize> Simulation<D> {
             }
         }
         self.diagnostics.plane_reflections += crossed;
+        crossed
     }
 
     /// Outside the domain box, or across a symmetry plane.
@@ -775,8 +815,9 @@ impl<const D: usize> Simulation<D> {
         }
     }
 
-    /// Volumes and (in 2D) kernel gradients of every pair at the start-of-step positions:
-    /// computed once, used by the deformation-gradient and momentum passes.
+    /// Volumes, the in-support pairs and (in 2D) their kernel gradients at the
+    /// start-of-step positions: computed once, used by the deformation-gradient and
+    /// momentum passes.
     fn start_of_step_geometry(&mut self) {
         let s = &self.sediment;
         self.volume.resize(s.len(), 0.0);
@@ -784,34 +825,20 @@ impl<const D: usize> Simulation<D> {
             .par_iter_mut()
             .zip(s.mass.par_iter().zip(s.density.par_iter()))
             .for_each(|(v, (m, rho))| *v = m / rho);
-        if !Self::CACHE_GRADIENTS {
-            return;
-        }
-        let kernel = self.kernel;
-        let pairs = |list: &crate::neighbors::NeighborList,
-                     from: &[VecD<D>],
-                     to: &[VecD<D>],
-                     out: &mut Vec<VecD<D>>| {
-            out.resize(list.pair_count(), VecD::<D>::zeros());
-            out.par_iter_mut()
-                .zip(list.owners().par_iter().zip(list.indices().par_iter()))
-                .for_each(|(g, (&i, &j))| {
-                    let xij = from[i as usize] - to[j as usize];
-                    *g = xij * kernel.gradient_factor(xij.norm());
-                });
-        };
         let nb = &self.neighbors;
-        pairs(
+        self.sediment_pairs.update(
             &nb.sediment_sediment,
             &s.position,
             &s.position,
-            &mut self.pair_gradient,
+            &self.kernel,
+            Self::CACHE_GRADIENTS,
         );
-        pairs(
+        self.wall_pairs.update(
             &nb.sediment_wall,
             &s.position,
             &self.walls.position,
-            &mut self.wall_pair_gradient,
+            &self.kernel,
+            Self::CACHE_GRADIENTS,
         );
     }
 
@@ -821,25 +848,47 @@ impl<const D: usize> Simulation<D> {
 
     /// Calls `visit(j, grad_i W_ij)` for the sediment neighbours of `i` inside the support.
     #[inline]
-    fn for_each_sediment_pair(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>)) {
-        let list = &self.neighbors.sediment_sediment;
+    fn for_each_sediment_pair(&self, i: usize, visit: impl FnMut(usize, VecD<D>)) {
+        self.for_each_active_pair(
+            &self.sediment_pairs,
+            &self.neighbors.sediment_sediment,
+            &self.sediment.position,
+            i,
+            visit,
+        );
+    }
+
+    /// Calls `visit(w, grad_i W_iw)` for the wall neighbours of `i` inside the support.
+    #[inline]
+    fn for_each_wall_pair(&self, i: usize, visit: impl FnMut(usize, VecD<D>)) {
+        self.for_each_active_pair(
+            &self.wall_pairs,
+            &self.neighbors.sediment_wall,
+            &self.walls.position,
+            i,
+            visit,
+        );
+    }
+
+    #[inline]
+    fn for_each_active_pair(
+        &self,
+        pairs: &ActivePairs<D>,
+        list: &crate::neighbors::NeighborList,
+        to: &[VecD<D>],
+        i: usize,
+        mut visit: impl FnMut(usize, VecD<D>),
+    ) {
         if Self::CACHE_GRADIENTS {
-            let r = list.range(i);
-            for (&j, g) in list.indices()[r.clone()].iter().zip(&self.pair_gradient[r]) {
-                if g[0] != 0.0 || g[1] != 0.0 {
-                    visit(j as usize, *g);
-                }
+            let (index, gradient) = pairs.with_gradients(list, i);
+            for (&j, g) in index.iter().zip(gradient) {
+                visit(j as usize, *g);
             }
         } else {
-            let x = &self.sediment.position;
-            let xi = x[i];
-            let h2 = self.support2;
-            for &j in list.of(i) {
-                let xij = xi - x[j as usize];
-                let r2 = xij.norm_squared();
-                if r2 < h2 {
-                    visit(j as usize, xij * self.kernel.gradient_factor(r2.sqrt()));
-                }
+            let xi = self.sediment.position[i];
+            for &j in pairs.of(list, i) {
+                let xij = xi - to[j as usize];
+                visit(j as usize, xij * self.kernel.gradient_factor(xij.norm()));
             }
         }
     }
@@ -860,34 +909,6 @@ impl<const D: usize> Simulation<D> {
                         j as usize,
                         xij * self.kernel.gradient_factor(r2.sqrt()),
                     );
-                }
-            }
-        }
-    }
-
-    /// Calls `visit(w, grad_i W_iw)` for the wall neighbours of `i` inside the support.
-    #[inline]
-    fn for_each_wall_pair(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>)) {
-        let list = &self.neighbors.sediment_wall;
-        if Self::CACHE_GRADIENTS {
-            let r = list.range(i);
-            for (&w, g) in list.indices()[r.clone()]
-                .iter()
-                .zip(&self.wall_pair_gradient[r])
-            {
-                if g[0] != 0.0 || g[1] != 0.0 {
-                    visit(w as usize, *g);
-                }
-            }
-        } else {
-            let xi = self.sediment.position[i];
-            let xw = &self.walls.position;
-            let h2 = self.support2;
-            for &w in list.of(i) {
-                let xiw = xi - xw[w as usize];
-                let r2 = xiw.norm_squared();
-                if r2 < h2 {
-                    visit(w as usize, xiw * self.kernel.gradient_factor(r2.sqrt()));
                 }
             }
         }
@@ -1000,20 +1021,25 @@ impl<const D: usize> Simulation<D> {
         let mut wall_force = std::mem::take(&mut self.wall_force);
         wall_force.resize(acc.len() * groups, VecD::<D>::zeros());
         let this = &*self;
-        acc.par_iter_mut()
+        let first_bad = acc
+            .par_iter_mut()
             .zip(status.par_iter_mut())
             .zip(wall_force.par_chunks_mut(groups))
             .enumerate()
-            .for_each(|(i, ((a, st), forces))| {
+            .map(|(i, ((a, st), forces))| {
                 *a = this.acceleration_of(i, forces) + g;
-                if !a.iter().all(|x| x.is_finite()) {
+                if a.iter().all(|x| x.is_finite()) {
+                    NONE
+                } else {
                     *st = STATUS_ACCELERATION;
+                    i
                 }
-            });
+            })
+            .reduce(|| NONE, usize::min);
         self.sediment.acceleration = acc;
         self.status = status;
         self.wall_force = wall_force;
-        self.check_status()
+        self.check_status(first_bad)
     }
 
     /// `sum_j V_j (P_i + P_j) . grad W_ij / rho_i` over sediment, wall and image
@@ -1092,8 +1118,10 @@ impl<const D: usize> Simulation<D> {
         a
     }
 
-    fn check_status(&mut self) -> Result<()> {
-        if let Some(i) = self.status.par_iter().position_first(|&s| s != STATUS_OK) {
+    /// The error of the first failed particle of a pass (`first_bad`, [`NONE`] if none).
+    fn check_status(&self, first_bad: usize) -> Result<()> {
+        if first_bad != NONE {
+            let i = first_bad;
             let quantity = match self.status[i] {
                 STATUS_DEFORMATION => {
                     "the deformation gradient is inverted or non-finite (det f <= 0 or NaN), or be is not positive definite"
@@ -1196,7 +1224,7 @@ impl<const D: usize> Simulation<D> {
 
     /// Points 2b–5 of the step: deformation gradient, material update, density and
     /// Piola stress of every sediment particle, into the next-state buffers.
-    fn stress_pass(&mut self) -> Result<()> {
+    fn stress_pass(&mut self) -> Result<BranchTally> {
         let plane_strain = D == 2;
         let mut be_next = std::mem::take(&mut self.be_next);
         let mut tau_next = std::mem::take(&mut self.tau_next);
@@ -1205,7 +1233,7 @@ impl<const D: usize> Simulation<D> {
         let mut piola = std::mem::take(&mut self.sediment.piola_stress);
         let mut status = std::mem::take(&mut self.status);
         let this = &*self;
-        be_next
+        let tally = be_next
             .par_iter_mut()
             .zip(tau_next.par_iter_mut())
             .zip(rho_next.par_iter_mut())
@@ -1213,7 +1241,7 @@ impl<const D: usize> Simulation<D> {
             .zip(piola.par_iter_mut())
             .zip(status.par_iter_mut())
             .enumerate()
-            .for_each(|(i, (((((be, tau), rho), branch), p), st))| {
+            .map(|(i, (((((be, tau), rho), branch), p), st))| {
                 let s = &this.sediment;
                 let f = this.deformation_gradient_of(i);
                 let mat = &this.materials[s.material[i] as usize];
@@ -1237,14 +1265,17 @@ impl<const D: usize> Simulation<D> {
                     }
                     Err(_) => *st = STATUS_DEFORMATION,
                 }
-            });
+                BranchTally::of(i, *branch, *st)
+            })
+            .reduce(BranchTally::default, BranchTally::merge);
         self.be_next = be_next;
         self.tau_next = tau_next;
         self.density_next = rho_next;
         self.branch_next = branch_next;
         self.sediment.piola_stress = piola;
         self.status = status;
-        self.check_status()
+        self.check_status(tally.first_bad)?;
+        Ok(tally)
     }
 
     /// Runs one pass of the step on the current state without advancing time, for
@@ -1263,7 +1294,7 @@ impl<const D: usize> Simulation<D> {
                 self.start_of_step_geometry();
                 Ok(())
             }
-            Pass::DeformationAndStress => self.stress_pass(),
+            Pass::DeformationAndStress => self.stress_pass().map(|_| ()),
             Pass::Momentum => self.accelerations(self.time),
         })
     }
@@ -1291,26 +1322,43 @@ impl<const D: usize> Simulation<D> {
         // 2a. Wall displacement mirrored from the sediment.
         self.wall_shepard_and_displacement(&group_du);
         // 2b–5. Deformation gradient, material update, density, Piola stress.
-        self.stress_pass()?;
+        let tally = self.stress_pass()?;
         // 6. Wall stress from the new sediment stress.
         self.wall_stress(&group_acc, t + dt);
         // 7. Accelerations at the start-of-step positions and densities.
         self.accelerations(t + dt)?;
-        // 8. Commit the step and move.
+        // 8. Commit the step and move; the same pass tests the neighbour lists' skin.
         let s = &mut self.sediment;
         std::mem::swap(&mut s.elastic_left_cauchy_green, &mut self.be_next);
         std::mem::swap(&mut s.kirchhoff_stress, &mut self.tau_next);
         std::mem::swap(&mut s.density, &mut self.density_next);
         std::mem::swap(&mut s.branch, &mut self.branch_next);
-        s.position
-            .par_iter_mut()
-            .zip(self.displacement.par_iter())
-            .for_each(|(x, du)| *x += du);
-        self.reflect_across_planes();
+        let mut rebuild = match self.neighbors.sediment_at_build(s.len()) {
+            Some(at_build) => {
+                let limit2 = self.neighbors.rebuild_distance().powi(2);
+                s.position
+                    .par_iter_mut()
+                    .zip(self.displacement.par_iter())
+                    .zip(at_build.par_iter())
+                    .map(|((x, du), x0)| {
+                        *x += du;
+                        (*x - x0).norm_squared() > limit2
+                    })
+                    .reduce(|| false, |a, b| a || b)
+            }
+            None => {
+                s.position
+                    .par_iter_mut()
+                    .zip(self.displacement.par_iter())
+                    .for_each(|(x, du)| *x += du);
+                true
+            }
+        };
+        let crossed = self.reflect_across_planes();
         self.time = t + dt;
         self.step_count += 1;
         let time = self.time;
-        {
+        if self.motions.iter().any(|m| !m.is_fixed()) {
             let motions = &self.motions;
             let w = &mut self.walls;
             w.position
@@ -1318,24 +1366,17 @@ impl<const D: usize> Simulation<D> {
                 .zip(w.initial_position.par_iter())
                 .zip(w.group.par_iter())
                 .for_each(|((x, x0), g)| *x = x0 + motions[*g as usize].displacement(time));
+            rebuild = rebuild || self.neighbors.walls_moved(&self.walls.position);
         }
-        let s = &self.sediment;
-        let apex = s
-            .branch
-            .par_iter()
-            .filter(|b| **b == ReturnBranch::Apex)
-            .count();
-        let plastic = s
-            .branch
-            .par_iter()
-            .filter(|b| **b != ReturnBranch::Elastic)
-            .count();
-        self.diagnostics.apex_returns = apex;
-        self.diagnostics.apex_returns_total += apex as u64;
-        self.diagnostics.plastic_particles = plastic;
-        if self
-            .neighbors
-            .needs_rebuild(&self.sediment.position, &self.walls.position)
+        self.diagnostics.apex_returns = tally.apex;
+        self.diagnostics.apex_returns_total += tally.apex as u64;
+        self.diagnostics.plastic_particles = tally.plastic;
+        // A particle reflected across a plane jumps to its image: test it afresh.
+        if rebuild
+            || (crossed > 0
+                && self
+                    .neighbors
+                    .needs_rebuild(&self.sediment.position, &self.walls.position))
         {
             self.rebuild_neighbors();
         }

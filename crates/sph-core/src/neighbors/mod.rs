@@ -6,8 +6,10 @@
 //! built by the same sequential scan of its neighbour cells, so the lists (and every sum
 //! over them) are identical for any thread count.
 
+mod active;
 mod grid;
 
+pub use active::ActivePairs;
 pub use grid::CellGrid;
 
 use crate::math::{Real, VecD};
@@ -18,8 +20,11 @@ use rayon::prelude::*;
 pub struct NeighborList {
     offsets: Vec<usize>,
     indices: Vec<u32>,
-    owners: Vec<u32>,
 }
+
+/// Queries per parallel task of a build: large enough to amortise the scheduling, small
+/// enough to balance two or more threads.
+const BUILD_CHUNK: usize = 256;
 
 impl NeighborList {
     /// The neighbours of particle `i`.
@@ -48,30 +53,9 @@ impl NeighborList {
     pub fn indices(&self) -> &[u32] {
         &self.indices
     }
-    /// The particle that owns every pair, in pair order.
-    pub fn owners(&self) -> &[u32] {
-        &self.owners
-    }
-
-    fn from_lists(lists: Vec<Vec<u32>>) -> Self {
-        let mut offsets = Vec::with_capacity(lists.len() + 1);
-        offsets.push(0);
-        let mut total = 0;
-        for l in &lists {
-            total += l.len();
-            offsets.push(total);
-        }
-        let mut indices = Vec::with_capacity(total);
-        let mut owners = Vec::with_capacity(total);
-        for (i, l) in lists.into_iter().enumerate() {
-            indices.extend_from_slice(&l);
-            owners.extend(std::iter::repeat_n(i as u32, l.len()));
-        }
-        Self {
-            offsets,
-            indices,
-            owners,
-        }
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.offsets.capacity() * std::mem::size_of::<usize>() + self.indices.capacity() * 4
     }
 
     /// For each query point, the points of `grid` within `radius` (strictly closer),
@@ -83,24 +67,68 @@ impl NeighborList {
         radius: Real,
         same_set: bool,
     ) -> Self {
+        let mut list = Self::default();
+        list.rebuild(queries, grid, points, radius, same_set);
+        list
+    }
+
+    /// [`Self::build`] into the existing buffers: a counting pass, a prefix sum, and a
+    /// filling pass that writes each query's neighbours straight into its slots, so that
+    /// a rebuild allocates nothing once the buffers are large enough and never holds the
+    /// lists twice.
+    pub fn rebuild<const D: usize>(
+        &mut self,
+        queries: &[VecD<D>],
+        grid: &CellGrid<D>,
+        points: &[VecD<D>],
+        radius: Real,
+        same_set: bool,
+    ) {
         let r2 = radius * radius;
-        let lists: Vec<Vec<u32>> = queries
-            .par_iter()
+        let visit = |i: usize, found: &mut dyn FnMut(u32)| {
+            let xi = &queries[i];
+            grid.for_each_candidate(xi, |j| {
+                if !(same_set && j == i) && (points[j] - xi).norm_squared() < r2 {
+                    found(j as u32);
+                }
+            });
+        };
+        // Counts go into offsets[i + 1], then a prefix sum turns them into offsets.
+        self.offsets.resize(queries.len() + 1, 0);
+        self.offsets[0] = 0;
+        self.offsets[1..]
+            .par_chunks_mut(BUILD_CHUNK)
             .enumerate()
-            .map(|(i, xi)| {
-                let mut out = Vec::new();
-                grid.for_each_candidate(xi, |j| {
-                    if same_set && j == i {
-                        return;
-                    }
-                    if (points[j] - xi).norm_squared() < r2 {
-                        out.push(j as u32);
-                    }
+            .for_each(|(c, counts)| {
+                for (k, n) in counts.iter_mut().enumerate() {
+                    let i = c * BUILD_CHUNK + k;
+                    let mut count = 0;
+                    visit(i, &mut |_| count += 1);
+                    *n = count;
+                }
+            });
+        for i in 0..queries.len() {
+            self.offsets[i + 1] += self.offsets[i];
+        }
+        let total = self.offsets[queries.len()];
+        self.indices.clear();
+        self.indices.resize(total, 0);
+        let out = active::DisjointWriter::new(&mut self.indices);
+        let offsets = &self.offsets;
+        (0..queries.len())
+            .into_par_iter()
+            .with_min_len(BUILD_CHUNK)
+            .for_each(|i| {
+                let mut k = offsets[i];
+                visit(i, &mut |j| {
+                    // SAFETY: k runs over query i's own slots offsets[i]..offsets[i+1]
+                    // (the filling pass finds the same neighbours as the counting pass),
+                    // which no other query writes.
+                    unsafe { out.write(k, j) };
+                    k += 1;
                 });
-                out
-            })
-            .collect();
-        Self::from_lists(lists)
+                debug_assert_eq!(k, offsets[i + 1]);
+            });
     }
 }
 
@@ -144,13 +172,18 @@ impl<const D: usize> SceneNeighbors<D> {
         let radius = support + skin;
         let sed_grid = CellGrid::new(sediment, radius, domain);
         let wall_grid = CellGrid::new(walls, radius, domain);
-        self.sediment_sediment = NeighborList::build(sediment, &sed_grid, sediment, radius, true);
-        self.sediment_wall = NeighborList::build(sediment, &wall_grid, walls, radius, false);
-        self.wall_sediment = NeighborList::build(walls, &sed_grid, sediment, radius, false);
+        self.sediment_sediment
+            .rebuild(sediment, &sed_grid, sediment, radius, true);
+        self.sediment_wall
+            .rebuild(sediment, &wall_grid, walls, radius, false);
+        self.wall_sediment
+            .rebuild(walls, &sed_grid, sediment, radius, false);
         self.sediment_image.clear();
         self.wall_image.clear();
-        self.sediment_at_build = sediment.to_vec();
-        self.wall_at_build = walls.to_vec();
+        self.sediment_at_build.clear();
+        self.sediment_at_build.extend_from_slice(sediment);
+        self.wall_at_build.clear();
+        self.wall_at_build.extend_from_slice(walls);
         self.radius = radius;
         self.skin = skin;
         self.builds += 1;
@@ -175,15 +208,11 @@ impl<const D: usize> SceneNeighbors<D> {
                 .map(|&j| image_points[j as usize])
                 .collect();
             let grid = CellGrid::new(&subset, self.radius, domain);
-            let list = NeighborList::build(queries, &grid, &subset, self.radius, false);
-            NeighborList {
-                indices: list
-                    .indices
-                    .iter()
-                    .map(|&k| candidates[k as usize])
-                    .collect(),
-                ..list
+            let mut list = NeighborList::build(queries, &grid, &subset, self.radius, false);
+            for k in list.indices.iter_mut() {
+                *k = candidates[*k as usize];
             }
+            list
         };
         let for_sediment = lists(sediment, sediment_candidates);
         let for_walls = lists(walls, wall_candidates);
@@ -196,6 +225,29 @@ impl<const D: usize> SceneNeighbors<D> {
         self.radius
     }
 
+    /// Distance a particle may move from its position at the last build before the lists
+    /// must be rebuilt: half the skin (m).
+    pub fn rebuild_distance(&self) -> Real {
+        0.5 * self.skin
+    }
+
+    /// Sediment positions at the last build, if there was one for `count` particles.
+    pub fn sediment_at_build(&self, count: usize) -> Option<&[VecD<D>]> {
+        (self.builds > 0 && self.sediment_at_build.len() == count)
+            .then_some(&self.sediment_at_build[..])
+    }
+
+    /// Whether a wall particle moved more than [`Self::rebuild_distance`] since the last
+    /// build (or the wall count changed).
+    pub fn walls_moved(&self, walls: &[VecD<D>]) -> bool {
+        let limit2 = self.rebuild_distance().powi(2);
+        walls.len() != self.wall_at_build.len()
+            || walls
+                .par_iter()
+                .zip(self.wall_at_build.par_iter())
+                .any(|(a, b)| (a - b).norm_squared() > limit2)
+    }
+
     /// Whether the lists must be rebuilt: a particle moved more than half the skin since
     /// the last build, or the particle counts changed.
     pub fn needs_rebuild(&self, sediment: &[VecD<D>], walls: &[VecD<D>]) -> bool {
@@ -205,13 +257,12 @@ impl<const D: usize> SceneNeighbors<D> {
         {
             return true;
         }
-        let limit2 = (0.5 * self.skin).powi(2);
-        let moved = |now: &[VecD<D>], then: &[VecD<D>]| {
-            now.par_iter()
-                .zip(then.par_iter())
+        let limit2 = self.rebuild_distance().powi(2);
+        self.walls_moved(walls)
+            || sediment
+                .par_iter()
+                .zip(self.sediment_at_build.par_iter())
                 .any(|(a, b)| (a - b).norm_squared() > limit2)
-        };
-        moved(sediment, &self.sediment_at_build) || moved(walls, &self.wall_at_build)
     }
 }
 

@@ -1,0 +1,108 @@
+//! Runs a collapsing column for a fixed number of steps and prints the throughput; a
+//! target for `perf record` when looking for where a step spends its time.
+//!
+//! `cargo run --release --example profile_step -- 2 20000 200 [threads]`
+//! (dimension, approximate particle count, steps, threads).
+
+use sph_core::boundary::WallMotion;
+use sph_core::material::{DruckerPrager, DruckerPragerMatch, MaterialParams};
+use sph_core::math::VecD;
+use sph_core::simulation::{Config, InitialStress, Simulation};
+use std::time::Instant;
+
+fn sand(dp_match: DruckerPragerMatch) -> DruckerPrager {
+    DruckerPrager::new(MaterialParams {
+        density: 2016.0,
+        youngs_modulus: 20.16e6,
+        poisson_ratio: 0.3,
+        friction_angle: 37.0,
+        dilation_angle: 0.0,
+        cohesion: 0.0,
+        dp_match,
+    })
+    .unwrap()
+}
+
+/// Cell centres of a box of `n[d]` cells of side `dx` starting at `lo`.
+fn lattice<const D: usize>(lo: [f64; D], n: [usize; D], dx: f64) -> Vec<VecD<D>> {
+    let total: usize = n.iter().product();
+    (0..total)
+        .map(|mut k| {
+            let mut x = VecD::<D>::zeros();
+            for d in 0..D {
+                x[d] = lo[d] + ((k % n[d]) as f64 + 0.5) * dx;
+                k /= n[d];
+            }
+            x
+        })
+        .collect()
+}
+
+fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>) {
+    let dx = 0.01;
+    let mut sim = Simulation::<D>::new(Config::new(dx), threads).unwrap();
+    let (pts, dp_match) = if D == 2 {
+        // Aspect-2 column: width w, height 2w.
+        let w = ((n as f64 / 2.0).sqrt()).round() as usize;
+        let mut lo = [0.0; D];
+        lo[0] = -(w as f64) * dx;
+        let mut cells = [w; D];
+        cells[1] = 2 * w;
+        let mut floor_lo = [0.0; D];
+        floor_lo[0] = -((6 * w) as f64) * dx;
+        floor_lo[1] = -3.0 * dx;
+        let mut floor_n = [12 * w; D];
+        floor_n[1] = 3;
+        sim.add_wall(&lattice(floor_lo, floor_n, dx), WallMotion::fixed())
+            .unwrap();
+        (lattice(lo, cells, dx), DruckerPragerMatch::PlaneStrain)
+    } else {
+        // Aspect-1 cylinder of radius r: pi r^2 * r / dx^3 = n.
+        let r = ((n as f64 / std::f64::consts::PI).cbrt()).round() as usize;
+        let rr = r as f64 * dx;
+        let mut lo = [-rr; D];
+        lo[D - 1] = 0.0;
+        let mut cells = [2 * r; D];
+        cells[D - 1] = r;
+        let mut floor_lo = [-3.0 * rr; D];
+        floor_lo[D - 1] = -3.0 * dx;
+        let mut floor_n = [6 * r; D];
+        floor_n[D - 1] = 3;
+        sim.add_wall(&lattice(floor_lo, floor_n, dx), WallMotion::fixed())
+            .unwrap();
+        let pts = lattice(lo, cells, dx)
+            .into_iter()
+            .filter(|x| x[0] * x[0] + x[1] * x[1] < rr * rr)
+            .collect();
+        (pts, DruckerPragerMatch::CompressionCone)
+    };
+    sim.add_sediment(&pts, sand(dp_match), InitialStress::Geostatic)
+        .unwrap();
+    sim.step(10).unwrap();
+    let start = Instant::now();
+    sim.step(steps).unwrap();
+    let secs = start.elapsed().as_secs_f64();
+    let p_steps = sim.sediment.len() as f64 * steps as f64;
+    println!(
+        "{D}D, {} particles, {steps} steps, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
+        sim.sediment.len(),
+        sim.threads(),
+        secs,
+        p_steps / secs,
+        1e9 * secs / p_steps
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let arg = |k: usize, default: &str| args.get(k).cloned().unwrap_or_else(|| default.into());
+    let dim: usize = arg(0, "2").parse().expect("dimension: 2 or 3");
+    let n: usize = arg(1, "20000").parse().expect("particle count");
+    let steps: u64 = arg(2, "200").parse().expect("steps");
+    let threads: Option<usize> = args.get(3).map(|t| t.parse().expect("threads"));
+    match dim {
+        2 => run::<2>(n, steps, threads),
+        3 => run::<3>(n, steps, threads),
+        _ => panic!("dimension must be 2 or 3"),
+    }
+}
