@@ -149,7 +149,7 @@ mod tests {
         let radius = 1.2 * kernel.support_radius();
         let domain = (VecD::<2>::repeat(0.0), VecD::<2>::repeat(0.2));
         let grid = CellGrid::new(&pts, radius, domain);
-        let list = NeighborList::build(&pts, &grid, &pts, radius, true);
+        let list = NeighborList::build(&pts, &grid, radius, true);
         let mut active = ActivePairs::<2>::default();
         active.update(&list, &pts, &pts, &kernel, true);
         let h2: Real = kernel.support_radius().powi(2);

@@ -2,17 +2,25 @@
 
 use crate::math::{Real, VecD};
 
-/// Points binned into cubic cells of a side at least the search radius, so that every
-/// neighbour of a point lies in its own or an adjacent cell.
+/// Points binned into cubic cells of a side at least `radius / reach`, so that every
+/// point within `radius` of a query lies within `reach` cells of the query's cell along
+/// every axis.
+///
+/// Smaller cells (a larger reach) test fewer candidates: the stencil covers
+/// `(2 reach + 1)^D` cells of side `radius / reach`, `(2 + 1/reach)^D radius^D` in all,
+/// against `3^D radius^D` for `reach = 1` (in 3D, 15.6 against 27).
 #[derive(Debug, Clone)]
 pub struct CellGrid<const D: usize> {
     origin: VecD<D>,
     inv_cell: Real,
+    reach: usize,
     dims: [usize; D],
     /// `cell_start[c]..cell_start[c+1]` indexes `sorted` for cell `c`.
     cell_start: Vec<u32>,
     /// Point indices in cell order (ascending index within a cell).
     sorted: Vec<u32>,
+    /// The points in cell order, so that a search streams contiguous memory.
+    sorted_points: Vec<VecD<D>>,
 }
 
 /// Most cells along one axis, and in all; a larger domain gets larger cells (still
@@ -21,11 +29,24 @@ const MAX_CELLS_PER_AXIS: usize = 1 << 14;
 const MAX_CELLS: usize = 1 << 24;
 
 impl<const D: usize> CellGrid<D> {
-    /// Bins `points` into cells of side `>= cell` over `domain = (lo, hi)`. Points outside
-    /// the domain go into its border cells (clamping is monotone, so the search stays exact).
-    pub fn new(points: &[VecD<D>], cell: Real, domain: (VecD<D>, VecD<D>)) -> Self {
+    /// Bins `points` for searches within `radius` over `domain = (lo, hi)`, with cells of
+    /// side `>= radius` (a reach of one cell).
+    pub fn new(points: &[VecD<D>], radius: Real, domain: (VecD<D>, VecD<D>)) -> Self {
+        Self::with_reach(points, radius, 1, domain)
+    }
+
+    /// Bins `points` into cells of side `>= radius / reach` over `domain = (lo, hi)`.
+    /// Points outside the domain go into its border cells (clamping is monotone and moves
+    /// no two cells further apart, so the search stays exact).
+    pub fn with_reach(
+        points: &[VecD<D>],
+        radius: Real,
+        reach: usize,
+        domain: (VecD<D>, VecD<D>),
+    ) -> Self {
+        let reach = reach.max(1);
         let (lo, hi) = domain;
-        let mut cell = cell;
+        let mut cell = radius / reach as Real;
         let extent = hi - lo;
         let longest = extent.max();
         if longest / cell > MAX_CELLS_PER_AXIS as Real {
@@ -46,9 +67,11 @@ impl<const D: usize> CellGrid<D> {
         let mut grid = Self {
             origin: lo,
             inv_cell: 1.0 / cell,
+            reach,
             dims,
             cell_start: Vec::new(),
             sorted: Vec::new(),
+            sorted_points: Vec::new(),
         };
         let n_cells: usize = dims.iter().product();
         let cells: Vec<usize> = points.iter().map(|p| grid.cell_of(p)).collect();
@@ -65,6 +88,7 @@ impl<const D: usize> CellGrid<D> {
             sorted[fill[c] as usize] = i as u32;
             fill[c] += 1;
         }
+        grid.sorted_points = sorted.iter().map(|&i| points[i as usize]).collect();
         grid.cell_start = start;
         grid.sorted = sorted;
         grid
@@ -98,10 +122,10 @@ impl<const D: usize> CellGrid<D> {
         self.linear(&self.coords(p))
     }
 
-    /// Calls `visit(j)` for every point in the cells around `p` (candidates, not yet
-    /// filtered by distance), in a fixed order.
+    /// Calls `visit(j, x_j)` for every point `j` in the cells around `p` (candidates, not
+    /// yet filtered by distance), in a fixed order.
     #[inline]
-    pub fn for_each_candidate(&self, p: &VecD<D>, mut visit: impl FnMut(usize)) {
+    pub fn for_each_candidate(&self, p: &VecD<D>, mut visit: impl FnMut(usize, &VecD<D>)) {
         if self.sorted.is_empty() {
             return;
         }
@@ -109,8 +133,8 @@ impl<const D: usize> CellGrid<D> {
         let mut lo = [0usize; D];
         let mut hi = [0usize; D];
         for d in 0..D {
-            lo[d] = c[d].saturating_sub(1);
-            hi[d] = (c[d] + 1).min(self.dims[d] - 1);
+            lo[d] = c[d].saturating_sub(self.reach);
+            hi[d] = (c[d] + self.reach).min(self.dims[d] - 1);
         }
         let mut cur = lo;
         loop {
@@ -121,8 +145,8 @@ impl<const D: usize> CellGrid<D> {
                 self.cell_start[first] as usize,
                 self.cell_start[last + 1] as usize,
             );
-            for &j in &self.sorted[s..e] {
-                visit(j as usize);
+            for (&j, x) in self.sorted[s..e].iter().zip(&self.sorted_points[s..e]) {
+                visit(j as usize, x);
             }
             // Advance the outer axes.
             let mut d = 1;

@@ -26,6 +26,10 @@ pub struct NeighborList {
 /// enough to balance two or more threads.
 const BUILD_CHUNK: usize = 256;
 
+/// Cells of half the search radius: 5^D cells are searched, covering 2.5^D radius^D
+/// instead of 3^D (in 3D, 43% fewer candidates than cells of the full radius).
+const GRID_REACH: usize = 2;
+
 impl NeighborList {
     /// The neighbours of particle `i`.
     #[inline]
@@ -58,17 +62,16 @@ impl NeighborList {
         self.offsets.capacity() * std::mem::size_of::<usize>() + self.indices.capacity() * 4
     }
 
-    /// For each query point, the points of `grid` within `radius` (strictly closer),
+    /// For each query point, the points binned in `grid` within `radius` (strictly closer),
     /// excluding the point itself when `same_set` (then query `i` is grid point `i`).
     pub fn build<const D: usize>(
         queries: &[VecD<D>],
         grid: &CellGrid<D>,
-        points: &[VecD<D>],
         radius: Real,
         same_set: bool,
     ) -> Self {
         let mut list = Self::default();
-        list.rebuild(queries, grid, points, radius, same_set);
+        list.rebuild(queries, grid, radius, same_set);
         list
     }
 
@@ -80,15 +83,14 @@ impl NeighborList {
         &mut self,
         queries: &[VecD<D>],
         grid: &CellGrid<D>,
-        points: &[VecD<D>],
         radius: Real,
         same_set: bool,
     ) {
         let r2 = radius * radius;
         let visit = |i: usize, found: &mut dyn FnMut(u32)| {
             let xi = &queries[i];
-            grid.for_each_candidate(xi, |j| {
-                if !(same_set && j == i) && (points[j] - xi).norm_squared() < r2 {
+            grid.for_each_candidate(xi, |j, xj| {
+                if !(same_set && j == i) && (xj - xi).norm_squared() < r2 {
                     found(j as u32);
                 }
             });
@@ -132,6 +134,32 @@ impl NeighborList {
     }
 }
 
+/// The box that the points occupy, within `domain`: the grid needs cells only there
+/// (points outside the domain are clamped into its border cells).
+fn occupied_box<const D: usize>(
+    sediment: &[VecD<D>],
+    walls: &[VecD<D>],
+    domain: (VecD<D>, VecD<D>),
+) -> (VecD<D>, VecD<D>) {
+    let empty = || {
+        (
+            VecD::<D>::repeat(Real::INFINITY),
+            VecD::<D>::repeat(Real::NEG_INFINITY),
+        )
+    };
+    let (lo, hi) = sediment
+        .par_iter()
+        .chain(walls.par_iter())
+        .fold(empty, |(lo, hi), x| (lo.inf(x), hi.sup(x)))
+        .reduce(empty, |a, b| (a.0.inf(&b.0), a.1.sup(&b.1)));
+    let (lo, hi) = (lo.sup(&domain.0), hi.inf(&domain.1));
+    if (0..D).all(|d| lo[d] < hi[d]) {
+        (lo, hi)
+    } else {
+        domain
+    }
+}
+
 /// The neighbour lists of a scene of sediment and wall particles.
 #[derive(Debug, Clone, Default)]
 pub struct SceneNeighbors<const D: usize> {
@@ -170,14 +198,14 @@ impl<const D: usize> SceneNeighbors<D> {
         domain: (VecD<D>, VecD<D>),
     ) {
         let radius = support + skin;
-        let sed_grid = CellGrid::new(sediment, radius, domain);
-        let wall_grid = CellGrid::new(walls, radius, domain);
+        let domain = occupied_box(sediment, walls, domain);
+        let sed_grid = CellGrid::with_reach(sediment, radius, GRID_REACH, domain);
+        let wall_grid = CellGrid::with_reach(walls, radius, GRID_REACH, domain);
         self.sediment_sediment
-            .rebuild(sediment, &sed_grid, sediment, radius, true);
+            .rebuild(sediment, &sed_grid, radius, true);
         self.sediment_wall
-            .rebuild(sediment, &wall_grid, walls, radius, false);
-        self.wall_sediment
-            .rebuild(walls, &sed_grid, sediment, radius, false);
+            .rebuild(sediment, &wall_grid, radius, false);
+        self.wall_sediment.rebuild(walls, &sed_grid, radius, false);
         self.sediment_image.clear();
         self.wall_image.clear();
         self.sediment_at_build.clear();
@@ -207,8 +235,8 @@ impl<const D: usize> SceneNeighbors<D> {
                 .iter()
                 .map(|&j| image_points[j as usize])
                 .collect();
-            let grid = CellGrid::new(&subset, self.radius, domain);
-            let mut list = NeighborList::build(queries, &grid, &subset, self.radius, false);
+            let grid = CellGrid::with_reach(&subset, self.radius, GRID_REACH, domain);
+            let mut list = NeighborList::build(queries, &grid, self.radius, false);
             for k in list.indices.iter_mut() {
                 *k = candidates[*k as usize];
             }
