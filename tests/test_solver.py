@@ -207,6 +207,28 @@ def test_results_do_not_depend_on_the_thread_count():
         np.testing.assert_array_equal(a, b)
 
 
+def test_cell_order_storage_is_invisible_in_the_arrays():
+    """Particles added in a shuffled order come back in that order, and the cell-order
+    storage changes a collapse only by amplified round-off (1e-9 m, 5e-8 dx)."""
+    runs = []
+    for reorder in (True, False):
+        sim = granusph.Simulation(2, particle_spacing=DX, reorder=reorder)
+        sim.add_wall(scenes.floor(-0.5, 0.5, DX, layers(sim)))
+        pts = scenes.block([0.0, 0.0], [0.2, 0.4], DX)
+        pts = pts[np.random.default_rng(3).permutation(len(pts))]
+        sim.add_sediment(pts, sand())
+        sim.prepare()
+        np.testing.assert_array_equal(sim.positions, pts)
+        sim.step(1500)
+        runs.append(sim)
+    ordered, plain = runs
+    assert ordered.diagnostics()["neighbor_builds"] > 1
+    np.testing.assert_allclose(ordered.positions, plain.positions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ordered.cauchy_stress, plain.cauchy_stress, rtol=0,
+                               atol=1e-6 * np.abs(plain.cauchy_stress).max())
+    assert (ordered.plastic == plain.plastic).mean() > 0.99
+
+
 # ---------------------------------------------------------------- input checks
 
 

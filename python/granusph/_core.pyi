@@ -37,6 +37,7 @@ class Simulation:
                 gravity: Optional[Sequence[float]] = None, cfl: float = 0.2,
                 dt: Optional[float] = None, allow_large_dt: bool = False,
                 gradient_correction: bool = False, skin: float = 0.1,
+                reorder: bool = True,
                 domain: Optional[Tuple[Sequence[float], Sequence[float]]] = None,
                 symmetry_planes: Optional[Sequence[Tuple[int, float]]] = None,
                 artificial_viscosity: Tuple[float, float] = (0.0, 0.0),

@@ -48,6 +48,12 @@ class Simulation(_core.Simulation):
         First-order kernel-gradient correction in the deformation gradient.
     skin : float, default 0.1
         Verlet-list skin as a fraction of the kernel support.
+    reorder : bool, default True
+        Store the particles in the order of the neighbour grid's cells, renewed at each
+        neighbour rebuild, so that neighbours lie close in memory (faster once particles
+        mix). Every per-particle array in and out stays in the order the particles were
+        added; results are deterministic either way, but sums run in another order, so
+        the two settings agree to round-off, not bitwise.
     domain : (lower, upper), optional
         Box (m) outside which sediment counts as escaped; default the scene's bounding
         box grown by its size on every side.

@@ -1,8 +1,10 @@
 //! Runs a collapsing column for a fixed number of steps and prints the throughput; a
 //! target for `perf record` when looking for where a step spends its time.
 //!
-//! `cargo run --release --example profile_step -- 2 20000 200 [threads]`
-//! (dimension, approximate particle count, steps, threads).
+//! `cargo run --release --example profile_step -- 2 20000 200 [threads] [flags]`
+//! (dimension, approximate particle count, steps, threads; flags, comma-separated:
+//! `shuffled` adds the particles in a random order instead of the lattice's,
+//! `unordered` turns off the cell-order storage).
 
 use sph_core::boundary::WallMotion;
 use sph_core::material::{DruckerPrager, DruckerPragerMatch, MaterialParams};
@@ -38,9 +40,11 @@ fn lattice<const D: usize>(lo: [f64; D], n: [usize; D], dx: f64) -> Vec<VecD<D>>
         .collect()
 }
 
-fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>) {
+fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>, shuffle: bool, reorder: bool) {
     let dx = 0.01;
-    let mut sim = Simulation::<D>::new(Config::new(dx), threads).unwrap();
+    let mut config = Config::new(dx);
+    config.reorder = reorder;
+    let mut sim = Simulation::<D>::new(config, threads).unwrap();
     let (pts, dp_match) = if D == 2 {
         // Aspect-2 column: width w, height 2w.
         let w = ((n as f64 / 2.0).sqrt()).round() as usize;
@@ -76,6 +80,17 @@ fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>) {
             .collect();
         (pts, DruckerPragerMatch::CompressionCone)
     };
+    let mut pts: Vec<VecD<D>> = pts;
+    if shuffle {
+        // A fixed pseudo-random order: what long runs drift towards as particles mix.
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        for i in (1..pts.len()).rev() {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            pts.swap(i, (state % (i as u64 + 1)) as usize);
+        }
+    }
     sim.add_sediment(&pts, sand(dp_match), InitialStress::Geostatic)
         .unwrap();
     sim.step(10).unwrap();
@@ -84,8 +99,10 @@ fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>) {
     let secs = start.elapsed().as_secs_f64();
     let p_steps = sim.sediment.len() as f64 * steps as f64;
     println!(
-        "{D}D, {} particles, {steps} steps, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
+        "{D}D, {} particles{}{}, {steps} steps, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
         sim.sediment.len(),
+        if shuffle { " (shuffled)" } else { "" },
+        if reorder { "" } else { " (unordered)" },
         sim.threads(),
         secs,
         p_steps / secs,
@@ -100,9 +117,12 @@ fn main() {
     let n: usize = arg(1, "20000").parse().expect("particle count");
     let steps: u64 = arg(2, "200").parse().expect("steps");
     let threads: Option<usize> = args.get(3).map(|t| t.parse().expect("threads"));
+    let flags = args.get(4).cloned().unwrap_or_default();
+    let shuffle = flags.split(',').any(|f| f == "shuffled");
+    let reorder = !flags.split(',').any(|f| f == "unordered");
     match dim {
-        2 => run::<2>(n, steps, threads),
-        3 => run::<3>(n, steps, threads),
+        2 => run::<2>(n, steps, threads, shuffle, reorder),
+        3 => run::<3>(n, steps, threads, shuffle, reorder),
         _ => panic!("dimension must be 2 or 3"),
     }
 }

@@ -4,7 +4,7 @@ use crate::material::ReturnBranch;
 use crate::math::{Mat3, MatD, Real, VecD};
 
 /// Sediment particles: they carry the material. Every field has one entry per particle,
-/// in insertion order.
+/// in the simulation's storage order (see `Simulation::insertion_indices`).
 #[derive(Debug, Clone, Default)]
 pub struct Sediment<const D: usize> {
     /// Position `x` (m).

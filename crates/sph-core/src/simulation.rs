@@ -13,7 +13,7 @@ use crate::error::{check, Result, SphError};
 use crate::kernel::{Kernel, WendlandC6};
 use crate::material::{DruckerPrager, ReturnBranch};
 use crate::math::{Mat3, MatD, Real, Vec3, VecD};
-use crate::neighbors::{ActivePairs, SceneNeighbors};
+use crate::neighbors::{ActivePairs, CellGrid, SceneNeighbors};
 use crate::particles::{Sediment, Walls};
 use crate::symmetry::{self, Image, SymmetryPlane};
 use rayon::prelude::*;
@@ -57,6 +57,11 @@ pub struct Config<const D: usize> {
     pub gradient_correction: bool,
     /// Verlet skin as a fraction of the support `H`.
     pub skin_fraction: Real,
+    /// Store the sediment in cell order, renewed at each neighbour rebuild, so that
+    /// neighbours lie close in memory (results are then deterministic but not bitwise
+    /// equal to an unordered run's: sums run in another order). Every per-particle input
+    /// and output stays in insertion order.
+    pub reorder: bool,
     /// The domain box; particles outside it are counted as escaped. `None`: the bounding
     /// box of the scene grown by its size on every side.
     pub domain: Option<(VecD<D>, VecD<D>)>,
@@ -86,6 +91,7 @@ impl<const D: usize> Config<D> {
             allow_large_dt: false,
             gradient_correction: false,
             skin_fraction: 0.1,
+            reorder: true,
             domain: None,
             symmetry_planes: Vec::new(),
             artificial_viscosity: (0.0, 0.0),
@@ -185,10 +191,17 @@ pub struct Simulation<const D: usize> {
     wave_speed: Real,
     /// Which side of each symmetry plane the sediment lies on (+1 or -1).
     plane_side: Vec<Real>,
-    /// Sediment particles.
+    /// Sediment particles, in storage order: with [`Config::reorder`] the order of the
+    /// neighbour grid's cells, renewed at each rebuild ([`Simulation::insertion_indices`]
+    /// maps slots to the order of `add_sediment`; the per-particle methods of
+    /// `Simulation` take and return insertion order).
     pub sediment: Sediment<D>,
     /// Wall particles.
     pub walls: Walls<D>,
+    /// Insertion index of the particle stored in each slot of `sediment`.
+    insertion_index: Vec<u32>,
+    /// Slot of `sediment` that holds each particle, by insertion index.
+    slot: Vec<u32>,
     motions: Vec<WallMotion<D>>,
     neighbors: SceneNeighbors<D>,
     domain: (VecD<D>, VecD<D>),
@@ -325,6 +338,8 @@ impl<const D: usize> Simulation<D> {
             materials: Vec::new(),
             sediment: Sediment::default(),
             walls: Walls::default(),
+            insertion_index: Vec::new(),
+            slot: Vec::new(),
             motions: Vec::new(),
             neighbors: SceneNeighbors::default(),
             domain: (VecD::<D>::zeros(), VecD::<D>::zeros()),
@@ -495,6 +510,9 @@ impl<const D: usize> Simulation<D> {
             s.piola_stress.push(in_plane(&tau));
             s.material.push(mat_index);
             s.branch.push(ReturnBranch::Elastic);
+            let id = self.insertion_index.len() as u32;
+            self.insertion_index.push(id);
+            self.slot.push(id);
         }
         self.prepared = false;
         Ok(first)
@@ -628,8 +646,9 @@ impl<const D: usize> Simulation<D> {
                     p.axis
                 )));
             }
-            if let Some(i) =
-                (0..n).find(|&i| (self.sediment.position[i][p.axis] - p.position).abs() < 0.25 * dx)
+            if let Some(i) = (0..n)
+                .find(|&i| (self.sediment.position[i][p.axis] - p.position).abs() < 0.25 * dx)
+                .map(|i| self.insertion_index[i])
             {
                 return Err(SphError::InvalidInput(format!(
                     "sediment particle {i} lies on symmetry plane {k} (closer than particle_spacing/4): it would coincide with its own image; place particles at cell centres"
@@ -640,12 +659,16 @@ impl<const D: usize> Simulation<D> {
         pool.install(|| -> Result<()> {
             self.rebuild_neighbors();
             let (lo, hi) = self.domain;
-            if let Some(i) = (0..n).find(|&i| self.outside(&self.sediment.position[i], lo, hi)) {
+            if let Some(i) = (0..n)
+                .find(|&i| self.outside(&self.sediment.position[i], lo, hi))
+                .map(|i| self.insertion_index[i])
+            {
                 return Err(SphError::InvalidInput(format!(
                     "sediment particle {i} lies outside the domain box or on the wrong side of a symmetry plane"
                 )));
             }
             if let Some((i, w, r)) = self.first_inside_wall() {
+                let i = self.insertion_index[i];
                 return Err(SphError::InvalidInput(format!(
                     "sediment particle {i} lies inside a wall: {r:.3e} m from wall particle {w}, closer than particle_spacing/2"
                 )));
@@ -729,6 +752,9 @@ impl<const D: usize> Simulation<D> {
     }
 
     fn rebuild_neighbors(&mut self) {
+        if self.config.reorder {
+            self.reorder_by_cell();
+        }
         let support = self.kernel.support_radius();
         self.neighbors.build(
             &self.sediment.position,
@@ -789,6 +815,63 @@ impl<const D: usize> Simulation<D> {
                 .count()
         };
         self.diagnostics.inside_walls = inside;
+    }
+
+    /// Stores the sediment in the cell order of the neighbour grid (cells in row-major
+    /// order, particles in their previous order within a cell), so that the neighbours
+    /// of a particle, and the particles of neighbouring cells, lie close in memory.
+    fn reorder_by_cell(&mut self) {
+        let radius = self.kernel.support_radius() * (1.0 + self.config.skin_fraction);
+        let order = CellGrid::with_reach(&self.sediment.position, radius, 2, self.domain)
+            .order()
+            .to_vec();
+        if order.iter().enumerate().all(|(k, &i)| k == i as usize) {
+            return;
+        }
+        let s = &mut self.sediment;
+        permute(&mut s.position, &order);
+        permute(&mut s.velocity, &order);
+        permute(&mut s.acceleration, &order);
+        permute(&mut s.mass, &order);
+        permute(&mut s.reference_density, &order);
+        permute(&mut s.density, &order);
+        permute(&mut s.elastic_left_cauchy_green, &order);
+        permute(&mut s.kirchhoff_stress, &order);
+        permute(&mut s.piola_stress, &order);
+        permute(&mut s.material, &order);
+        permute(&mut s.branch, &order);
+        permute(&mut self.insertion_index, &order);
+        let groups = self.motions.len().max(1);
+        if self.wall_force.len() == order.len() * groups {
+            let old = std::mem::take(&mut self.wall_force);
+            self.wall_force = order
+                .iter()
+                .flat_map(|&i| old[i as usize * groups..(i as usize + 1) * groups].iter())
+                .copied()
+                .collect();
+        }
+        for (k, &id) in self.insertion_index.iter().enumerate() {
+            self.slot[id as usize] = k as u32;
+        }
+    }
+
+    /// A per-particle quantity of the stored sediment, in insertion order (the order of
+    /// `add_sediment`).
+    pub fn in_insertion_order<T: Copy + Send + Sync>(&self, stored: &[T]) -> Vec<T> {
+        self.slot.par_iter().map(|&k| stored[k as usize]).collect()
+    }
+
+    /// A per-particle quantity given in insertion order, in storage order.
+    fn in_storage_order<T: Copy + Send + Sync>(&self, by_insertion: &[T]) -> Vec<T> {
+        self.insertion_index
+            .par_iter()
+            .map(|&id| by_insertion[id as usize])
+            .collect()
+    }
+
+    /// Insertion index of the particle in each storage slot of `sediment`.
+    pub fn insertion_indices(&self) -> &[u32] {
+        &self.insertion_index
     }
 
     /// Per wall group: prescribed displacement over `[t, t + dt]`.
@@ -1131,7 +1214,7 @@ impl<const D: usize> Simulation<D> {
             };
             return Err(SphError::NonFinite {
                 step: self.step_count,
-                particle: i,
+                particle: self.insertion_index[i] as usize,
                 quantity,
             });
         }
@@ -1196,7 +1279,8 @@ impl<const D: usize> Simulation<D> {
         }
         self.prepare()?;
         let pool = self.pool();
-        let saved = std::mem::replace(&mut self.displacement, du.to_vec());
+        let du = self.in_storage_order(du);
+        let saved = std::mem::replace(&mut self.displacement, du);
         let zeros = vec![VecD::<D>::zeros(); self.motions.len()];
         let out = pool.install(|| {
             self.start_of_step_geometry();
@@ -1204,10 +1288,10 @@ impl<const D: usize> Simulation<D> {
             (0..self.sediment.len())
                 .into_par_iter()
                 .map(|i| self.deformation_gradient_of(i))
-                .collect()
+                .collect::<Vec<_>>()
         });
         self.displacement = saved;
-        Ok(out)
+        Ok(self.in_insertion_order(&out))
     }
 
     /// Advances `n` steps. Stops at the first non-finite value with a diagnosis.
@@ -1393,7 +1477,7 @@ impl<const D: usize> Simulation<D> {
             )));
         }
         check_positions("velocities", velocities)?;
-        self.sediment.velocity.copy_from_slice(velocities);
+        self.sediment.velocity = self.in_storage_order(velocities);
         Ok(())
     }
 
@@ -1459,14 +1543,15 @@ impl<const D: usize> Simulation<D> {
 
     /// Shepard average `sum_j V_j W_ij p_j / sum_j V_j W_ij` of the mean stress
     /// `p = tr(sigma)/3` around each sediment particle, itself excluded (Pa): the
-    /// neighbourhood value against which a checkerboard stress field shows.
+    /// neighbourhood value against which a checkerboard stress field shows. In insertion
+    /// order.
     pub fn neighbor_mean_stress(&mut self) -> Result<Vec<Real>> {
         self.prepare()?;
         let s = &self.sediment;
         let p: Vec<Real> = (0..s.len())
             .map(|i| s.kirchhoff_stress[i].trace() / 3.0 * s.density[i] / s.reference_density[i])
             .collect();
-        Ok(self.pool.install(|| {
+        let stored: Vec<Real> = self.pool.install(|| {
             (0..s.len())
                 .into_par_iter()
                 .map(|i| {
@@ -1482,7 +1567,8 @@ impl<const D: usize> Simulation<D> {
                     }
                 })
                 .collect()
-        }))
+        });
+        Ok(self.in_insertion_order(&stored))
     }
 
     /// Kinetic energy `sum m |v|^2 / 2` of the sediment (J; J/m in plane strain).
@@ -1495,21 +1581,27 @@ impl<const D: usize> Simulation<D> {
             .sum()
     }
 
-    /// Cauchy stress `sigma = tau rho / rho_0` of each sediment particle (Pa).
+    /// Cauchy stress `sigma = tau rho / rho_0` of each sediment particle (Pa), in
+    /// insertion order.
     pub fn cauchy_stress(&self) -> Vec<Mat3> {
         let s = &self.sediment;
-        (0..s.len())
-            .map(|i| s.kirchhoff_stress[i] * (s.density[i] / s.reference_density[i]))
+        self.slot
+            .iter()
+            .map(|&k| {
+                let i = k as usize;
+                s.kirchhoff_stress[i] * (s.density[i] / s.reference_density[i])
+            })
             .collect()
     }
 
     /// Sediment kernel sum `sum_j V_j W_ij` (self included) at each sediment particle:
     /// 1 inside the mass, less near a free surface (the deposit criterion of physics.md).
+    /// In insertion order.
     pub fn kernel_sum(&mut self) -> Result<Vec<Real>> {
         self.prepare()?;
         let s = &self.sediment;
         let w0 = self.kernel.value(0.0);
-        Ok(self.pool.install(|| {
+        let stored: Vec<Real> = self.pool.install(|| {
             (0..s.len())
                 .into_par_iter()
                 .map(|i| {
@@ -1518,7 +1610,8 @@ impl<const D: usize> Simulation<D> {
                     sum
                 })
                 .collect()
-        }))
+        });
+        Ok(self.in_insertion_order(&stored))
     }
 
     /// Calls `visit(j, V_j W_ij)` for the sediment neighbours of `i` and their images
@@ -1556,6 +1649,12 @@ impl<const D: usize> Simulation<D> {
     pub fn dt(&self) -> Real {
         self.dt
     }
+}
+
+/// `v[k] = old v[order[k]]`.
+fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
+    let old = std::mem::take(v);
+    *v = order.par_iter().map(|&i| old[i as usize]).collect();
 }
 
 fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<()> {
@@ -1656,6 +1755,79 @@ mod tests {
         assert!(
             (floor[1] - weight).abs() < 0.02 * weight,
             "{floor} vs {weight}"
+        );
+    }
+
+    /// The column of [`column`], its particles added in reverse lattice order.
+    fn reversed_column(reorder: bool) -> (Simulation<2>, Vec<VecD<2>>) {
+        let dx = 0.02;
+        let mut config = Config::new(dx);
+        config.reorder = reorder;
+        let mut sim = Simulation::<2>::new(config, Some(2)).unwrap();
+        let floor: Vec<VecD<2>> = lattice(40, 3, dx, -3.0 * dx)
+            .into_iter()
+            .map(|x| x - VecD::<2>::new(10.0 * dx, 0.0))
+            .collect();
+        sim.add_wall(&floor, WallMotion::fixed()).unwrap();
+        let pts: Vec<VecD<2>> = lattice(10, 20, dx, 0.0).into_iter().rev().collect();
+        sim.add_sediment(&pts, sand(), InitialStress::Geostatic)
+            .unwrap();
+        (sim, pts)
+    }
+
+    #[test]
+    fn cell_order_storage_keeps_insertion_order_outside() {
+        let (mut sim, pts) = reversed_column(true);
+        sim.prepare().unwrap();
+        let ids = sim.insertion_indices();
+        assert!(
+            ids.windows(2).any(|w| w[0] > w[1]),
+            "storage was not reordered"
+        );
+        assert_eq!(sim.in_insertion_order(&sim.sediment.position), pts);
+        let v: Vec<VecD<2>> = (0..pts.len())
+            .map(|i| VecD::<2>::new(1e-3 * i as f64, 0.0))
+            .collect();
+        sim.set_velocities(&v).unwrap();
+        assert_eq!(sim.in_insertion_order(&sim.sediment.velocity), v);
+        let f = sim
+            .deformation_gradients(&vec![VecD::<2>::zeros(); pts.len()])
+            .unwrap();
+        assert!(f.iter().all(|f| *f == Mat3::identity()));
+    }
+
+    #[test]
+    fn cell_order_storage_changes_results_only_by_round_off() {
+        let (mut ordered, _) = reversed_column(true);
+        let (mut plain, _) = reversed_column(false);
+        ordered.step(1500).unwrap();
+        plain.step(1500).unwrap();
+        assert!(ordered.diagnostics().neighbor_builds > 1);
+        let a = ordered.in_insertion_order(&ordered.sediment.position);
+        let b = plain.in_insertion_order(&plain.sediment.position);
+        // Sums in another order differ by round-off (1e-16 relative) that the collapse
+        // amplifies; 1e-9 m is 5e-8 of the spacing.
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).norm())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-9, "largest position difference {worst:e} m");
+        assert!(ordered.kinetic_energy() > 0.0);
+    }
+
+    #[test]
+    fn errors_name_particles_by_insertion_index() {
+        let (mut sim, _) = reversed_column(true);
+        let dx = 0.02;
+        // One more block whose 5th particle sits inside the floor.
+        let mut pts = lattice(3, 3, dx, 0.5);
+        pts[4] = VecD::<2>::new(0.5 * dx, -1.5 * dx);
+        sim.add_sediment(&pts, sand(), InitialStress::None).unwrap();
+        let message = sim.prepare().unwrap_err().to_string();
+        assert!(
+            message.contains("sediment particle 204 lies inside a wall"),
+            "{message}"
         );
     }
 

@@ -70,6 +70,7 @@ struct Options {
     allow_large_dt: bool,
     gradient_correction: bool,
     skin: f64,
+    reorder: bool,
     domain: Option<(Vec<f64>, Vec<f64>)>,
     symmetry_planes: Vec<(usize, f64)>,
     artificial_viscosity: (f64, f64),
@@ -90,6 +91,7 @@ fn build<const D: usize>(o: Options) -> Result<Simulation<D>> {
     c.allow_large_dt = o.allow_large_dt;
     c.gradient_correction = o.gradient_correction;
     c.skin_fraction = o.skin;
+    c.reorder = o.reorder;
     if let Some((lo, hi)) = &o.domain {
         let (lo, hi) = (vector::<D>("domain", lo)?, vector::<D>("domain", hi)?);
         if (0..D).any(|d| hi[d] <= lo[d] || hi[d].is_nan() || lo[d].is_nan()) {
@@ -118,7 +120,7 @@ pub struct PySimulation {
 #[pymethods]
 impl PySimulation {
     #[new]
-    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, threads=None))]
+    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, reorder=true, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, threads=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dim: i64,
@@ -130,6 +132,7 @@ impl PySimulation {
         allow_large_dt: bool,
         gradient_correction: bool,
         skin: f64,
+        reorder: bool,
         domain: Option<(Vec<f64>, Vec<f64>)>,
         symmetry_planes: Option<Vec<(usize, f64)>>,
         artificial_viscosity: (f64, f64),
@@ -156,6 +159,7 @@ impl PySimulation {
             allow_large_dt,
             gradient_correction,
             skin,
+            reorder,
             domain,
             symmetry_planes: symmetry_planes.unwrap_or_default(),
             artificial_viscosity,
@@ -322,27 +326,27 @@ impl PySimulation {
     /// Sediment positions (N, dim) (m), a copy.
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.sediment.position))
+        with_sim!(&self.inner, s => write_points(py, &s.in_insertion_order(&s.sediment.position)))
     }
     /// Sediment velocities (N, dim) (m/s), a copy.
     #[getter]
     fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.sediment.velocity))
+        with_sim!(&self.inner, s => write_points(py, &s.in_insertion_order(&s.sediment.velocity)))
     }
     /// Sediment accelerations (N, dim) (m/s^2) of the last step, a copy.
     #[getter]
     fn accelerations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.sediment.acceleration))
+        with_sim!(&self.inner, s => write_points(py, &s.in_insertion_order(&s.sediment.acceleration)))
     }
     /// Sediment densities (kg/m^3), a copy.
     #[getter]
     fn density<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(&self.inner, s => s.sediment.density.clone().into_pyarray(py))
+        with_sim!(&self.inner, s => s.in_insertion_order(&s.sediment.density).into_pyarray(py))
     }
     /// Sediment masses (kg; kg per metre of depth in 2D), a copy.
     #[getter]
     fn masses<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(&self.inner, s => s.sediment.mass.clone().into_pyarray(py))
+        with_sim!(&self.inner, s => s.in_insertion_order(&s.sediment.mass).into_pyarray(py))
     }
     /// Cauchy stress (N, 3, 3) (Pa, tension-positive), a copy.
     #[getter]
@@ -352,17 +356,17 @@ impl PySimulation {
     /// Kirchhoff stress (N, 3, 3) (Pa), a copy.
     #[getter]
     fn kirchhoff_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
-        with_sim!(&self.inner, s => write_tensors(py, &s.sediment.kirchhoff_stress))
+        with_sim!(&self.inner, s => write_tensors(py, &s.in_insertion_order(&s.sediment.kirchhoff_stress)))
     }
     /// Whether each particle's last update ended on the yield surface (cone or apex).
     #[getter]
     fn plastic<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        with_sim!(&self.inner, s => s.sediment.branch.iter().map(|b| *b != ReturnBranch::Elastic).collect::<Array1<bool>>().into_pyarray(py))
+        with_sim!(&self.inner, s => s.in_insertion_order(&s.sediment.branch).iter().map(|b| *b != ReturnBranch::Elastic).collect::<Array1<bool>>().into_pyarray(py))
     }
     /// Whether each particle's last update went through the apex (tension cut-off).
     #[getter]
     fn apex<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        with_sim!(&self.inner, s => s.sediment.branch.iter().map(|b| *b == ReturnBranch::Apex).collect::<Array1<bool>>().into_pyarray(py))
+        with_sim!(&self.inner, s => s.in_insertion_order(&s.sediment.branch).iter().map(|b| *b == ReturnBranch::Apex).collect::<Array1<bool>>().into_pyarray(py))
     }
     /// Wall positions (M, dim) (m), a copy.
     #[getter]

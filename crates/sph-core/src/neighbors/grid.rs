@@ -94,6 +94,12 @@ impl<const D: usize> CellGrid<D> {
         grid
     }
 
+    /// Point indices in cell order (cells in row-major order, ascending index within a
+    /// cell).
+    pub fn order(&self) -> &[u32] {
+        &self.sorted
+    }
+
     #[inline]
     fn coords(&self, p: &VecD<D>) -> [usize; D] {
         let mut c = [0usize; D];
