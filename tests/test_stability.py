@@ -129,10 +129,16 @@ def test_block_pulled_apart_over_an_edge():
 
 
 def test_steep_flume_high_speed_impact():
-    """The flume at 65 deg (dx = 0.02 m, 1.2 s): a faster impact than the seed's 45."""
-    r = validation.run_flume(35.0, particle_spacing=DX, duration=1.2, slope=65.0)
+    """The flume at 65 deg (dx = 0.02 m, 1.2 s): a faster impact than the seed's 45.
+    Needs the artificial viscosity (or half the time step): without it, at cfl 0.2, the
+    run is marginal, and whether a particle at the impact reaches det f <= 0 (near step
+    22,000) depends on the round-off of the summation order (measured: it failed for two
+    of four orders). The impulse balance counts the walls' viscous forces too."""
+    r = validation.run_flume(35.0, particle_spacing=DX, duration=1.2, slope=65.0,
+                             artificial_viscosity=VISCOSITY)
     assert r["peak_force"] > 0
     assert r["diagnostics"]["escaped"] == 0
+    assert r["diagnostics"]["inside_walls"] == 0
     assert r["impulse_error"] < 0.05
 
 

@@ -41,6 +41,21 @@ impl<const D: usize> Sediment<D> {
     pub fn is_empty(&self) -> bool {
         self.position.is_empty()
     }
+    /// Makes room for exactly `additional` more particles (no growth slack: a scene's
+    /// particles are added once).
+    pub fn reserve_exact(&mut self, additional: usize) {
+        self.position.reserve_exact(additional);
+        self.velocity.reserve_exact(additional);
+        self.acceleration.reserve_exact(additional);
+        self.mass.reserve_exact(additional);
+        self.reference_density.reserve_exact(additional);
+        self.density.reserve_exact(additional);
+        self.elastic_left_cauchy_green.reserve_exact(additional);
+        self.kirchhoff_stress.reserve_exact(additional);
+        self.piola_stress.reserve_exact(additional);
+        self.material.reserve_exact(additional);
+        self.branch.reserve_exact(additional);
+    }
     /// Volume `m / rho` of particle `i` (m^D).
     #[inline]
     pub fn volume(&self, i: usize) -> Real {
@@ -66,6 +81,15 @@ pub struct Walls<const D: usize> {
 }
 
 impl<const D: usize> Walls<D> {
+    /// Makes room for exactly `additional` more wall particles.
+    pub fn reserve_exact(&mut self, additional: usize) {
+        self.position.reserve_exact(additional);
+        self.initial_position.reserve_exact(additional);
+        self.group.reserve_exact(additional);
+        self.piola_stress.reserve_exact(additional);
+        self.mirrored_displacement.reserve_exact(additional);
+        self.shepard.reserve_exact(additional);
+    }
     /// Number of wall particles.
     pub fn len(&self) -> usize {
         self.position.len()

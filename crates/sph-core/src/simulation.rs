@@ -222,9 +222,6 @@ pub struct Simulation<const D: usize> {
     sediment_pairs: ActivePairs<D>,
     wall_pairs: ActivePairs<D>,
     density_next: Vec<Real>,
-    be_next: Vec<Mat3>,
-    tau_next: Vec<Mat3>,
-    branch_next: Vec<ReturnBranch>,
     status: Vec<u8>,
     /// Per sediment particle and wall group, the wall force of the last accelerations.
     wall_force: Vec<VecD<D>>,
@@ -355,9 +352,6 @@ impl<const D: usize> Simulation<D> {
             sediment_pairs: ActivePairs::default(),
             wall_pairs: ActivePairs::default(),
             density_next: Vec::new(),
-            be_next: Vec::new(),
-            tau_next: Vec::new(),
-            branch_next: Vec::new(),
             status: Vec::new(),
             wall_force: Vec::new(),
         })
@@ -489,6 +483,9 @@ impl<const D: usize> Simulation<D> {
             }
         };
         let plane_strain = D == 2;
+        self.sediment.reserve_exact(positions.len());
+        self.insertion_index.reserve_exact(positions.len());
+        self.slot.reserve_exact(positions.len());
         for (x, tau0) in positions.iter().zip(stresses) {
             let mut tau = tau0;
             let mut be = material.elastic_state_from_stress(&tau, plane_strain)?;
@@ -567,6 +564,7 @@ impl<const D: usize> Simulation<D> {
         let start = motion.displacement(0.0);
         self.motions.push(motion);
         let w = &mut self.walls;
+        w.reserve_exact(positions.len());
         for x in positions {
             w.position.push(x + start);
             w.initial_position.push(*x);
@@ -614,9 +612,6 @@ impl<const D: usize> Simulation<D> {
         let n = self.sediment.len();
         self.displacement = vec![VecD::<D>::zeros(); n];
         self.density_next = self.sediment.density.clone();
-        self.be_next = self.sediment.elastic_left_cauchy_green.clone();
-        self.tau_next = self.sediment.kirchhoff_stress.clone();
-        self.branch_next = self.sediment.branch.clone();
         self.status = vec![STATUS_OK; n];
         self.plane_side = self
             .config
@@ -822,34 +817,30 @@ impl<const D: usize> Simulation<D> {
     /// of a particle, and the particles of neighbouring cells, lie close in memory.
     fn reorder_by_cell(&mut self) {
         let radius = self.kernel.support_radius() * (1.0 + self.config.skin_fraction);
-        let order = CellGrid::with_reach(&self.sediment.position, radius, 2, self.domain)
+        let sediment = &self.sediment.position;
+        let area = crate::neighbors::occupied_box(sediment, &[], self.domain);
+        let order = CellGrid::with_reach(sediment, radius, 2, area)
             .order()
             .to_vec();
         if order.iter().enumerate().all(|(k, &i)| k == i as usize) {
             return;
         }
+        let cycles = Cycles::of(&order);
         let s = &mut self.sediment;
-        permute(&mut s.position, &order);
-        permute(&mut s.velocity, &order);
-        permute(&mut s.acceleration, &order);
-        permute(&mut s.mass, &order);
-        permute(&mut s.reference_density, &order);
-        permute(&mut s.density, &order);
-        permute(&mut s.elastic_left_cauchy_green, &order);
-        permute(&mut s.kirchhoff_stress, &order);
-        permute(&mut s.piola_stress, &order);
-        permute(&mut s.material, &order);
-        permute(&mut s.branch, &order);
-        permute(&mut self.insertion_index, &order);
-        let groups = self.motions.len().max(1);
-        if self.wall_force.len() == order.len() * groups {
-            let old = std::mem::take(&mut self.wall_force);
-            self.wall_force = order
-                .iter()
-                .flat_map(|&i| old[i as usize * groups..(i as usize + 1) * groups].iter())
-                .copied()
-                .collect();
-        }
+        cycles.apply(&mut s.position);
+        cycles.apply(&mut s.velocity);
+        cycles.apply(&mut s.acceleration);
+        cycles.apply(&mut s.mass);
+        cycles.apply(&mut s.reference_density);
+        cycles.apply(&mut s.density);
+        cycles.apply(&mut s.elastic_left_cauchy_green);
+        cycles.apply(&mut s.kirchhoff_stress);
+        cycles.apply(&mut s.piola_stress);
+        cycles.apply(&mut s.material);
+        cycles.apply(&mut s.branch);
+        cycles.apply(&mut self.insertion_index);
+        // The per-particle wall forces of the last step are only ever summed: they need
+        // no reordering.
         for (k, &id) in self.insertion_index.iter().enumerate() {
             self.slot[id as usize] = k as u32;
         }
@@ -908,16 +899,16 @@ impl<const D: usize> Simulation<D> {
             .par_iter_mut()
             .zip(s.mass.par_iter().zip(s.density.par_iter()))
             .for_each(|(v, (m, rho))| *v = m / rho);
-        let nb = &self.neighbors;
+        let nb = &mut self.neighbors;
         self.sediment_pairs.update(
-            &nb.sediment_sediment,
+            &mut nb.sediment_sediment,
             &s.position,
             &s.position,
             &self.kernel,
             Self::CACHE_GRADIENTS,
         );
         self.wall_pairs.update(
-            &nb.sediment_wall,
+            &mut nb.sediment_wall,
             &s.position,
             &self.walls.position,
             &self.kernel,
@@ -1154,15 +1145,23 @@ impl<const D: usize> Simulation<D> {
         });
         let (alpha, beta) = self.config.artificial_viscosity;
         if alpha > 0.0 || beta > 0.0 {
-            sum / sed.density[i] + self.viscous_acceleration(i, alpha, beta)
+            sum / sed.density[i] + self.viscous_acceleration(i, alpha, beta, wall_force)
         } else {
             sum / sed.density[i]
         }
     }
 
     /// Monaghan artificial viscosity `-sum_j m_j Pi_ij grad W_ij` (off by default). Walls
-    /// take part with their mirrored velocity and the sediment's density.
-    fn viscous_acceleration(&self, i: usize, alpha: Real, beta: Real) -> VecD<D> {
+    /// take part with their mirrored velocity and the sediment's density; their viscous
+    /// forces on particle i are added to `wall_force` by wall group, so that the wall
+    /// force is the whole of what the walls exert.
+    fn viscous_acceleration(
+        &self,
+        i: usize,
+        alpha: Real,
+        beta: Real,
+        wall_force: &mut [VecD<D>],
+    ) -> VecD<D> {
         let sed = &self.sediment;
         let h = self.config.smoothing_length;
         let c = self.wave_speed;
@@ -1187,10 +1186,13 @@ impl<const D: usize> Simulation<D> {
         });
         let wall_mass = rho_i * self.config.particle_spacing.powi(D as i32);
         let inv_dt = if self.dt > 0.0 { 1.0 / self.dt } else { 0.0 };
+        let mass_i = sed.mass[i];
         self.for_each_wall_pair(i, |w, gw| {
             let vw = self.walls.mirrored_displacement[w] * inv_dt;
             let p = pi_ij(xi - self.walls.position[w], vi - vw, rho_i);
-            a -= gw * (wall_mass * p);
+            let term = gw * (wall_mass * p);
+            a -= term;
+            wall_force[self.walls.group[w] as usize] -= term * mass_i;
         });
         self.for_each_image_pair(i, |image, j, gw| {
             let xj = image.point(&sed.position[j]);
@@ -1307,21 +1309,24 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Points 2b–5 of the step: deformation gradient, material update, density and
-    /// Piola stress of every sediment particle, into the next-state buffers.
+    /// Piola stress of every sediment particle. `be`, `tau` and the return branch are
+    /// updated in place (a particle's update reads only its own `be_n`); the density
+    /// goes into the next-state buffer, since the accelerations use the start-of-step
+    /// value. After a failed pass the state is that of the failed step.
     fn stress_pass(&mut self) -> Result<BranchTally> {
         let plane_strain = D == 2;
-        let mut be_next = std::mem::take(&mut self.be_next);
-        let mut tau_next = std::mem::take(&mut self.tau_next);
+        let mut be = std::mem::take(&mut self.sediment.elastic_left_cauchy_green);
+        let mut tau = std::mem::take(&mut self.sediment.kirchhoff_stress);
+        let mut branch = std::mem::take(&mut self.sediment.branch);
         let mut rho_next = std::mem::take(&mut self.density_next);
-        let mut branch_next = std::mem::take(&mut self.branch_next);
         let mut piola = std::mem::take(&mut self.sediment.piola_stress);
         let mut status = std::mem::take(&mut self.status);
         let this = &*self;
-        let tally = be_next
+        let tally = be
             .par_iter_mut()
-            .zip(tau_next.par_iter_mut())
+            .zip(tau.par_iter_mut())
             .zip(rho_next.par_iter_mut())
-            .zip(branch_next.par_iter_mut())
+            .zip(branch.par_iter_mut())
             .zip(piola.par_iter_mut())
             .zip(status.par_iter_mut())
             .enumerate()
@@ -1329,7 +1334,7 @@ impl<const D: usize> Simulation<D> {
                 let s = &this.sediment;
                 let f = this.deformation_gradient_of(i);
                 let mat = &this.materials[s.material[i] as usize];
-                match mat.update(&f, &s.elastic_left_cauchy_green[i], plane_strain) {
+                match mat.update(&f, be, plane_strain) {
                     Ok(u) => {
                         let det = f.determinant();
                         *be = u.elastic_left_cauchy_green;
@@ -1352,19 +1357,21 @@ impl<const D: usize> Simulation<D> {
                 BranchTally::of(i, *branch, *st)
             })
             .reduce(BranchTally::default, BranchTally::merge);
-        self.be_next = be_next;
-        self.tau_next = tau_next;
+        let s = &mut self.sediment;
+        s.elastic_left_cauchy_green = be;
+        s.kirchhoff_stress = tau;
+        s.branch = branch;
+        s.piola_stress = piola;
         self.density_next = rho_next;
-        self.branch_next = branch_next;
-        self.sediment.piola_stress = piola;
         self.status = status;
         self.check_status(tally.first_bad)?;
         Ok(tally)
     }
 
     /// Runs one pass of the step on the current state without advancing time, for
-    /// benchmarks and profiling. The state stays consistent: passes only recompute
-    /// what a step would.
+    /// benchmarks and profiling. The state stays a valid one: [`Pass::DeformationAndStress`]
+    /// applies the last step's displacement increment to `be` once more (as a step
+    /// would), the other passes only recompute.
     pub fn run_pass(&mut self, pass: Pass) -> Result<()> {
         self.prepare()?;
         let pool = self.pool();
@@ -1413,10 +1420,7 @@ impl<const D: usize> Simulation<D> {
         self.accelerations(t + dt)?;
         // 8. Commit the step and move; the same pass tests the neighbour lists' skin.
         let s = &mut self.sediment;
-        std::mem::swap(&mut s.elastic_left_cauchy_green, &mut self.be_next);
-        std::mem::swap(&mut s.kirchhoff_stress, &mut self.tau_next);
         std::mem::swap(&mut s.density, &mut self.density_next);
-        std::mem::swap(&mut s.branch, &mut self.branch_next);
         let mut rebuild = match self.neighbors.sediment_at_build(s.len()) {
             Some(at_build) => {
                 let limit2 = self.neighbors.rebuild_distance().powi(2);
@@ -1484,7 +1488,8 @@ impl<const D: usize> Simulation<D> {
     /// The force (N; N/m in plane strain) that each wall group exerts on the sediment in
     /// the accelerations of the last step: the wall terms of Eq. 25,
     /// `sum_i sum_{w in group} m_i V_w (P_i + P_w)/rho_i grad W_iw`, at the positions and
-    /// densities the step used. Its negative is the reaction the wall carries.
+    /// densities the step used, plus the walls' artificial-viscosity terms when that
+    /// option is on. Its negative is the reaction the wall carries.
     pub fn wall_forces(&self) -> Vec<VecD<D>> {
         let groups = self.motions.len();
         let mut out = vec![VecD::<D>::zeros(); groups];
@@ -1651,10 +1656,47 @@ impl<const D: usize> Simulation<D> {
     }
 }
 
-/// `v[k] = old v[order[k]]`.
-fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
-    let old = std::mem::take(v);
-    *v = order.par_iter().map(|&i| old[i as usize]).collect();
+/// A permutation `v[k] <- v[order[k]]` as its cycles, to apply in place to many arrays
+/// without allocating a copy of each (a large transient copy per array would raise the
+/// peak memory of every rebuild).
+struct Cycles {
+    /// The cycles one after another, each as the slots it visits from its start.
+    slots: Vec<u32>,
+    /// `slots[starts[c]..starts[c + 1]]` is cycle `c`.
+    starts: Vec<u32>,
+}
+
+impl Cycles {
+    fn of(order: &[u32]) -> Self {
+        let mut seen = vec![false; order.len()];
+        let mut slots = Vec::with_capacity(order.len());
+        let mut starts = vec![0u32];
+        for first in 0..order.len() {
+            if seen[first] || order[first] as usize == first {
+                continue;
+            }
+            let mut k = first;
+            while !seen[k] {
+                seen[k] = true;
+                slots.push(k as u32);
+                k = order[k] as usize;
+            }
+            starts.push(slots.len() as u32);
+        }
+        Self { slots, starts }
+    }
+
+    fn apply<T: Copy>(&self, v: &mut [T]) {
+        for c in self.starts.windows(2) {
+            let cycle = &self.slots[c[0] as usize..c[1] as usize];
+            // Along a cycle each slot takes the value of the next one: v[k] <- v[order[k]].
+            let first = v[cycle[0] as usize];
+            for w in cycle.windows(2) {
+                v[w[0] as usize] = v[w[1] as usize];
+            }
+            v[cycle[cycle.len() - 1] as usize] = first;
+        }
+    }
 }
 
 fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<()> {

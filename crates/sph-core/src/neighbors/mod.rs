@@ -57,9 +57,9 @@ impl NeighborList {
     pub fn indices(&self) -> &[u32] {
         &self.indices
     }
-    /// Bytes held.
-    pub fn bytes(&self) -> usize {
-        self.offsets.capacity() * std::mem::size_of::<usize>() + self.indices.capacity() * 4
+    /// The offsets and the neighbours, the latter to reorder within each particle's range.
+    pub(crate) fn parts_mut(&mut self) -> (&[usize], &mut [u32]) {
+        (&self.offsets, &mut self.indices)
     }
 
     /// For each query point, the points binned in `grid` within `radius` (strictly closer),
@@ -114,6 +114,11 @@ impl NeighborList {
         }
         let total = self.offsets[queries.len()];
         self.indices.clear();
+        if total > self.indices.capacity() {
+            // Free the old buffer before taking the new one (a rebuild never holds two),
+            // with 5% room so that a slowly growing list is not reallocated every time.
+            self.indices = Vec::with_capacity(total + total / 20);
+        }
         self.indices.resize(total, 0);
         let out = active::DisjointWriter::new(&mut self.indices);
         let offsets = &self.offsets;
@@ -136,7 +141,7 @@ impl NeighborList {
 
 /// The box that the points occupy, within `domain`: the grid needs cells only there
 /// (points outside the domain are clamped into its border cells).
-fn occupied_box<const D: usize>(
+pub(crate) fn occupied_box<const D: usize>(
     sediment: &[VecD<D>],
     walls: &[VecD<D>],
     domain: (VecD<D>, VecD<D>),
