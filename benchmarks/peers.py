@@ -1,0 +1,259 @@
+"""granusph against peers on the same machine, in one run: sediment particle-steps/s of
+the 2D column-collapse family.
+
+Peers (installed by this script into a scratch virtual environment, never by the
+project's own install):
+
+- a Taichi MLS-MPM Drucker-Prager sand column (Klar et al. 2016: APIC transfer, return
+  mapping in principal Hencky strains), written here, double precision, 4 particles per
+  grid cell, on the CPU backend with the same thread count;
+- PySPH's closest solid example, the 2D elastic-plastic Taylor bar
+  (``pysph.examples.solid_mech.taylor_bar``), with OpenMP on the same thread count.
+
+Each code is timed by the difference of two runs of different length, so that set-up
+and compilation cancel. Run:
+
+    python3 benchmarks/peers.py [--env DIR] [--threads 2] [--sizes 2400 20000]
+
+A peer that cannot be installed or run is reported as such and skipped.
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+import time
+
+PEER_PACKAGES = ["numpy", "taichi", "cython", "mako", "pytools", "compyle", "pysph"]
+
+TAICHI_SAND = textwrap.dedent(r'''
+    import json, math, sys, time
+    import taichi as ti
+
+    n_target, threads, steps = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+    ti.init(arch=ti.cpu, cpu_max_num_threads=threads, default_fp=ti.f64,
+            offline_cache=True, log_level=ti.ERROR)
+    # The granusph column family: a = 2, full width 2 d0 = 0.4 m, height 0.4 m.
+    side = max(4, int(round(n_target ** 0.5)))
+    dxp = 0.4 / side
+    dxg = 2.0 * dxp
+    nx, ny = int(2.4 / dxg) + 1, int(0.6 / dxg) + 1
+    n = side * side
+    E, nu, rho, phi = 20.16e6, 0.3, 2016.0, 37.0
+    mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+    sin_phi = math.sin(math.radians(phi))
+    alpha = (2.0 / 3.0) ** 0.5 * 2 * sin_phi / (3 - sin_phi)
+    dt = 0.2 * dxg / (E / rho) ** 0.5
+    vol = dxp * dxp
+    mass = rho * vol
+    x = ti.Vector.field(2, float, n)
+    v = ti.Vector.field(2, float, n)
+    C = ti.Matrix.field(2, 2, float, n)
+    F = ti.Matrix.field(2, 2, float, n)
+    gv = ti.Vector.field(2, float, (nx, ny))
+    gm = ti.field(float, (nx, ny))
+
+    @ti.kernel
+    def init():
+        for p in range(n):
+            i, j = p % side, p // side
+            x[p] = [1.2 - 0.2 + (i + 0.5) * dxp, 3 * dxg + (j + 0.5) * dxp]
+            v[p] = [0.0, 0.0]
+            C[p] = ti.Matrix.zero(float, 2, 2)
+            F[p] = ti.Matrix.identity(float, 2)
+
+    @ti.func
+    def project(Fp):
+        U, sig, V = ti.svd(Fp)
+        e = ti.Vector([ti.log(ti.max(sig[0, 0], 1e-12)), ti.log(ti.max(sig[1, 1], 1e-12))])
+        tr = e.sum()
+        eh = e - tr / 2.0
+        norm = eh.norm() + 1e-30
+        if tr >= 0:
+            e = ti.Vector([0.0, 0.0])
+        else:
+            dg = norm + (2 * lam + 2 * mu) / (2 * mu) * tr * alpha
+            if dg > 0:
+                e = e - dg / norm * eh
+        sig_new = ti.Matrix([[ti.exp(e[0]), 0.0], [0.0, ti.exp(e[1])]])
+        Fn = U @ sig_new @ V.transpose()
+        tau = U @ ti.Matrix([[2 * mu * e[0] + lam * e.sum(), 0.0],
+                             [0.0, 2 * mu * e[1] + lam * e.sum()]]) @ U.transpose()
+        return Fn, tau
+
+    @ti.kernel
+    def step():
+        for i, j in gm:
+            gv[i, j] = [0.0, 0.0]
+            gm[i, j] = 0.0
+        for p in range(n):
+            base = (x[p] / dxg - 0.5).cast(int)
+            fx = x[p] / dxg - base.cast(float)
+            w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1) ** 2, 0.5 * (fx - 0.5) ** 2]
+            F[p] = (ti.Matrix.identity(float, 2) + dt * C[p]) @ F[p]
+            Fn, tau = project(F[p])
+            F[p] = Fn
+            affine = -dt * vol * 4 / (dxg * dxg) * tau + mass * C[p]
+            for a, b in ti.static(ti.ndrange(3, 3)):
+                off = ti.Vector([a, b])
+                dpos = (off.cast(float) - fx) * dxg
+                wt = w[a][0] * w[b][1]
+                gv[base + off] += wt * (mass * v[p] + affine @ dpos)
+                gm[base + off] += wt * mass
+        for i, j in gm:
+            if gm[i, j] > 0:
+                gv[i, j] = gv[i, j] / gm[i, j] + dt * ti.Vector([0.0, -9.81])
+                if j < 3 or i < 3 or i > nx - 4:
+                    gv[i, j] = [0.0, 0.0]
+        for p in range(n):
+            base = (x[p] / dxg - 0.5).cast(int)
+            fx = x[p] / dxg - base.cast(float)
+            w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1) ** 2, 0.5 * (fx - 0.5) ** 2]
+            nv = ti.Vector.zero(float, 2)
+            nC = ti.Matrix.zero(float, 2, 2)
+            for a, b in ti.static(ti.ndrange(3, 3)):
+                off = ti.Vector([a, b])
+                dpos = off.cast(float) - fx
+                g = gv[base + off]
+                wt = w[a][0] * w[b][1]
+                nv += wt * g
+                nC += 4 * wt * g.outer_product(dpos) / dxg
+            v[p], C[p] = nv, nC
+            x[p] += dt * nv
+
+    def run(k):
+        init()
+        step()
+        ti.sync()
+        t0 = time.perf_counter()
+        for _ in range(k):
+            step()
+        ti.sync()
+        return time.perf_counter() - t0
+
+    t1, t2 = run(steps), run(2 * steps)
+    print(json.dumps(dict(particles=n, steps=steps, seconds=t2 - t1)))
+''')
+
+PYSPH_TAYLOR_BAR = textwrap.dedent(r'''
+    import json, os, sys, tempfile, time
+    from pysph.examples.solid_mech.taylor_bar import TaylorBar
+
+    threads, steps = int(sys.argv[1]), int(sys.argv[2])
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+
+    def run(k):
+        out = tempfile.mkdtemp()
+        app = TaylorBar(fname="taylor_bar")
+        t0 = time.perf_counter()
+        app.run(["--openmp", "--disable-output", "-q", "--max-steps", str(k), "-d", out])
+        wall = time.perf_counter() - t0
+        n = sum(pa.get_number_of_particles() for pa in app.particles)
+        return n, wall
+
+    run(2)  # compiles the generated extension once
+    n, t1 = run(steps)
+    _, t2 = run(2 * steps)
+    print(json.dumps(dict(particles=n, steps=steps, seconds=t2 - t1)))
+''')
+
+
+def ensure_env(env: pathlib.Path) -> pathlib.Path:
+    """The scratch environment's interpreter, created and filled on first use."""
+    python = env / "bin" / "python"
+    if not python.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(env)], check=True)
+    for package in PEER_PACKAGES:
+        found = subprocess.run([str(python), "-m", "pip", "show", package],
+                               capture_output=True, text=True)
+        if found.returncode != 0:
+            print(f"installing {package} into {env} ...", flush=True)
+            subprocess.run([str(python), "-m", "pip", "install", "-q", package],
+                           check=False)
+    return python
+
+
+def run_peer(python, script: str, args, threads: int, timeout: float, workdir: pathlib.Path):
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    # A file, not `python -c`: Taichi reads its kernels' source back.
+    path = workdir / f"peer_{abs(hash(script))}.py"
+    path.write_text(script)
+    try:
+        done = subprocess.run([str(python), str(path), *map(str, args)], env=env,
+                              capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None, f"timed out after {timeout:.0f} s"
+    if done.returncode != 0:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
+        return None, tail[0][:200]
+    row = json.loads(done.stdout.strip().splitlines()[-1])
+    row["particle_steps_per_s"] = row["particles"] * row["steps"] / row["seconds"]
+    return row, None
+
+
+def run_granusph(n_target: int, threads: int, steps: int) -> dict:
+    from granusph import scenes
+
+    def run(k):
+        side = max(2, int(round((n_target / 4) ** 0.5)))  # full column: 2 side x 2 side
+        sim = scenes.column_collapse(aspect=2.0, d0=0.2, particle_spacing=0.2 / side,
+                                     threads=threads)
+        sim.step(2)
+        t0 = time.perf_counter()
+        sim.step(k)
+        return sim.n_sediment, time.perf_counter() - t0
+
+    n, t1 = run(steps)
+    _, t2 = run(2 * steps)
+    return dict(particles=n, steps=steps, seconds=t2 - t1,
+                particle_steps_per_s=n * steps / (t2 - t1))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default=".peers-env", help="scratch virtual environment")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[2400, 20000],
+                        help="particle counts of the column family")
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--timeout", type=float, default=1800.0, help="per peer run (s)")
+    parser.add_argument("--output", default="granusph-peers.json")
+    args = parser.parse_args(argv)
+    env = pathlib.Path(args.env).resolve()
+    python = ensure_env(env)
+    rows = []
+    for n in args.sizes:
+        ours = run_granusph(n, args.threads, args.steps)
+        rows.append(dict(code="granusph (SPH, this project)", case=f"column a=2, ~{n}", **ours))
+        taichi, why = run_peer(python, TAICHI_SAND, [n, args.threads, args.steps],
+                               args.threads, args.timeout, env)
+        rows.append(dict(code="Taichi MLS-MPM sand", case=f"column a=2, ~{n}",
+                         **(taichi or {}), error=why))
+    pysph, why = run_peer(python, PYSPH_TAYLOR_BAR, [args.threads, args.steps],
+                          args.threads, args.timeout, env)
+    rows.append(dict(code="PySPH solid_mech.taylor_bar", case="example as shipped",
+                     **(pysph or {}), error=why))
+    print(f"threads: {args.threads}")
+    print(f"{'code':<32} {'case':<22} {'particles':>9} {'p-steps/s':>11} {'granusph / peer':>16}")
+    ours_by_case = {r["case"]: r for r in rows if r["code"].startswith("granusph")}
+    for r in rows:
+        if r.get("error"):
+            print(f"{r['code']:<32} {r['case']:<22} {'—':>9} {'not run':>11}  ({r['error']})")
+            continue
+        # The same case, or else the granusph case nearest in particle count.
+        mine = ours_by_case.get(r["case"]) or min(
+            ours_by_case.values(), key=lambda o: abs(o["particles"] - r["particles"]))
+        ratio = mine["particle_steps_per_s"] / r["particle_steps_per_s"]
+        print(f"{r['code']:<32} {r['case']:<22} {r['particles']:>9} "
+              f"{r['particle_steps_per_s']:>11.3e} {ratio:>16.2f}")
+    with open(args.output, "w") as f:
+        json.dump(rows, f, indent=1)
+    print(f"wrote {args.output}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
