@@ -1336,17 +1336,32 @@ impl<const D: usize> Simulation<D> {
                 let mat = &this.materials[s.material[i] as usize];
                 match mat.update(&f, be, plane_strain) {
                     Ok(u) => {
-                        let det = f.determinant();
                         *be = u.elastic_left_cauchy_green;
                         *tau = u.kirchhoff_stress;
                         *branch = u.branch;
-                        *rho = s.density[i] / det;
                         // P = det(f) sigma f^-T = (rho_n / rho_0) tau f^-T.
-                        let f_inv_t = f.try_inverse().unwrap_or_else(Mat3::zeros).transpose();
-                        let p3 =
-                            u.kirchhoff_stress * f_inv_t * (s.density[i] / s.reference_density[i]);
-                        *p = in_plane(&p3);
-                        *st = if p3.iter().all(|x| x.is_finite()) && rho.is_finite() {
+                        let scale = s.density[i] / s.reference_density[i];
+                        let det = if plane_strain {
+                            // The in-plane block alone (the third axis is decoupled and
+                            // only P's in-plane block is used).
+                            let (f11, f12, f21, f22) = (f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)]);
+                            let det2 = f11 * f22 - f12 * f21;
+                            let inv_t = MatD::<D>::from_fn(|r, c| match (r, c) {
+                                (0, 0) => f22,
+                                (0, 1) => -f21,
+                                (1, 0) => -f12,
+                                _ => f11,
+                            }) / det2;
+                            let tau2: MatD<D> = in_plane(&u.kirchhoff_stress);
+                            *p = tau2 * inv_t * scale;
+                            det2 * f[(2, 2)]
+                        } else {
+                            let f_inv_t = f.try_inverse().unwrap_or_else(Mat3::zeros).transpose();
+                            *p = in_plane(&(u.kirchhoff_stress * f_inv_t * scale));
+                            f.determinant()
+                        };
+                        *rho = s.density[i] / det;
+                        *st = if p.iter().all(|x| x.is_finite()) && rho.is_finite() {
                             STATUS_OK
                         } else {
                             STATUS_STRESS

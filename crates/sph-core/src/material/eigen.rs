@@ -16,12 +16,32 @@ pub struct Spectral {
     pub values: Vec3,
     /// Eigenvectors as the columns of an orthogonal matrix.
     pub vectors: Mat3,
+    /// Whether the third axis is principal and the in-plane vectors are a rotation by
+    /// `(cos, sin) = (vectors[(0,0)], vectors[(1,0)])` (the plane-strain case).
+    pub planar: bool,
 }
 
 impl Spectral {
     /// Reassembles `sum_A g(lambda_A) n_A (x) n_A` for new principal values.
     #[inline]
     pub fn compose(&self, principal: [Real; 3]) -> Mat3 {
+        if self.planar {
+            // The in-plane rotation in closed form: ten flops instead of two 3x3 products.
+            let (c, s) = (self.vectors[(0, 0)], self.vectors[(1, 0)]);
+            let (l1, l2) = (principal[0], principal[1]);
+            let off = c * s * (l1 - l2);
+            return Mat3::new(
+                c * c * l1 + s * s * l2,
+                off,
+                0.0,
+                off,
+                s * s * l1 + c * c * l2,
+                0.0,
+                0.0,
+                0.0,
+                principal[2],
+            );
+        }
         let v = &self.vectors;
         let d = Mat3::from_diagonal(&Vec3::from(principal));
         v * d * v.transpose()
@@ -54,6 +74,7 @@ pub fn plane_strain(m: &Mat3) -> Spectral {
     Spectral {
         values: Vec3::new(mean + radius, mean - radius, m[(2, 2)]),
         vectors: Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0),
+        planar: true,
     }
 }
 
@@ -67,6 +88,7 @@ pub fn general(m: &Mat3) -> Spectral {
             return Spectral {
                 values: e.eigenvalues,
                 vectors: e.eigenvectors,
+                planar: false,
             };
         }
     }
@@ -105,6 +127,7 @@ pub fn jacobi(m: &Mat3) -> Spectral {
     Spectral {
         values: a.diagonal(),
         vectors: v,
+        planar: false,
     }
 }
 

@@ -33,6 +33,23 @@ fn spectral(m: &Mat3, plane_strain: bool) -> Spectral {
     }
 }
 
+/// `f be f^T`, symmetrised, for `f` and `be` with the third axis decoupled (checked by
+/// the caller): the 2x2 block and the `zz` product.
+#[inline]
+fn planar_push_forward(f: &Mat3, be: &Mat3) -> Mat3 {
+    let (f11, f12, f21, f22) = (f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)]);
+    let (b11, b22) = (be[(0, 0)], be[(1, 1)]);
+    let b12 = 0.5 * (be[(0, 1)] + be[(1, 0)]);
+    // Rows of f times be.
+    let (g11, g12) = (f11 * b11 + f12 * b12, f11 * b12 + f12 * b22);
+    let (g21, g22) = (f21 * b11 + f22 * b12, f21 * b12 + f22 * b22);
+    let t11 = g11 * f11 + g12 * f12;
+    let t22 = g21 * f21 + g22 * f22;
+    let t12 = 0.5 * ((g11 * f21 + g12 * f22) + (g21 * f11 + g22 * f12));
+    let tzz = f[(2, 2)] * be[(2, 2)] * f[(2, 2)];
+    Mat3::new(t11, t12, 0.0, t12, t22, 0.0, 0.0, 0.0, tzz)
+}
+
 fn has_out_of_plane_coupling(m: &Mat3) -> bool {
     m[(0, 2)] != 0.0 || m[(1, 2)] != 0.0 || m[(2, 0)] != 0.0 || m[(2, 1)] != 0.0
 }
@@ -70,8 +87,12 @@ impl DruckerPrager {
     /// non-finite input, `det f <= 0`, or a `be_n` that is not positive definite.
     pub fn update(&self, f: &Mat3, be_n: &Mat3, plane_strain: bool) -> Result<MaterialUpdate> {
         check_deformation(f, be_n, plane_strain)?;
-        let be_trial = f * be_n * f.transpose();
-        let be_trial = 0.5 * (be_trial + be_trial.transpose());
+        let be_trial = if plane_strain {
+            planar_push_forward(f, be_n)
+        } else {
+            let b = f * be_n * f.transpose();
+            0.5 * (b + b.transpose())
+        };
         let spec = spectral(&be_trial, plane_strain);
         let lambda2 = spec.values;
         if lambda2.min().is_nan() || lambda2.min() <= 0.0 {
