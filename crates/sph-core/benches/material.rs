@@ -1,7 +1,9 @@
 //! Throughput of the material update (updates per second), plane strain and 3D.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use sph_core::material::{DruckerPrager, DruckerPragerMatch, MaterialParams};
+mod support;
+
+use sph_core::material::{DruckerPrager, DruckerPragerMatch};
 use sph_core::math::{Mat3, Vec3};
 use std::hint::black_box;
 
@@ -36,16 +38,7 @@ fn inputs(n: usize, plane_strain: bool, mat: &DruckerPrager) -> Vec<(Mat3, Mat3)
 }
 
 fn material_update(c: &mut Criterion) {
-    let mat = DruckerPrager::new(MaterialParams {
-        density: 2016.0,
-        youngs_modulus: 20.16e6,
-        poisson_ratio: 0.3,
-        friction_angle: 37.0,
-        dilation_angle: 0.0,
-        cohesion: 0.0,
-        dp_match: DruckerPragerMatch::PlaneStrain,
-    })
-    .unwrap();
+    let mat = support::sand(DruckerPragerMatch::PlaneStrain);
     let n = 10_000;
     let mut group = c.benchmark_group("material_update");
     group.throughput(Throughput::Elements(n as u64));

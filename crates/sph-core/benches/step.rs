@@ -4,39 +4,14 @@
 //! cylinder of radius 15 dx and height 30 dx on a floor (about 21,000 particles), both
 //! after 20 steps of collapse so that the state is a flowing one.
 
+mod support;
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use sph_core::boundary::WallMotion;
-use sph_core::material::{DruckerPrager, DruckerPragerMatch, MaterialParams};
+use sph_core::material::DruckerPragerMatch;
 use sph_core::math::VecD;
 use sph_core::simulation::{Config, InitialStress, Pass, Simulation};
-
-fn sand(dp_match: DruckerPragerMatch) -> DruckerPrager {
-    DruckerPrager::new(MaterialParams {
-        density: 2016.0,
-        youngs_modulus: 20.16e6,
-        poisson_ratio: 0.3,
-        friction_angle: 37.0,
-        dilation_angle: 0.0,
-        cohesion: 0.0,
-        dp_match,
-    })
-    .unwrap()
-}
-
-/// Cell centres of a box of `n[d]` cells of side `dx` starting at `lo`.
-fn lattice<const D: usize>(lo: [f64; D], n: [usize; D], dx: f64) -> Vec<VecD<D>> {
-    let total: usize = n.iter().product();
-    (0..total)
-        .map(|mut k| {
-            let mut x = VecD::<D>::zeros();
-            for d in 0..D {
-                x[d] = lo[d] + ((k % n[d]) as f64 + 0.5) * dx;
-                k /= n[d];
-            }
-            x
-        })
-        .collect()
-}
+use support::{lattice, sand};
 
 fn column_2d() -> Simulation<2> {
     let dx = 0.002;
