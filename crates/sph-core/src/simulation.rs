@@ -13,7 +13,7 @@ use crate::error::{check, Result, SphError};
 use crate::kernel::{Kernel, WendlandC6};
 use crate::material::{DruckerPrager, ReturnBranch};
 use crate::math::{Mat3, MatD, Real, Vec3, VecD};
-use crate::neighbors::{ActivePairs, CellGrid, SceneNeighbors};
+use crate::neighbors::{ActivePairs, SceneNeighbors};
 use crate::particles::{Sediment, Walls};
 use crate::symmetry::{self, Image, SymmetryPlane};
 use rayon::prelude::*;
@@ -817,11 +817,7 @@ impl<const D: usize> Simulation<D> {
     /// of a particle, and the particles of neighbouring cells, lie close in memory.
     fn reorder_by_cell(&mut self) {
         let radius = self.kernel.support_radius() * (1.0 + self.config.skin_fraction);
-        let sediment = &self.sediment.position;
-        let area = crate::neighbors::occupied_box(sediment, &[], self.domain);
-        let order = CellGrid::with_reach(sediment, radius, 2, area)
-            .order()
-            .to_vec();
+        let order = crate::neighbors::cell_order(&self.sediment.position, radius, self.domain);
         if order.iter().enumerate().all(|(k, &i)| k == i as usize) {
             return;
         }

@@ -139,9 +139,23 @@ impl NeighborList {
     }
 }
 
+/// The indices of `points` in the cell order of the grid a search within `radius` uses
+/// (cells in row-major order, ascending index within a cell): the order that keeps
+/// neighbours close in memory.
+pub fn cell_order<const D: usize>(
+    points: &[VecD<D>],
+    radius: Real,
+    domain: (VecD<D>, VecD<D>),
+) -> Vec<u32> {
+    let area = occupied_box(points, &[], domain);
+    CellGrid::with_reach(points, radius, GRID_REACH, area)
+        .order()
+        .to_vec()
+}
+
 /// The box that the points occupy, within `domain`: the grid needs cells only there
 /// (points outside the domain are clamped into its border cells).
-pub(crate) fn occupied_box<const D: usize>(
+fn occupied_box<const D: usize>(
     sediment: &[VecD<D>],
     walls: &[VecD<D>],
     domain: (VecD<D>, VecD<D>),
