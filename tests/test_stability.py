@@ -72,12 +72,10 @@ def test_deposit_stress_field_has_no_checkerboard(tallest_column):
     assert measure.checkerboard_index(sim) < CHECKERBOARD_BOUND
 
 
-@pytest.mark.xfail(strict=True, reason="measured: a residual jitter of 5.9 mm/s in the "
-                   "settled a = 2 deposit (1.7 mm/s with viscosity 0.05, 23 mm/s with 0.2); "
-                   "see docs/stability.md")
-def test_deposit_at_rest_stays_at_rest():
-    """After settling, 5 s more: largest speed below 1 mm/s, no particle moves more than
-    a tenth of the spacing."""
+@pytest.fixture(scope="module")
+def deposit_after_rest():
+    """The a = 2 half column settled, then 5 s more: the largest speed seen (sampled
+    every 0.25 s) and each particle's displacement over the 5 s."""
     sim = scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True)
     run_to_rest(sim, 2.0)
     settled = sim.positions
@@ -86,10 +84,24 @@ def test_deposit_at_rest_stays_at_rest():
     while sim.time < end:
         sim.run(min(end, sim.time + 0.25), progress=False)
         worst_speed = max(worst_speed, np.linalg.norm(sim.velocities, axis=1).max())
-    moved = np.linalg.norm(sim.positions - settled, axis=1).max()
-    assert worst_speed < 1e-3, worst_speed
-    assert moved < 0.1 * DX, moved
+    moved = np.linalg.norm(sim.positions - settled, axis=1)
+    return sim, worst_speed, moved
+
+
+def test_deposit_at_rest_does_not_creep(deposit_after_rest):
+    """After settling, 5 s more: no particle moves more than a tenth of the spacing."""
+    sim, _, moved = deposit_after_rest
+    assert moved.max() < 0.1 * DX, moved.max()
     assert_healthy(sim)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: 6.9 mm/s, a lone grain thrown ahead "
+                   "bouncing on the floor (the deposit's own particles 1.5 mm/s; 1.7 mm/s "
+                   "with viscosity 0.05, 23 mm/s with 0.2); see docs/stability.md")
+def test_deposit_at_rest_stays_at_rest(deposit_after_rest):
+    """After settling, 5 s more: largest speed below 1 mm/s."""
+    _, worst_speed, _ = deposit_after_rest
+    assert worst_speed < 1e-3, worst_speed
 
 
 def min_spacing(pos):

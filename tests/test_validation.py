@@ -96,6 +96,20 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
         assert (tmp_path / name).stat().st_size > 5000
 
 
+def test_resolution_studies_are_plotted(tmp_path):
+    """The resolution studies give the plots of seed Figs. 3 and 15: the deposits of one
+    column at several spacings, and the flume force at several spacings."""
+    cases = [dict(kind="column_2d", aspect=1.0, particle_spacing=dx, until=0.2,
+                  study="resolution", keep_positions=True) for dx in (0.04, 0.02)]
+    cases += [dict(kind="flume", friction_angle=35.0, particle_spacing=0.02, duration=0.1),
+              dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.1,
+                   study="resolution")]
+    results = validation.run_suite(cases, tmp_path, echo=lambda *_: None)
+    assert [len(r["positions"]) for r in results[:2]] == [r["particles"] for r in results[:2]]
+    for name in ("resolution_2d.png", "flume_resolution.png", "flume_force.png"):
+        assert (tmp_path / name).stat().st_size > 5000
+
+
 def test_a_particle_crossing_a_symmetry_plane_is_replaced_by_its_image():
     """Sediment thrown across a mirror plane comes back as the twin from the other side:
     reflected position and velocity, and counted."""

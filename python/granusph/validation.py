@@ -259,6 +259,21 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
                 style = dict(marker=marker, linestyle="none", fillstyle=fill, label=label)
                 ax[0].plot([r["aspect"] for r in sel], [r["runout"] for r in sel], **style)
                 ax[1].plot([r["aspect"] for r in sel], [r["height"] for r in sel], **style)
+        # The finer sweeps (study "fine", with the resolution runs at the same spacing),
+        # default match, as small markers joined by a line.
+        fine_dx = sorted({r["particle_spacing"] for r in rs if r.get("study") == "fine"},
+                         reverse=True)
+        for dx in fine_dx:
+            for phi, marker in ((37.0, "o"), (33.0, "s")):
+                sel = sorted((r for r in rs if r.get("study") in ("fine", "resolution")
+                              and r["particle_spacing"] == dx and r["friction_angle"] == phi
+                              and r["match"] == default_match), key=lambda r: r["aspect"])
+                if not sel:
+                    continue
+                style = dict(marker=marker, markersize=4, linestyle="-", linewidth=0.8,
+                             label=f"phi = {phi:g}, dx = {dx:g} m")
+                ax[0].plot([r["aspect"] for r in sel], [r["runout"] for r in sel], **style)
+                ax[1].plot([r["aspect"] for r in sel], [r["height"] for r in sel], **style)
         ax[0].set_xlabel("a = h0 / d0")
         ax[0].set_ylabel("runout / d0")
         ax[1].set_xlabel("a")
@@ -269,19 +284,26 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
         fig.savefig(out / name, dpi=110)
         plt.close(fig)
         written.append(name)
+    written += _resolution_plot_2d(results, out, plt)
     fl = [r for r in results if r["case"] == "flume"]
-    if fl:
+    # Fig. 14 (force against time for the friction angles) and Fig. 15 (one friction
+    # angle at several resolutions).
+    for name, sel in (("flume_force.png", [r for r in fl if r.get("study") != "resolution"]),
+                      ("flume_resolution.png", _flume_resolution_set(fl))):
+        if not sel:
+            continue
         fig, ax = plt.subplots(figsize=(7, 4))
-        for r in fl:
+        for r in sorted(sel, key=lambda r: (r["friction_angle"], -r["particle_spacing"])):
             ax.plot(r["time"], r["force_contact"],
-                    label=f"phi = {r['friction_angle']:g}, dx = {r['particle_spacing']:g}")
+                    label=f"phi = {r['friction_angle']:g}, dx = {r['particle_spacing']:g} m, "
+                          f"{r['particles']} particles")
         ax.set_xlabel("t (s)")
         ax.set_ylabel("impact force (N)")
         ax.legend()
         fig.tight_layout()
-        fig.savefig(out / "flume_force.png", dpi=110)
+        fig.savefig(out / name, dpi=110)
         plt.close(fig)
-        written.append("flume_force.png")
+        written.append(name)
         shots = [(r, t, s) for r in fl for t, s in r["snapshots"].items()]
         if shots:
             fig, axes = plt.subplots(len(shots), 1, figsize=(8, 2.2 * len(shots)), squeeze=False)
@@ -298,6 +320,56 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
     return written
 
 
+def _flume_resolution_set(flumes: List[Dict]) -> List[Dict]:
+    """The flume runs of the resolution study and the runs at other spacings of the same
+    friction angle (the study's base resolution comes from the friction-angle sweep)."""
+    phis = {r["friction_angle"] for r in flumes if r.get("study") == "resolution"}
+    sel = [r for r in flumes if r["friction_angle"] in phis]
+    return sel if len({r["particle_spacing"] for r in sel}) > 1 else []
+
+
+def _resolution_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str]:
+    """Seed Fig. 3: the final deposits of a plane-strain column at several resolutions
+    (the runs that kept their positions), one panel per aspect ratio and friction angle,
+    with the runouts against the particle spacing."""
+    groups: Dict = {}
+    for r in results:
+        if r["case"] == "column_2d" and "positions" in r:
+            groups.setdefault((r["aspect"], r["friction_angle"], r["match"]), []).append(r)
+    groups = {k: v for k, v in groups.items() if len({r["particle_spacing"] for r in v}) > 1}
+    if not groups:
+        return []
+    fig, axes = plt.subplots(len(groups), 2, figsize=(12, 3.2 * len(groups)), squeeze=False,
+                             gridspec_kw=dict(width_ratios=[3, 1]))
+    for (key, runs), (ax, ax_r) in zip(sorted(groups.items()), axes):
+        aspect, phi, match = key
+        runs = sorted(runs, key=lambda r: -r["particle_spacing"])
+        for r in runs:
+            p = np.array(r["positions"]) / r["d0"]
+            ax.scatter(p[:, 0], p[:, 1], s=max(0.3, 40 * r["particle_spacing"] / r["d0"]),
+                       label=f"dx = {r['particle_spacing']:g} m ({r['particles']} particles)")
+        ax.axvline(float(scenes.lube_2005_runout(aspect)), color="k", linestyle=":",
+                   label="Lube's runout")
+        ax.set_title(f"a = {aspect:g}, phi = {phi:g}, {match}: final deposit")
+        ax.set_xlabel("x / d0")
+        ax.set_ylabel("y / d0")
+        ax.set_aspect("equal")
+        ax.legend(fontsize=7, markerscale=4)
+        dxs = [r["particle_spacing"] for r in runs]
+        ax_r.plot(dxs, [r["runout"] for r in runs], "o-", label="runout")
+        ax_r.plot(dxs, [r["height"] for r in runs], "s-", label="height")
+        ax_r.axhline(float(scenes.lube_2005_runout(aspect)), color="k", linestyle=":")
+        ax_r.axhline(float(scenes.lube_2005_height(aspect)), color="k", linestyle="--")
+        ax_r.set_xscale("log")
+        ax_r.set_xlabel("dx (m)")
+        ax_r.set_ylabel("/ d0")
+        ax_r.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "resolution_2d.png", dpi=110)
+    plt.close(fig)
+    return ["resolution_2d.png"]
+
+
 def quick_cases() -> List[Dict]:
     """The quick subset (minutes): 2D a = 1 and 4 (half columns, dx = 0.01 m), 3D a = 1
     (quarter, dx = 0.02 m), and the flume at phi = 35 deg (dx = 0.02 m, 1.5 s)."""
@@ -312,8 +384,10 @@ def quick_cases() -> List[Dict]:
 
 def full_cases() -> List[Dict]:
     """Every case at the paper's resolution, both plane-strain matches in 2D, and the
-    resolution studies (2D a = 2 and a = 8 at dx = 0.04, 0.02, 0.01 m; the flume at
-    dx = 0.02, 0.01, 0.005 m)."""
+    resolution studies: 2D a = 2 and a = 8 at dx = 0.04, 0.02, 0.01, 0.005 m (the
+    deposits kept for the plot of seed Fig. 3), Table 1 again at dx = 0.01 m (phi = 37
+    and 33 deg) and at 0.005 m (phi = 37 deg), where the runout has converged further
+    (docs/validation.md), and the flume at dx = 0.02, 0.01, 0.005 m."""
     cases = []
     for match in ("plane_strain", "plane_strain_psi0"):
         cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, match=match)
@@ -323,7 +397,12 @@ def full_cases() -> List[Dict]:
               for phi in FLUME_FRICTION_ANGLES]
     for a in (2.0, 8.0):
         cases += [dict(kind="column_2d", aspect=a, friction_angle=37.0, particle_spacing=dx,
-                       study="resolution") for dx in (0.04, 0.01)]
+                       study="resolution", keep_positions=True)
+                  for dx in (0.04, 0.02, 0.01, 0.005)]
+    cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, particle_spacing=0.01,
+                   study="fine") for a, phi in TABLE_1 if (a, phi) not in ((2.0, 37.0), (8.0, 37.0))]
+    cases += [dict(kind="column_2d", aspect=a, friction_angle=37.0, particle_spacing=0.005,
+                   study="fine") for a, phi in TABLE_1 if phi == 37.0 and a not in (2.0, 8.0)]
     cases += [dict(kind="flume", friction_angle=35.0, particle_spacing=dx, study="resolution")
               for dx in (0.02, 0.005)]
     return cases
