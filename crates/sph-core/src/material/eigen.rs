@@ -1,9 +1,11 @@
 //! Symmetric eigen-decompositions for the spectral form of the material update.
 //!
 //! Plane strain has the out-of-plane axis principal, so its decomposition is a closed-form
-//! 2x2 problem plus the `zz` value. In 3D, nalgebra's symmetric QR is used, with a cyclic
-//! Jacobi fallback that runs a bounded number of sweeps and never returns NaN for finite
-//! input. Repeated eigenvalues (the undeformed state is the identity) are harmless: the
+//! 2x2 problem plus the `zz` value. In 3D the decomposition is closed-form too
+//! ([`closed_form`]: the trigonometric roots of the deviator's characteristic cubic locate
+//! the most separated eigenvalue, whose eigenvector comes from cross products; the other
+//! two from the 2x2 problem in its orthogonal complement), with a cyclic Jacobi fallback
+//! that runs a bounded number of sweeps and never returns NaN for finite input. Repeated eigenvalues (the undeformed state is the identity) are harmless: the
 //! material response is isotropic, so any orthonormal basis of a repeated eigenspace gives
 //! the same tensors.
 
@@ -53,6 +55,18 @@ impl Spectral {
 #[inline]
 pub fn plane_strain(m: &Mat3) -> Spectral {
     let (a, b, d) = (m[(0, 0)], 0.5 * (m[(0, 1)] + m[(1, 0)]), m[(1, 1)]);
+    let (values, c, s) = symmetric_2x2(a, b, d);
+    Spectral {
+        values: Vec3::new(values[0], values[1], m[(2, 2)]),
+        vectors: Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0),
+        planar: true,
+    }
+}
+
+/// Eigenvalues (larger first) of `[[a, b], [b, d]]` and the rotation `(cos, sin)` whose
+/// columns `(c, s)`, `(-s, c)` are their eigenvectors.
+#[inline]
+fn symmetric_2x2(a: Real, b: Real, d: Real) -> ([Real; 2], Real, Real) {
     let mean = 0.5 * (a + d);
     let half_diff = 0.5 * (a - d);
     let radius = (half_diff * half_diff + b * b).sqrt();
@@ -71,28 +85,78 @@ pub fn plane_strain(m: &Mat3) -> Spectral {
             (s2 / (2.0 * s), s)
         }
     };
-    Spectral {
-        values: Vec3::new(mean + radius, mean - radius, m[(2, 2)]),
-        vectors: Mat3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0),
-        planar: true,
-    }
+    ([mean + radius, mean - radius], c, s)
 }
 
-/// Decomposition of a general symmetric 3x3 matrix.
+/// Decomposition of a general symmetric 3x3 matrix: [`closed_form`], or Jacobi
+/// rotations should it fail (non-finite input).
 pub fn general(m: &Mat3) -> Spectral {
     let sym = 0.5 * (m + m.transpose());
-    if let Some(e) = nalgebra::SymmetricEigen::try_new(sym, Real::EPSILON, 64) {
-        if e.eigenvalues.iter().all(|x| x.is_finite())
-            && e.eigenvectors.iter().all(|x| x.is_finite())
-        {
-            return Spectral {
-                values: e.eigenvalues,
-                vectors: e.eigenvectors,
-                planar: false,
-            };
-        }
+    closed_form(&sym).unwrap_or_else(|| jacobi(&sym))
+}
+
+/// Closed-form decomposition of a symmetric 3x3 matrix, `None` for non-finite input.
+///
+/// With `m = mean 1 + p B` (`B` the deviator scaled to `|B|^2 = 6`), the eigenvalues of
+/// `B` are `2 cos(phi + 2 pi k / 3)`, `phi = acos(det(B) / 2) / 3`. Near a repeated pair
+/// these roots lose half their digits, so only the most separated one is used: the
+/// largest when `phi < pi/6`, else the smallest. Its eigenvector is the largest cross
+/// product of two rows of `B - lambda 1` (accurate to round-off relative to the gap,
+/// which is at least `1.5 p`); its eigenvalue is then the Rayleigh quotient, and the
+/// other two pairs come from the closed-form 2x2 problem in the plane orthogonal to it,
+/// which keeps full accuracy however close they are.
+pub fn closed_form(m: &Mat3) -> Option<Spectral> {
+    if !m.iter().all(|x| x.is_finite()) {
+        return None;
     }
-    jacobi(&sym)
+    let mean = m.trace() / 3.0;
+    let a = m - Mat3::identity() * mean;
+    let p = (a.norm_squared() / 6.0).sqrt();
+    if p == 0.0 {
+        return Some(Spectral {
+            values: Vec3::repeat(mean),
+            vectors: Mat3::identity(),
+            planar: false,
+        });
+    }
+    let b = a / p;
+    let phi = (0.5 * b.determinant()).clamp(-1.0, 1.0).acos() / 3.0;
+    let root = if phi < std::f64::consts::FRAC_PI_6 {
+        2.0 * phi.cos()
+    } else {
+        2.0 * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos()
+    };
+    let shifted = b - Mat3::identity() * root;
+    let rows = [
+        shifted.row(0).transpose(),
+        shifted.row(1).transpose(),
+        shifted.row(2).transpose(),
+    ];
+    let v = [
+        rows[0].cross(&rows[1]),
+        rows[0].cross(&rows[2]),
+        rows[1].cross(&rows[2]),
+    ]
+    .into_iter()
+    .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))?;
+    let v = v.normalize();
+    // An orthonormal basis (u, w) of the plane orthogonal to v.
+    let k = v.iamin();
+    let mut axis = Vec3::zeros();
+    axis[k] = 1.0;
+    let u = v.cross(&axis).normalize();
+    let w = v.cross(&u);
+    let (au, aw) = (a * u, a * w);
+    let (values, c, s) = symmetric_2x2(u.dot(&au), 0.5 * (u.dot(&aw) + w.dot(&au)), w.dot(&aw));
+    let (e2, e3) = (u * c + w * s, w * c - u * s);
+    let spectral = Spectral {
+        values: Vec3::new(mean + v.dot(&(a * v)), mean + values[0], mean + values[1]),
+        vectors: Mat3::from_columns(&[v, e2, e3]),
+        planar: false,
+    };
+    (spectral.values.iter().all(|x| x.is_finite())
+        && spectral.vectors.iter().all(|x| x.is_finite()))
+    .then_some(spectral)
 }
 
 /// Cyclic Jacobi rotations, at most 32 sweeps: the fallback of [`general`].
@@ -172,6 +236,54 @@ mod tests {
             check(&m, &e);
             assert!(e.values[0] >= e.values[1]);
         }
+    }
+
+    /// A rotation from three angles.
+    fn rotation(a: Real, b: Real, c: Real) -> Mat3 {
+        let rx = nalgebra::Rotation3::from_axis_angle(&Vec3::x_axis(), a);
+        let ry = nalgebra::Rotation3::from_axis_angle(&Vec3::y_axis(), b);
+        let rz = nalgebra::Rotation3::from_axis_angle(&Vec3::z_axis(), c);
+        *(rx * ry * rz).matrix()
+    }
+
+    #[test]
+    fn closed_form_matches_given_spectra_also_when_nearly_repeated() {
+        // Spectra near the identity (the elastic states of sand are strains of 1e-6 to
+        // 1e-2), with pairs that nearly repeat, in rotated frames.
+        let spectra = [
+            [1.3, 0.9, 0.7],
+            [1.0 + 1e-4, 1.0 - 2e-4, 1.0 + 3e-5],
+            [1.0 + 1e-4, 1.0 + 1e-4 + 1e-13, 1.0 - 5e-4],
+            [1.0 - 1e-4, 1.0 + 2e-4, 1.0 + 2e-4 - 1e-15],
+            [1.0, 1.0 + 1e-9, 1.0 - 1e-9],
+            [2.0, 2.0, 2.0 + 1e-12],
+            [0.5, 1e3, 1e-3],
+        ];
+        for (k, spec) in spectra.iter().enumerate() {
+            for r in [
+                Mat3::identity(),
+                rotation(0.3, -1.1, 2.0),
+                rotation(1e-7, 0.0, 0.5),
+                rotation(0.7 + k as Real, 0.2, -0.4),
+            ] {
+                let m = r * Mat3::from_diagonal(&Vec3::from(*spec)) * r.transpose();
+                let m = 0.5 * (m + m.transpose());
+                let e = closed_form(&m).unwrap();
+                check(&m, &e);
+                let mut got: Vec<Real> = e.values.iter().copied().collect();
+                let mut want = spec.to_vec();
+                got.sort_by(Real::total_cmp);
+                want.sort_by(Real::total_cmp);
+                for (g, w) in got.iter().zip(&want) {
+                    // The rounding of m itself limits every method to about eps |m|.
+                    assert!(
+                        (g - w).abs() <= 8.0 * Real::EPSILON * m.norm(),
+                        "{got:?} {want:?}"
+                    );
+                }
+            }
+        }
+        assert!(closed_form(&Mat3::from_element(Real::NAN)).is_none());
     }
 
     #[test]
