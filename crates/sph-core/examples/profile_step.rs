@@ -4,7 +4,9 @@
 //! `cargo run --release --example profile_step -- 2 20000 200 [threads] [flags]`
 //! (dimension, approximate particle count, steps, threads; flags, comma-separated:
 //! `shuffled` adds the particles in a random order instead of the lattice's,
-//! `unordered` turns off the cell-order storage).
+//! `unordered` turns off the cell-order storage, `warm=N` runs N steps of the collapse
+//! before the timing instead of 10, so that the sand is flowing: the elastic states
+//! are then no longer aligned with the lattice axes, as they are at rest).
 
 #[path = "../benches/support/mod.rs"]
 mod support;
@@ -16,7 +18,14 @@ use sph_core::simulation::{Config, InitialStress, Simulation};
 use std::time::Instant;
 use support::{lattice, sand};
 
-fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>, shuffle: bool, reorder: bool) {
+fn run<const D: usize>(
+    n: usize,
+    steps: u64,
+    threads: Option<usize>,
+    shuffle: bool,
+    reorder: bool,
+    warm: u64,
+) {
     let dx = 0.01;
     let mut config = Config::new(dx);
     config.reorder = reorder;
@@ -69,7 +78,7 @@ fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>, shuffle: bo
     }
     sim.add_sediment(&pts, sand(dp_match), InitialStress::Geostatic)
         .unwrap();
-    sim.step(10).unwrap();
+    sim.step(warm).unwrap();
     let start = Instant::now();
     sim.step(steps).unwrap();
     let secs = start.elapsed().as_secs_f64();
@@ -96,9 +105,13 @@ fn main() {
     let flags = args.get(4).cloned().unwrap_or_default();
     let shuffle = flags.split(',').any(|f| f == "shuffled");
     let reorder = !flags.split(',').any(|f| f == "unordered");
+    let warm: u64 = flags
+        .split(',')
+        .find_map(|f| f.strip_prefix("warm="))
+        .map_or(10, |w| w.parse().expect("warm=N: a number of steps"));
     match dim {
-        2 => run::<2>(n, steps, threads, shuffle, reorder),
-        3 => run::<3>(n, steps, threads, shuffle, reorder),
+        2 => run::<2>(n, steps, threads, shuffle, reorder, warm),
+        3 => run::<3>(n, steps, threads, shuffle, reorder, warm),
         _ => panic!("dimension must be 2 or 3"),
     }
 }
