@@ -386,8 +386,9 @@ def full_cases() -> List[Dict]:
     """Every case at the paper's resolution, both plane-strain matches in 2D, and the
     resolution studies: 2D a = 2 and a = 8 at dx = 0.04, 0.02, 0.01, 0.005 m (the
     deposits kept for the plot of seed Fig. 3), Table 1 again at dx = 0.01 m (phi = 37
-    and 33 deg) and at 0.005 m (phi = 37 deg), where the runout has converged further
-    (docs/validation.md), and the flume at dx = 0.02, 0.01, 0.005 m."""
+    and 33 deg) and at 0.005 m (phi = 37 deg), to show how the runout and the height
+    move with the spacing (docs/validation.md, section 1b), and the flume at dx = 0.02,
+    0.01, 0.005 m."""
     cases = []
     for match in ("plane_strain", "plane_strain_psi0"):
         cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, match=match)
