@@ -5,9 +5,10 @@
 //! ([`closed_form`]: the trigonometric roots of the deviator's characteristic cubic locate
 //! the most separated eigenvalue, whose eigenvector comes from cross products; the other
 //! two from the 2x2 problem in its orthogonal complement), with a cyclic Jacobi fallback
-//! that runs a bounded number of sweeps and never returns NaN for finite input. Repeated eigenvalues (the undeformed state is the identity) are harmless: the
-//! material response is isotropic, so any orthonormal basis of a repeated eigenspace gives
-//! the same tensors.
+//! that runs a bounded number of sweeps and never returns NaN for finite input.
+//! Repeated eigenvalues (the undeformed state is the identity) are harmless: the material
+//! response is isotropic, so any orthonormal basis of a repeated eigenspace gives the same
+//! tensors.
 
 use crate::math::{Mat3, Real, Vec3};
 
@@ -102,7 +103,7 @@ pub fn general(m: &Mat3) -> Spectral {
 /// these roots lose half their digits, so only the most separated one is used: the
 /// largest when `phi < pi/6`, else the smallest. Its eigenvector is the largest cross
 /// product of two rows of `B - lambda 1` (accurate to round-off relative to the gap,
-/// which is at least `1.5 p`); its eigenvalue is then the Rayleigh quotient, and the
+/// which is at least `sqrt(3) p`); its eigenvalue is then the Rayleigh quotient, and the
 /// other two pairs come from the closed-form 2x2 problem in the plane orthogonal to it,
 /// which keeps full accuracy however close they are.
 pub fn closed_form(m: &Mat3) -> Option<Spectral> {
