@@ -99,8 +99,12 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
 def test_resolution_studies_are_plotted(tmp_path):
     """The resolution studies give the plots of seed Figs. 3 and 15: the deposits of one
     column at several spacings, and the flume force at several spacings."""
-    cases = [dict(kind="column_2d", aspect=1.0, particle_spacing=dx, until=0.2,
-                  study="resolution", keep_positions=True) for dx in (0.04, 0.02)]
+    # As in `full_cases`: the base spacing comes from the sweep (no study tag), the
+    # other spacings from the study.
+    cases = [dict(kind="column_2d", aspect=1.0, particle_spacing=0.02, until=0.2,
+                  keep_positions=True),
+             dict(kind="column_2d", aspect=1.0, particle_spacing=0.04, until=0.2,
+                  study="resolution", keep_positions=True)]
     cases += [dict(kind="flume", friction_angle=35.0, particle_spacing=0.02, duration=0.1),
               dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.1,
                    study="resolution")]

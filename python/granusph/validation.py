@@ -390,20 +390,23 @@ def full_cases() -> List[Dict]:
     move with the spacing (docs/validation.md, section 1b), and the flume at dx = 0.02,
     0.01, 0.005 m."""
     cases = []
+    studied = ((2.0, 37.0), (8.0, 37.0))
     for match in ("plane_strain", "plane_strain_psi0"):
-        cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, match=match)
+        # The studied columns keep their deposits: their dx = 0.02 m run is the
+        # resolution study's base (as the flume's friction-angle sweep is the flume's).
+        cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, match=match,
+                       keep_positions=match == "plane_strain" and (a, phi) in studied)
                   for a, phi in TABLE_1]
     cases += [dict(kind="column_3d", aspect=a, friction_angle=phi) for a, phi in TABLE_2]
     cases += [dict(kind="flume", friction_angle=phi, snapshots=(0.5, 1.0, 2.0, 3.0))
               for phi in FLUME_FRICTION_ANGLES]
-    for a in (2.0, 8.0):
-        cases += [dict(kind="column_2d", aspect=a, friction_angle=37.0, particle_spacing=dx,
-                       study="resolution", keep_positions=True)
-                  for dx in (0.04, 0.02, 0.01, 0.005)]
+    cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, particle_spacing=dx,
+                   study="resolution", keep_positions=True)
+              for a, phi in studied for dx in (0.04, 0.01, 0.005)]
     cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, particle_spacing=0.01,
-                   study="fine") for a, phi in TABLE_1 if (a, phi) not in ((2.0, 37.0), (8.0, 37.0))]
+                   study="fine") for a, phi in TABLE_1 if (a, phi) not in studied]
     cases += [dict(kind="column_2d", aspect=a, friction_angle=37.0, particle_spacing=0.005,
-                   study="fine") for a, phi in TABLE_1 if phi == 37.0 and a not in (2.0, 8.0)]
+                   study="fine") for a, phi in TABLE_1 if phi == 37.0 and (a, phi) not in studied]
     cases += [dict(kind="flume", friction_angle=35.0, particle_spacing=dx, study="resolution")
               for dx in (0.02, 0.005)]
     return cases
