@@ -207,6 +207,32 @@ def test_results_do_not_depend_on_the_thread_count():
         np.testing.assert_array_equal(a, b)
 
 
+def test_results_do_not_depend_on_the_simd_path():
+    """The AVX-512 partition of the neighbour lists (taken where the processor has it)
+    and the scalar one give the same collapse bit for bit; `GRANUSPH_SIMD=0` selects the
+    scalar one for a process. On a processor without AVX-512 both runs are scalar."""
+    import os
+    import subprocess
+    import sys
+    script = (
+        "import hashlib, numpy as np\n"
+        "from granusph import scenes\n"
+        "sim = scenes.column_collapse(aspect=2.0, threads=2)\n"
+        "sim.step(1500)\n"
+        "h = hashlib.sha256()\n"
+        "for a in (sim.positions, sim.cauchy_stress, sim.velocities):\n"
+        "    h.update(np.ascontiguousarray(a).tobytes())\n"
+        "print(h.hexdigest())\n"
+    )
+    digests = []
+    for simd in ("0", "1"):
+        env = dict(os.environ, GRANUSPH_SIMD=simd)
+        out = subprocess.run([sys.executable, "-c", script], env=env, check=True,
+                             capture_output=True, text=True)
+        digests.append(out.stdout.strip())
+    assert digests[0] == digests[1] and len(digests[0]) == 64
+
+
 def test_cell_order_storage_is_invisible_in_the_arrays():
     """Particles added in a shuffled order come back in that order, and the cell-order
     storage changes a collapse only by amplified round-off (1e-9 m, 5e-8 dx)."""

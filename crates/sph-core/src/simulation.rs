@@ -912,8 +912,8 @@ impl<const D: usize> Simulation<D> {
         );
     }
 
-    /// Whether pair gradients are stored (2D: 16 bytes a pair) or recomputed (3D, where
-    /// storing them would triple the memory per particle).
+    /// Whether the pairs' kernel-gradient factors are stored (2D: 8 bytes a pair) or
+    /// recomputed (3D, where storing them would cost about 0.9 KiB a particle).
     const CACHE_GRADIENTS: bool = D == 2;
 
     /// Calls `visit(j, grad_i W_ij)` for the sediment neighbours of `i` inside the support.
@@ -949,13 +949,13 @@ impl<const D: usize> Simulation<D> {
         i: usize,
         mut visit: impl FnMut(usize, VecD<D>),
     ) {
+        let xi = self.sediment.position[i];
         if Self::CACHE_GRADIENTS {
-            let (index, gradient) = pairs.with_gradients(list, i);
-            for (&j, g) in index.iter().zip(gradient) {
-                visit(j as usize, *g);
+            let (index, factor) = pairs.with_factors(list, i);
+            for (&j, f) in index.iter().zip(factor) {
+                visit(j as usize, (xi - to[j as usize]) * *f);
             }
         } else {
-            let xi = self.sediment.position[i];
             for &j in pairs.of(list, i) {
                 let xij = xi - to[j as usize];
                 visit(j as usize, xij * self.kernel.gradient_factor(xij.norm()));
@@ -1224,6 +1224,24 @@ impl<const D: usize> Simulation<D> {
     /// mirrored displacements, at the current positions.
     #[inline]
     fn deformation_gradient_of(&self, i: usize) -> Mat3 {
+        // The correction's test is taken out of the pair loops (as a constant of two
+        // copies of them), which the compiler does not do on its own.
+        if self.config.gradient_correction {
+            let (grad, moment) = self.deformation_sums::<true>(i);
+            // Corrected gradient M^-T grad W: exact for linear fields.
+            match moment.try_inverse() {
+                Some(inv) => padded(&(grad * inv)),
+                None => padded(&grad),
+            }
+        } else {
+            padded(&self.deformation_sums::<false>(i).0)
+        }
+    }
+
+    /// `sum_j V_j (du_j - du_i) (x) grad W_ij` and, with `CORRECT`, the moment
+    /// `sum_j V_j (x_j - x_i) (x) grad W_ij`, over sediment, wall and image neighbours.
+    #[inline]
+    fn deformation_sums<const CORRECT: bool>(&self, i: usize) -> (MatD<D>, MatD<D>) {
         let sed = &self.sediment;
         let walls = &self.walls;
         let du = &self.displacement;
@@ -1233,35 +1251,28 @@ impl<const D: usize> Simulation<D> {
         let dui = du[i];
         let mut grad = MatD::<D>::zeros();
         let mut moment = MatD::<D>::zeros();
-        let correct = self.config.gradient_correction;
         self.for_each_sediment_pair(i, |j, gw| {
             let gw = gw * volume[j];
             grad += (du[j] - dui) * gw.transpose();
-            if correct {
+            if CORRECT {
                 moment += (sed.position[j] - xi) * gw.transpose();
             }
         });
         self.for_each_wall_pair(i, |w, gw| {
             let gw = gw * wall_volume;
             grad += (walls.mirrored_displacement[w] - dui) * gw.transpose();
-            if correct {
+            if CORRECT {
                 moment += (walls.position[w] - xi) * gw.transpose();
             }
         });
         self.for_each_image_pair(i, |image, j, gw| {
             let gw = gw * volume[j];
             grad += (image.vector(&du[j]) - dui) * gw.transpose();
-            if correct {
+            if CORRECT {
                 moment += (image.point(&sed.position[j]) - xi) * gw.transpose();
             }
         });
-        if correct {
-            // Corrected gradient M^-T grad W: exact for linear fields.
-            if let Some(inv) = moment.try_inverse() {
-                grad *= inv;
-            }
-        }
-        padded(&grad)
+        (grad, moment)
     }
 
     /// The deformation gradients that a displacement field `du` (one per sediment

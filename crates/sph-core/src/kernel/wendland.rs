@@ -43,6 +43,32 @@ impl WendlandC6 {
     }
 }
 
+impl WendlandC6 {
+    /// `1 / H` (1/m).
+    #[inline]
+    pub fn inv_support(&self) -> Real {
+        self.inv_support
+    }
+
+    /// The scale `-22 sigma_D / H^(D+2)` of the gradient factor.
+    #[inline]
+    pub fn gradient_scale(&self) -> Real {
+        self.gradient_scale
+    }
+
+    /// [`Kernel::gradient_factor`] for `r` known to lie inside the support (`r < H`),
+    /// without the test: the same value there.
+    #[inline]
+    pub fn gradient_factor_inside(&self, r: Real) -> Real {
+        debug_assert!(r < self.support);
+        let q = r * self.inv_support;
+        let u = 1.0 - q;
+        let u2 = u * u;
+        let u4 = u2 * u2;
+        self.gradient_scale * u4 * u2 * u * (1.0 + q * (7.0 + 16.0 * q))
+    }
+}
+
 impl Kernel for WendlandC6 {
     #[inline]
     fn support_radius(&self) -> Real {
@@ -165,6 +191,15 @@ mod tests {
             assert_eq!(k.gradient_factor(r), 0.0);
         }
         assert!(k.value(0.0599) > 0.0);
+    }
+
+    #[test]
+    fn gradient_factor_inside_the_support_is_the_same_function() {
+        let k = WendlandC6::new(2, 0.03).unwrap();
+        for i in 0..600 {
+            let r = i as f64 * 1e-4;
+            assert_eq!(k.gradient_factor_inside(r), k.gradient_factor(r), "r = {r}");
+        }
     }
 
     fn gradient_sum_and_linear_field<const D: usize>() {

@@ -5,14 +5,17 @@
 //! of its pairs (in 2D, skin 0.1 H) lie outside the support at any given step. Testing
 //! each pair in every pass costs a branch that the processor cannot predict; instead the
 //! start of each step partitions every particle's list in place, in-support neighbours
-//! first, and optionally stores their kernel gradients alongside. The passes then run
+//! first, and optionally stores their kernel-gradient factors `F(r_ij)` alongside (8 bytes
+//! a pair; the passes form `grad_i W_ij = F(r_ij) x_ij` from the positions, which stay
+//! in cache, instead of reading a stored 16-byte vector). The passes then run
 //! branch-free over exactly the pairs that contribute. The partition is stable, and a
 //! function of the particle's own list and positions only, so the order of every sum is
 //! the same for any thread count.
 
+use super::simd::Support;
 use super::NeighborList;
 use crate::kernel::{Kernel, WendlandC6};
-use crate::math::VecD;
+use crate::math::{Real, VecD};
 use rayon::prelude::*;
 
 /// A raw pointer that threads may share to write disjoint elements of one buffer.
@@ -39,17 +42,16 @@ impl<T> DisjointWriter<T> {
         // SAFETY: guaranteed by the caller.
         unsafe { self.0.add(k).write(value) }
     }
-    /// Reads element `k`.
+    /// Elements `range` as an exclusive slice.
     ///
     /// # Safety
-    /// As for [`Self::write`].
+    /// `range` must lie inside the buffer, and no other thread may read or write its
+    /// elements while the slice lives.
     #[inline]
-    pub(crate) unsafe fn read(&self, k: usize) -> T
-    where
-        T: Copy,
-    {
+    #[allow(clippy::mut_from_ref)]
+    pub(crate) unsafe fn slice(&self, range: std::ops::Range<usize>) -> &mut [T] {
         // SAFETY: guaranteed by the caller.
-        unsafe { self.0.add(k).read() }
+        unsafe { std::slice::from_raw_parts_mut(self.0.add(range.start), range.len()) }
     }
 }
 
@@ -63,15 +65,15 @@ const STASH: usize = 128;
 pub struct ActivePairs<const D: usize> {
     /// One past the last in-support pair of each particle (pair index into the list).
     end: Vec<u32>,
-    /// `grad_i W_ij` of each in-support pair in the list's slots, when gradients are
-    /// cached (empty otherwise).
-    gradient: Vec<VecD<D>>,
+    /// The kernel-gradient factor `F(r_ij)` (`grad_i W_ij = F(r_ij) (x_i - x_j)`) of each
+    /// in-support pair in the list's slots, when cached (empty otherwise).
+    factor: Vec<Real>,
 }
 
 impl<const D: usize> ActivePairs<D> {
     /// Moves the pairs of `list` (queries `from`, neighbours `to`) strictly inside the
     /// support of `kernel` to the front of each particle's list, keeping their order,
-    /// and with `cache_gradients` stores their kernel gradients.
+    /// and with `cache_gradients` stores their kernel-gradient factors.
     pub fn update(
         &mut self,
         list: &mut NeighborList,
@@ -86,48 +88,70 @@ impl<const D: usize> ActivePairs<D> {
         assert!(pairs <= u32::MAX as usize, "too many neighbour pairs");
         self.end.resize(list.len(), 0);
         if cache_gradients {
-            self.gradient.resize(pairs, VecD::<D>::zeros());
+            self.factor.resize(pairs, 0.0);
         } else {
-            self.gradient = Vec::new();
+            self.factor = Vec::new();
         }
         let (offsets, indices) = list.parts_mut();
         let index = DisjointWriter::new(indices);
-        let gradient = DisjointWriter::new(&mut self.gradient);
+        let factor = DisjointWriter::new(&mut self.factor);
+        let kernel = *kernel;
+        // The AVX-512 partition is written for 2D (in 3D the scalar loop is used).
+        let simd = D == 2 && super::simd::available();
         self.end.par_iter_mut().enumerate().for_each(|(i, end)| {
             let range = offsets[i]..offsets[i + 1];
-            let xi = from[i];
-            let mut stash = [0u32; STASH];
+            // SAFETY: particle i's own range of the list (and of the factors, when cached),
+            // which no other particle reads or writes while the update runs. As local
+            // exclusive slices they let the compiler keep the loop's state in registers.
+            let slots = unsafe { index.slice(range.clone()) };
+            let factors = if cache_gradients {
+                unsafe { factor.slice(range.clone()) }
+            } else {
+                &mut []
+            };
+            // Outside-support neighbours wait here until the in-support ones are in place.
+            // Left uninitialised: zeroing it costs about a seventh of the partition.
+            let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
             let mut spill = Vec::new();
-            let mut outside = 0;
-            let mut k = range.start;
-            for slot in range.clone() {
-                // SAFETY: slots of particle i's own range (k never passes `slot`), which no
-                // other particle reads or writes; each slot is read before it is written.
-                let j = unsafe { index.read(slot) };
-                let xij = xi - to[j as usize];
-                let r2 = xij.norm_squared();
-                if r2 < h2 {
-                    unsafe {
-                        index.write(k, j);
-                        if cache_gradients {
-                            gradient.write(k, xij * kernel.gradient_factor(r2.sqrt()));
-                        }
-                    }
-                    k += 1;
-                } else if outside < STASH {
-                    stash[outside] = j;
-                    outside += 1;
-                } else {
-                    spill.push(j);
+            let (k, outside) = if simd && slots.len() + 8 <= STASH {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: D == 2 (`simd`), so the position slices are of `VecD<2>`;
+                // AVX-512F was detected; the list's indices point into `to` (it was
+                // built on these points); the stash holds STASH >= slots.len() + 8
+                // elements; `factors` is empty or as long as `slots`.
+                unsafe {
+                    let to2 = std::slice::from_raw_parts(to.as_ptr() as *const VecD<2>, to.len());
+                    let xi = &*(from.as_ptr().add(i) as *const VecD<2>);
+                    super::simd::partition_2d(
+                        slots,
+                        factors,
+                        xi,
+                        to2,
+                        Support {
+                            h2,
+                            inv_support: kernel.inv_support(),
+                            gradient_scale: kernel.gradient_scale(),
+                        },
+                        stash.as_mut_ptr() as *mut u32,
+                    )
                 }
+                #[cfg(not(target_arch = "x86_64"))]
+                unreachable!("SIMD partition outside x86-64")
+            } else {
+                partition_scalar(
+                    slots, factors, &from[i], to, h2, &kernel, &mut stash, &mut spill,
+                )
+            };
+            *end = (range.start + k) as u32;
+            // SAFETY: the first `outside` stash slots were written by the partition.
+            let stashed = stash[..outside].iter().map(|j| unsafe { j.assume_init() });
+            // The set-aside neighbours fill the rest of the range, in order.
+            for (dst, j) in slots[k..]
+                .iter_mut()
+                .zip(stashed.chain(spill.iter().copied()))
+            {
+                *dst = j;
             }
-            *end = k as u32;
-            for j in stash[..outside].iter().chain(&spill) {
-                // SAFETY: as above; the set-aside neighbours fill the rest of the range.
-                unsafe { index.write(k, *j) };
-                k += 1;
-            }
-            debug_assert_eq!(k, range.end);
         });
     }
 
@@ -137,16 +161,12 @@ impl<const D: usize> ActivePairs<D> {
         &list.indices()[list.range(i).start..self.end[i] as usize]
     }
 
-    /// Neighbours of particle `i` inside the support and their cached kernel gradients
-    /// (empty gradients unless the update cached them).
+    /// Neighbours of particle `i` inside the support and their cached kernel-gradient
+    /// factors `F(r_ij)` (empty factors unless the update cached them).
     #[inline]
-    pub fn with_gradients<'a>(
-        &'a self,
-        list: &'a NeighborList,
-        i: usize,
-    ) -> (&'a [u32], &'a [VecD<D>]) {
+    pub fn with_factors<'a>(&'a self, list: &'a NeighborList, i: usize) -> (&'a [u32], &'a [Real]) {
         let r = list.range(i).start..self.end[i] as usize;
-        (&list.indices()[r.clone()], &self.gradient[r])
+        (&list.indices()[r.clone()], &self.factor[r])
     }
 
     /// Number of in-support pairs.
@@ -157,10 +177,52 @@ impl<const D: usize> ActivePairs<D> {
     }
 }
 
+/// The scalar partition of one particle's list (see [`super::simd::partition`]): the
+/// in-support neighbours to the front of `slots` in order, their factors into
+/// `factors` when it is not empty, the outside ones into `stash` and, past its
+/// capacity, `spill`. Returns (in-support count, stashed count).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn partition_scalar<const D: usize>(
+    slots: &mut [u32],
+    factors: &mut [Real],
+    xi: &VecD<D>,
+    to: &[VecD<D>],
+    h2: Real,
+    kernel: &WendlandC6,
+    stash: &mut [std::mem::MaybeUninit<u32>; STASH],
+    spill: &mut Vec<u32>,
+) -> (usize, usize) {
+    let cache = !factors.is_empty();
+    let xi = *xi;
+    let (mut k, mut outside) = (0, 0);
+    for slot in 0..slots.len() {
+        let j = slots[slot];
+        let xij = xi - to[j as usize];
+        let r2 = xij.norm_squared();
+        if r2 < h2 {
+            // SAFETY: k <= slot < slots.len() (k counts a subset of the slots read), and
+            // when cached, factors.len() == slots.len(); slot k has been read.
+            unsafe {
+                *slots.get_unchecked_mut(k) = j;
+                if cache {
+                    *factors.get_unchecked_mut(k) = kernel.gradient_factor_inside(r2.sqrt());
+                }
+            }
+            k += 1;
+        } else if outside < STASH {
+            stash[outside].write(j);
+            outside += 1;
+        } else {
+            spill.push(j);
+        }
+    }
+    (k, outside)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Real;
     use crate::neighbors::{CellGrid, NeighborList};
 
     #[test]
@@ -185,11 +247,12 @@ mod tests {
             let inside = |j: &u32| (pts[i] - pts[*j as usize]).norm_squared() < h2;
             let expected: Vec<u32> = before.of(i).iter().copied().filter(inside).collect();
             skipped += before.of(i).len() - expected.len();
-            let (got, grads) = active.with_gradients(&list, i);
+            let (got, factors) = active.with_factors(&list, i);
             assert_eq!(got, &expected[..], "particle {i}");
-            for (&j, g) in got.iter().zip(grads) {
+            assert_eq!(factors.len(), got.len());
+            for (&j, f) in got.iter().zip(factors) {
                 let xij = pts[i] - pts[j as usize];
-                assert_eq!(*g, xij * kernel.gradient_factor(xij.norm()));
+                assert_eq!(*f, kernel.gradient_factor(xij.norm()));
             }
             // The list still holds every neighbour: the outside ones follow, in order.
             let rest: Vec<u32> = before
@@ -206,5 +269,96 @@ mod tests {
         let partitioned = list.clone();
         active.update(&mut list, &pts, &pts, &kernel, false);
         assert_eq!(list, partitioned);
+    }
+
+    #[test]
+    fn simd_partition_matches_the_scalar_one_bit_for_bit() {
+        if !super::super::simd::available() {
+            eprintln!("AVX-512F not available: the scalar partition is the only one");
+            return;
+        }
+        let kernel = WendlandC6::new(2, 0.015).unwrap();
+        let h = kernel.support_radius();
+        let support = Support {
+            h2: h * h,
+            inv_support: kernel.inv_support(),
+            gradient_scale: kernel.gradient_scale(),
+        };
+        // Points scattered over a box of a few supports; lists of every length from 0
+        // to 60 (full chunks, partial ones, none), in a scrambled order, with points at
+        // exactly the support radius.
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let xi = VecD::<2>::new(0.05, 0.05);
+        let mut to: Vec<VecD<2>> = (0..200)
+            .map(|_| VecD::<2>::new(0.05 + 0.08 * (next() - 0.5), 0.05 + 0.08 * (next() - 0.5)))
+            .collect();
+        to.push(xi + VecD::<2>::new(h, 0.0));
+        to.push(xi);
+        for len in 0..=60usize {
+            for cache in [false, true] {
+                let mut list: Vec<u32> = (0..len)
+                    .map(|_| (next() * to.len() as f64) as u32 % to.len() as u32)
+                    .collect();
+                if len > 3 {
+                    list[1] = 200;
+                    list[2] = 201;
+                }
+                let mut a = list.clone();
+                let mut b = list.clone();
+                let mut fa = if cache { vec![0.0; len] } else { Vec::new() };
+                let mut fb = fa.clone();
+                let mut stash_a = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
+                let mut spill = Vec::new();
+                let (ka, oa) = partition_scalar(
+                    &mut a,
+                    &mut fa,
+                    &xi,
+                    &to,
+                    support.h2,
+                    &kernel,
+                    &mut stash_a,
+                    &mut spill,
+                );
+                let mut stash_b = vec![0u32; len + 8];
+                // SAFETY: AVX-512F is available; the indices are below to.len(); the
+                // stash holds len + 8 elements; fb is empty or as long as b.
+                let (kb, ob) = unsafe {
+                    super::super::simd::partition_2d(
+                        &mut b,
+                        &mut fb,
+                        &xi,
+                        &to,
+                        support,
+                        stash_b.as_mut_ptr(),
+                    )
+                };
+                assert_eq!((ka, oa), (kb, ob), "len {len}");
+                assert_eq!(a[..ka], b[..kb], "len {len}");
+                assert!(spill.is_empty());
+                let stashed: Vec<u32> = stash_a[..oa]
+                    .iter()
+                    .map(|j| unsafe { j.assume_init() })
+                    .collect();
+                assert_eq!(stashed[..], stash_b[..ob], "len {len}");
+                if cache {
+                    let (ba, bb): (Vec<u64>, Vec<u64>) = (
+                        fa[..ka].iter().map(|f| f.to_bits()).collect(),
+                        fb[..kb].iter().map(|f| f.to_bits()).collect(),
+                    );
+                    assert_eq!(ba, bb, "len {len}");
+                }
+                let expected = list
+                    .iter()
+                    .filter(|&&j| (xi - to[j as usize]).norm_squared() < support.h2)
+                    .count();
+                assert_eq!(ka, expected);
+            }
+        }
     }
 }

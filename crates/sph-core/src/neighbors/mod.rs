@@ -7,6 +7,8 @@
 //! over them) are identical for any thread count.
 
 mod active;
+mod simd;
+pub use simd::set_simd_enabled;
 mod grid;
 
 pub use active::ActivePairs;
