@@ -73,7 +73,9 @@ class Simulation(_core.Simulation):
     Notes
     -----
     Arrays returned by the properties are copies in insertion order. Stresses are
-    tension-positive (Pa).
+    tension-positive (Pa). ``GRANUSPH_SIMD=0`` in the environment turns off the AVX-512
+    paths, otherwise taken where the processor has AVX-512F (read once per process);
+    results are the same bit for bit either way, the switch is for comparisons.
     """
 
     def add_sediment(self, positions, material, *, initial_stress="geostatic") -> int:
