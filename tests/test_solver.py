@@ -208,20 +208,23 @@ def test_results_do_not_depend_on_the_thread_count():
 
 
 def test_results_do_not_depend_on_the_simd_path():
-    """The AVX-512 partition of the neighbour lists (taken where the processor has it)
-    and the scalar one give the same collapse bit for bit; `GRANUSPH_SIMD=0` selects the
-    scalar one for a process. On a processor without AVX-512 both runs are scalar."""
+    """The AVX-512 pair geometry (the 2D partition of the neighbour lists, the 3D
+    kernel-gradient factors; taken where the processor has AVX-512F) and the scalar one
+    give the same 2D and 3D collapses bit for bit; `GRANUSPH_SIMD=0` selects the scalar
+    one for a process. On a processor without AVX-512 both runs are scalar."""
     import os
     import subprocess
     import sys
     script = (
         "import hashlib, numpy as np\n"
         "from granusph import scenes\n"
-        "sim = scenes.column_collapse(aspect=2.0, threads=2)\n"
-        "sim.step(1500)\n"
         "h = hashlib.sha256()\n"
-        "for a in (sim.positions, sim.cauchy_stress, sim.velocities):\n"
-        "    h.update(np.ascontiguousarray(a).tobytes())\n"
+        "for sim, steps in ((scenes.column_collapse(aspect=2.0, threads=2), 1500),\n"
+        "                   (scenes.axisymmetric_collapse(aspect=1.0, particle_spacing=0.04,\n"
+        "                                                 threads=2), 600)):\n"
+        "    sim.step(steps)\n"
+        "    for a in (sim.positions, sim.cauchy_stress, sim.velocities):\n"
+        "        h.update(np.ascontiguousarray(a).tobytes())\n"
         "print(h.hexdigest())\n"
     )
     digests = []

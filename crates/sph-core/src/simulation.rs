@@ -233,6 +233,11 @@ const STATUS_STRESS: u8 = 2;
 const STATUS_ACCELERATION: u8 = 3;
 /// No particle (for "first failed particle" reductions).
 const NONE: usize = usize::MAX;
+/// Most in-support pairs of one particle whose kernel-gradient factors the 3D passes
+/// compute eight at a time into the stack (4 KiB); a particle with more (never at
+/// `h` <= 2 dx in a continuum) takes the scalar loop.
+#[cfg(target_arch = "x86_64")]
+const FACTOR_SCRATCH: usize = 512;
 
 /// Return branches of one stress pass, and its first failed particle, reduced in the
 /// pass's own parallel region.
@@ -956,7 +961,31 @@ impl<const D: usize> Simulation<D> {
                 visit(j as usize, (xi - to[j as usize]) * *f);
             }
         } else {
-            for &j in pairs.of(list, i) {
+            let index = pairs.of(list, i);
+            #[cfg(target_arch = "x86_64")]
+            if index.len() <= FACTOR_SCRATCH && crate::neighbors::simd::available() {
+                // The factors eight pairs at a time into the stack (bit-identical to the
+                // scalar loop below), then the same visits.
+                let mut factor = [std::mem::MaybeUninit::<Real>::uninit(); FACTOR_SCRATCH];
+                // SAFETY: AVX-512F is available; the indices point into `to` (the list was
+                // built on these points); the scratch holds index.len() elements.
+                unsafe {
+                    crate::neighbors::simd::gradient_factors::<D>(
+                        index,
+                        &xi,
+                        to,
+                        crate::neighbors::simd::Support::of(&self.kernel),
+                        factor.as_mut_ptr() as *mut Real,
+                    )
+                };
+                for (&j, f) in index.iter().zip(&factor) {
+                    // SAFETY: the first index.len() factors were written above.
+                    let f = unsafe { f.assume_init() };
+                    visit(j as usize, (xi - to[j as usize]) * f);
+                }
+                return;
+            }
+            for &j in index {
                 let xij = xi - to[j as usize];
                 visit(j as usize, xij * self.kernel.gradient_factor(xij.norm()));
             }

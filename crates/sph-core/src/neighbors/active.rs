@@ -96,7 +96,8 @@ impl<const D: usize> ActivePairs<D> {
         let index = DisjointWriter::new(indices);
         let factor = DisjointWriter::new(&mut self.factor);
         let kernel = *kernel;
-        // The AVX-512 partition is written for 2D (in 3D the scalar loop is used).
+        // In 3D, where no factors are stored, the AVX-512 partition was slower than the
+        // scalar one (0.83x, `examples/ab_simd.rs`): 2D only.
         let simd = D == 2 && super::simd::available();
         self.end.par_iter_mut().enumerate().for_each(|(i, end)| {
             let range = offsets[i]..offsets[i + 1];
@@ -115,23 +116,17 @@ impl<const D: usize> ActivePairs<D> {
             let mut spill = Vec::new();
             let (k, outside) = if simd && slots.len() + 8 <= STASH {
                 #[cfg(target_arch = "x86_64")]
-                // SAFETY: D == 2 (`simd`), so the position slices are of `VecD<2>`;
-                // AVX-512F was detected; the list's indices point into `to` (it was
-                // built on these points); the stash holds STASH >= slots.len() + 8
-                // elements; `factors` is empty or as long as `slots`.
+                // SAFETY: AVX-512F was detected; D is 2 or 3; the list's indices point into
+                // `to` (it was built on these points); the stash holds
+                // STASH >= slots.len() + 8 elements; `factors` is empty or as long as
+                // `slots`.
                 unsafe {
-                    let to2 = std::slice::from_raw_parts(to.as_ptr() as *const VecD<2>, to.len());
-                    let xi = &*(from.as_ptr().add(i) as *const VecD<2>);
-                    super::simd::partition_2d(
+                    super::simd::partition::<D>(
                         slots,
                         factors,
-                        xi,
-                        to2,
-                        Support {
-                            h2,
-                            inv_support: kernel.inv_support(),
-                            gradient_scale: kernel.gradient_scale(),
-                        },
+                        &from[i],
+                        to,
+                        Support::of(&kernel),
                         stash.as_mut_ptr() as *mut u32,
                     )
                 }
@@ -277,13 +272,15 @@ mod tests {
             eprintln!("AVX-512F not available: the scalar partition is the only one");
             return;
         }
-        let kernel = WendlandC6::new(2, 0.015).unwrap();
+        simd_matches_scalar::<2>();
+        simd_matches_scalar::<3>();
+    }
+
+    /// The AVX-512 partition and gradient factors against the scalar loops, in D.
+    fn simd_matches_scalar<const D: usize>() {
+        let kernel = WendlandC6::new(D, 0.015).unwrap();
         let h = kernel.support_radius();
-        let support = Support {
-            h2: h * h,
-            inv_support: kernel.inv_support(),
-            gradient_scale: kernel.gradient_scale(),
-        };
+        let support = Support::of(&kernel);
         // Points scattered over a box of a few supports; lists of every length from 0
         // to 60 (full chunks, partial ones, none), in a scrambled order, with points at
         // exactly the support radius.
@@ -294,11 +291,13 @@ mod tests {
             state ^= state << 17;
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
-        let xi = VecD::<2>::new(0.05, 0.05);
-        let mut to: Vec<VecD<2>> = (0..200)
-            .map(|_| VecD::<2>::new(0.05 + 0.08 * (next() - 0.5), 0.05 + 0.08 * (next() - 0.5)))
+        let xi = VecD::<D>::repeat(0.05);
+        let mut to: Vec<VecD<D>> = (0..200)
+            .map(|_| VecD::<D>::from_fn(|_, _| 0.05 + 0.08 * (next() - 0.5)))
             .collect();
-        to.push(xi + VecD::<2>::new(h, 0.0));
+        let mut on_edge = xi;
+        on_edge[0] += h;
+        to.push(on_edge);
         to.push(xi);
         for len in 0..=60usize {
             for cache in [false, true] {
@@ -329,7 +328,7 @@ mod tests {
                 // SAFETY: AVX-512F is available; the indices are below to.len(); the
                 // stash holds len + 8 elements; fb is empty or as long as b.
                 let (kb, ob) = unsafe {
-                    super::super::simd::partition_2d(
+                    super::super::simd::partition::<D>(
                         &mut b,
                         &mut fb,
                         &xi,
@@ -358,6 +357,26 @@ mod tests {
                     .filter(|&&j| (xi - to[j as usize]).norm_squared() < support.h2)
                     .count();
                 assert_eq!(ka, expected);
+                // The factors of the in-support pairs alone, as the 3D passes form them.
+                let mut fc = vec![0.0; ka];
+                // SAFETY: as above; fc holds ka elements.
+                unsafe {
+                    super::super::simd::gradient_factors::<D>(
+                        &a[..ka],
+                        &xi,
+                        &to,
+                        support,
+                        fc.as_mut_ptr(),
+                    )
+                };
+                for (&j, f) in a[..ka].iter().zip(&fc) {
+                    let r = (xi - to[j as usize]).norm();
+                    assert_eq!(
+                        f.to_bits(),
+                        kernel.gradient_factor(r).to_bits(),
+                        "len {len}"
+                    );
+                }
             }
         }
     }

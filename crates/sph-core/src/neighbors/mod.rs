@@ -7,7 +7,7 @@
 //! over them) are identical for any thread count.
 
 mod active;
-mod simd;
+pub(crate) mod simd;
 pub use simd::set_simd_enabled;
 mod grid;
 

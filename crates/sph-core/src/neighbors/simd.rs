@@ -1,13 +1,18 @@
-//! The in-support partition of one particle's neighbour list (see [`super::active`]),
-//! eight pairs at a time with AVX-512, chosen at run time.
+//! Pair geometry eight pairs at a time with AVX-512, chosen at run time: the in-support
+//! partition of one particle's neighbour list (see [`super::active`]) and the
+//! kernel-gradient factors of its in-support pairs (the 3D passes, which do not store
+//! them).
 //!
-//! Same results bit for bit as the scalar loop: the distances, the comparison with the
+//! Same results bit for bit as the scalar loops: the distances, the comparison with the
 //! support and the kernel-gradient factor are the same IEEE operations in the same
 //! order (no fused multiply-adds), and the compress instructions keep the order of the
-//! pairs on both sides of the partition. The wheel is built for baseline x86-64; this
+//! pairs on both sides of the partition. Positions are read with one 16-byte (2D) or
+//! masked 24-byte (3D) load a neighbour and transposed by permutes: the processor's
+//! gather instructions made a first version slower than the scalar loop. The wheel is built for baseline x86-64; this
 //! path is compiled for AVX-512 separately and taken only where the processor has it.
 //! `GRANUSPH_SIMD=0` turns it off (for comparisons; results do not change).
 
+use crate::kernel::{Kernel, WendlandC6};
 use crate::math::{Real, VecD};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -42,7 +47,7 @@ fn detected() -> bool {
     false
 }
 
-/// The constants of the partition of one particle's list.
+/// The kernel's constants for the pair geometry.
 #[derive(Clone, Copy)]
 pub(crate) struct Support {
     /// `H^2` (m²): pairs strictly closer are inside.
@@ -53,72 +58,168 @@ pub(crate) struct Support {
     pub gradient_scale: Real,
 }
 
-/// Partitions `slots` (neighbour indices into `to`) of the particle at `xi`, in 2D:
-/// the in-support neighbours move to the front in order, and with a non-empty
-/// `factors` (as long as `slots`) their kernel-gradient factors are written alongside;
-/// the outside ones go to `stash` in order. Returns (in-support count, outside count).
-///
-/// Positions are read with one 16-byte load a neighbour and transposed by two
-/// permutes; the processor's gather instructions were slower than the scalar loop.
+impl Support {
+    /// The constants of `kernel`.
+    pub(crate) fn of(kernel: &WendlandC6) -> Self {
+        let h = kernel.support_radius();
+        Self {
+            h2: h * h,
+            inv_support: kernel.inv_support(),
+            gradient_scale: kernel.gradient_scale(),
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// `x_i - x_j` for eight neighbours `j` (indices into the positions at `base`), one
+/// vector per axis.
 ///
 /// # Safety
-/// AVX-512F must be available ([`available`]); every index in `slots` must be below
-/// `to.len()`; `stash` must hold at least `slots.len() + 8` elements; `factors` must
-/// be empty or as long as `slots`.
+/// AVX-512F must be available; every `j` must index a position of the slice at `base`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-pub(crate) unsafe fn partition_2d(
+#[inline]
+unsafe fn separations<const D: usize>(
+    centre: &[__m512d; D],
+    base: *const f64,
+    j: [u32; 8],
+) -> [__m512d; D] {
+    if D == 2 {
+        // SAFETY: each load reads the two coordinates of one position (the caller).
+        let p = |l: usize| unsafe { _mm_loadu_pd(base.add(2 * j[l] as usize)) };
+        let pair = |a: usize| _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(p(a)), p(a + 1));
+        let lo = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(pair(0)), pair(2));
+        let hi = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(pair(4)), pair(6));
+        let even = _mm512_set_epi64(14, 12, 10, 8, 6, 4, 2, 0);
+        let odd = _mm512_set_epi64(15, 13, 11, 9, 7, 5, 3, 1);
+        let axis = [
+            _mm512_permutex2var_pd(lo, even, hi),
+            _mm512_permutex2var_pd(lo, odd, hi),
+        ];
+        std::array::from_fn(|d| _mm512_sub_pd(centre[d], axis[d]))
+    } else {
+        // SAFETY: each masked load reads the three coordinates of one position only.
+        let p = |l: usize| unsafe {
+            _mm512_castpd512_pd256(_mm512_maskz_loadu_pd(0b111, base.add(3 * j[l] as usize)))
+        };
+        // Two positions a vector: [x y z 0 | x y z 0].
+        let two = |a: usize| _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(p(a)), p(a + 1));
+        let (a01, a23, a45, a67) = (two(0), two(2), two(4), two(6));
+        // [x0 x1 x2 x3 y0 y1 y2 y3] and [z0 z1 z2 z3 . . . .] from four positions.
+        let xy = _mm512_set_epi64(13, 9, 5, 1, 12, 8, 4, 0);
+        let zz = _mm512_set_epi64(14, 10, 6, 2, 14, 10, 6, 2);
+        let (xy_lo, xy_hi) = (
+            _mm512_permutex2var_pd(a01, xy, a23),
+            _mm512_permutex2var_pd(a45, xy, a67),
+        );
+        let (z_lo, z_hi) = (
+            _mm512_permutex2var_pd(a01, zz, a23),
+            _mm512_permutex2var_pd(a45, zz, a67),
+        );
+        // Low 256 bits of each (0b01_00_01_00) or the high ones (0b11_10_11_10).
+        let axis = [
+            _mm512_shuffle_f64x2::<0b01_00_01_00>(xy_lo, xy_hi),
+            _mm512_shuffle_f64x2::<0b11_10_11_10>(xy_lo, xy_hi),
+            _mm512_shuffle_f64x2::<0b01_00_01_00>(z_lo, z_hi),
+        ];
+        std::array::from_fn(|d| _mm512_sub_pd(centre[d], axis[d]))
+    }
+}
+
+/// `|x_ij|²`, the sum of squares in axis order (as nalgebra's `norm_squared`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn squared_norm<const D: usize>(dx: &[__m512d; D]) -> __m512d {
+    let mut r2 = _mm512_mul_pd(dx[0], dx[0]);
+    for d in dx.iter().skip(1) {
+        r2 = _mm512_add_pd(r2, _mm512_mul_pd(*d, *d));
+    }
+    r2
+}
+
+/// The Wendland C6 gradient factor `F(r) = s u^4 u^2 u (1 + q (7 + 16 q))`, `u = 1 - q`,
+/// `q = sqrt(r2) / H`: the scalar expression's operations in its order.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn gradient_factor(r2: __m512d, support: Support) -> __m512d {
+    let one = _mm512_set1_pd(1.0);
+    let q = _mm512_mul_pd(_mm512_sqrt_pd(r2), _mm512_set1_pd(support.inv_support));
+    let u = _mm512_sub_pd(one, q);
+    let u2 = _mm512_mul_pd(u, u);
+    let u4 = _mm512_mul_pd(u2, u2);
+    let scale = _mm512_set1_pd(support.gradient_scale);
+    let front = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(scale, u4), u2), u);
+    let poly = _mm512_add_pd(
+        one,
+        _mm512_mul_pd(
+            q,
+            _mm512_add_pd(_mm512_set1_pd(7.0), _mm512_mul_pd(_mm512_set1_pd(16.0), q)),
+        ),
+    );
+    _mm512_mul_pd(front, poly)
+}
+
+/// The lanes `c..c + m` of `slots` (the last, partial chunk repeats slot c past m).
+#[inline]
+fn lanes(slots: &[u32], c: usize, m: usize) -> [u32; 8] {
+    std::array::from_fn(|l| slots[if l < m { c + l } else { c }])
+}
+
+/// `(1 << m) - 1` for m <= 8.
+#[inline]
+fn first(m: usize) -> u8 {
+    if m >= 8 {
+        0xff
+    } else {
+        (1u8 << m) - 1
+    }
+}
+
+/// Partitions `slots` (neighbour indices into `to`) of the particle at `xi`: the
+/// in-support neighbours move to the front in order, and with a non-empty `factors`
+/// (as long as `slots`) their kernel-gradient factors are written alongside; the
+/// outside ones go to `stash` in order. Returns (in-support count, outside count).
+///
+/// # Safety
+/// AVX-512F must be available ([`available`]); D is 2 or 3; every index in `slots`
+/// must be below `to.len()`; `stash` must hold at least `slots.len() + 8` elements;
+/// `factors` must be empty or as long as `slots`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn partition<const D: usize>(
     slots: &mut [u32],
     factors: &mut [Real],
-    xi: &VecD<2>,
-    to: &[VecD<2>],
+    xi: &VecD<D>,
+    to: &[VecD<D>],
     support: Support,
     stash: *mut u32,
 ) -> (usize, usize) {
-    use std::arch::x86_64::*;
-    const { assert!(std::mem::size_of::<VecD<2>>() == 2 * std::mem::size_of::<Real>()) };
+    const { assert!(std::mem::size_of::<VecD<D>>() == D * std::mem::size_of::<Real>()) };
+    const { assert!(D == 2 || D == 3) };
     let n = slots.len();
     let cache = !factors.is_empty();
     let base = to.as_ptr() as *const f64;
     let h2 = _mm512_set1_pd(support.h2);
-    let inv = _mm512_set1_pd(support.inv_support);
-    let scale = _mm512_set1_pd(support.gradient_scale);
-    let one = _mm512_set1_pd(1.0);
-    let seven = _mm512_set1_pd(7.0);
-    let sixteen = _mm512_set1_pd(16.0);
-    let (cx, cy) = (_mm512_set1_pd(xi[0]), _mm512_set1_pd(xi[1]));
-    let even = _mm512_set_epi64(14, 12, 10, 8, 6, 4, 2, 0);
-    let odd = _mm512_set_epi64(15, 13, 11, 9, 7, 5, 3, 1);
+    let centre: [__m512d; D] = std::array::from_fn(|d| _mm512_set1_pd(xi[d]));
     let (mut k, mut outside) = (0usize, 0usize);
     let mut c = 0;
     while c < n {
         let m = (n - c).min(8);
         let full = m == 8;
-        let valid: __mmask8 = if full { 0xff } else { (1u8 << m) - 1 };
-        // SAFETY (all below): AVX-512F is available (the caller); loads read the slots
-        // c..c + m and their neighbours' positions, inside `to` (lanes past the end of
-        // a partial chunk repeat the first neighbour and are masked off); stores stay
-        // inside the slices (see each).
-        let index = unsafe {
-            _mm512_castsi512_si256(_mm512_maskz_loadu_epi32(
-                valid as __mmask16,
-                slots.as_ptr().add(c) as *const i32,
-            ))
-        };
-        let p = |l: usize| unsafe {
-            let j = *slots.get_unchecked(if l < m { c + l } else { c });
-            _mm_loadu_pd(base.add(2 * j as usize))
-        };
-        let pair = |a: usize| _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(p(a)), p(a + 1));
-        let lo = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(pair(0)), pair(2));
-        let hi = _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(pair(4)), pair(6));
-        // x_ij = x_i - x_j, r² = dx² + dy², as the scalar loop.
-        let dx = _mm512_sub_pd(cx, _mm512_permutex2var_pd(lo, even, hi));
-        let dy = _mm512_sub_pd(cy, _mm512_permutex2var_pd(lo, odd, hi));
-        let r2 = _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy));
+        let valid: __mmask8 = first(m);
+        let j = lanes(slots, c, m);
+        // SAFETY (all below): AVX-512F is available (the caller); the neighbours' positions
+        // lie inside `to`; stores stay inside the slices (see each).
+        let dx = unsafe { separations::<D>(&centre, base, j) };
+        let r2 = squared_norm(&dx);
         let inside: __mmask8 = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(valid, r2, h2);
         let out: __mmask8 = valid & !inside;
-        let wide = _mm512_castsi256_si512(index);
+        let wide =
+            _mm512_castsi256_si512(unsafe { _mm256_loadu_si256(j.as_ptr() as *const __m256i) });
         let (n_in, n_out) = (inside.count_ones() as usize, out.count_ones() as usize);
         // The in-support indices go to slots k.., k <= c: only slots already read. A
         // full chunk is compressed in a register and stored whole (the lanes past the
@@ -164,25 +265,52 @@ pub(crate) unsafe fn partition_2d(
     if cache {
         let mut c = 0;
         while c < k {
-            let m = (k - c).min(8);
-            let valid: __mmask8 = if m == 8 { 0xff } else { (1u8 << m) - 1 };
+            let valid = first(k - c);
             // SAFETY: the slots c..c + m of `factors`, c + m <= k <= factors.len().
-            let r2 = unsafe { _mm512_maskz_loadu_pd(valid, factors.as_ptr().add(c)) };
-            // F(r) = s u^4 u^2 u (1 + q (7 + 16 q)), u = 1 - q, q = r / H: the scalar
-            // expression's operations in its order.
-            let q = _mm512_mul_pd(_mm512_sqrt_pd(r2), inv);
-            let u = _mm512_sub_pd(one, q);
-            let u2 = _mm512_mul_pd(u, u);
-            let u4 = _mm512_mul_pd(u2, u2);
-            let front = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(scale, u4), u2), u);
-            let poly = _mm512_add_pd(
-                one,
-                _mm512_mul_pd(q, _mm512_add_pd(seven, _mm512_mul_pd(sixteen, q))),
-            );
-            let f = _mm512_mul_pd(front, poly);
-            unsafe { _mm512_mask_storeu_pd(factors.as_mut_ptr().add(c), valid, f) };
+            unsafe {
+                let r2 = _mm512_maskz_loadu_pd(valid, factors.as_ptr().add(c));
+                _mm512_mask_storeu_pd(
+                    factors.as_mut_ptr().add(c),
+                    valid,
+                    gradient_factor(r2, support),
+                );
+            }
             c += 8;
         }
     }
     (k, outside)
+}
+
+/// The kernel-gradient factors `F(|x_i - x_j|)` of the neighbours `index` (all inside
+/// the support) of the particle at `xi`, into `out[..index.len()]`.
+///
+/// # Safety
+/// AVX-512F must be available ([`available`]); D is 2 or 3; every index must be below
+/// `to.len()`; `out` must point to at least `index.len()` writable elements (which
+/// may be uninitialised).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub(crate) unsafe fn gradient_factors<const D: usize>(
+    index: &[u32],
+    xi: &VecD<D>,
+    to: &[VecD<D>],
+    support: Support,
+    out: *mut Real,
+) {
+    const { assert!(std::mem::size_of::<VecD<D>>() == D * std::mem::size_of::<Real>()) };
+    const { assert!(D == 2 || D == 3) };
+    let n = index.len();
+    let base = to.as_ptr() as *const f64;
+    let centre: [__m512d; D] = std::array::from_fn(|d| _mm512_set1_pd(xi[d]));
+    let mut c = 0;
+    while c < n {
+        let m = (n - c).min(8);
+        // SAFETY: the neighbours' positions lie inside `to`; the store writes out[c..c+m].
+        unsafe {
+            let dx = separations::<D>(&centre, base, lanes(index, c, m));
+            let f = gradient_factor(squared_norm(&dx), support);
+            _mm512_mask_storeu_pd(out.add(c), first(m), f);
+        }
+        c += 8;
+    }
 }
