@@ -10,77 +10,19 @@
 #[path = "../benches/support/mod.rs"]
 mod support;
 
-use sph_core::boundary::WallMotion;
-use sph_core::material::DruckerPragerMatch;
-use sph_core::math::VecD;
 use sph_core::neighbors::set_simd_enabled;
-use sph_core::simulation::{Config, InitialStress, Pass, Simulation};
+use sph_core::simulation::Pass;
 use std::time::Instant;
-use support::{lattice, sand};
+use support::collapse;
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     v[v.len() / 2]
 }
 
-fn scene<const D: usize>(n: usize, threads: Option<usize>) -> Simulation<D> {
-    let dx = 0.01;
-    let mut sim = Simulation::<D>::new(Config::new(dx), threads).unwrap();
-    if D == 2 {
-        let w = ((n as f64 / 2.0).sqrt()).round() as usize;
-        let floor = lattice::<D>(
-            std::array::from_fn(|d| {
-                if d == 0 {
-                    -((6 * w) as f64) * dx
-                } else {
-                    -3.0 * dx
-                }
-            }),
-            std::array::from_fn(|d| if d == 0 { 12 * w } else { 3 }),
-            dx,
-        );
-        sim.add_wall(&floor, WallMotion::fixed()).unwrap();
-        let column = lattice::<D>(
-            std::array::from_fn(|d| if d == 0 { -(w as f64) * dx } else { 0.0 }),
-            std::array::from_fn(|d| if d == 0 { w } else { 2 * w }),
-            dx,
-        );
-        sim.add_sediment(
-            &column,
-            sand(DruckerPragerMatch::PlaneStrain),
-            InitialStress::Geostatic,
-        )
-        .unwrap();
-    } else {
-        let r = ((n as f64 / std::f64::consts::PI).cbrt()).round() as usize;
-        let rr = r as f64 * dx;
-        let floor = lattice::<D>(
-            std::array::from_fn(|d| if d == D - 1 { -3.0 * dx } else { -3.0 * rr }),
-            std::array::from_fn(|d| if d == D - 1 { 3 } else { 6 * r }),
-            dx,
-        );
-        sim.add_wall(&floor, WallMotion::fixed()).unwrap();
-        let cylinder: Vec<VecD<D>> = lattice::<D>(
-            std::array::from_fn(|d| if d == D - 1 { 0.0 } else { -rr }),
-            std::array::from_fn(|d| if d == D - 1 { r } else { 2 * r }),
-            dx,
-        )
-        .into_iter()
-        .filter(|x| x[0] * x[0] + x[1] * x[1] < rr * rr)
-        .collect();
-        sim.add_sediment(
-            &cylinder,
-            sand(DruckerPragerMatch::CompressionCone),
-            InitialStress::Geostatic,
-        )
-        .unwrap();
-    }
-    sim.step(200).unwrap();
-    sim
-}
-
 fn run<const D: usize>(n: usize, repeats: usize, threads: Option<usize>, what: &str) {
-    let mut sim = scene::<D>(n, threads);
+    let mut sim = collapse::<D>(n, threads, false, true);
+    sim.step(200).unwrap();
     let (mut off, mut on) = (Vec::new(), Vec::new());
     let steps = if what == "step" { 5 } else { 1 };
     for _ in 0..repeats {

@@ -11,12 +11,8 @@
 #[path = "../benches/support/mod.rs"]
 mod support;
 
-use sph_core::boundary::WallMotion;
-use sph_core::material::DruckerPragerMatch;
-use sph_core::math::VecD;
-use sph_core::simulation::{Config, InitialStress, Simulation};
 use std::time::Instant;
-use support::{lattice, sand};
+use support::collapse;
 
 fn run<const D: usize>(
     n: usize,
@@ -26,58 +22,7 @@ fn run<const D: usize>(
     reorder: bool,
     warm: u64,
 ) {
-    let dx = 0.01;
-    let mut config = Config::new(dx);
-    config.reorder = reorder;
-    let mut sim = Simulation::<D>::new(config, threads).unwrap();
-    let (pts, dp_match) = if D == 2 {
-        // Aspect-2 column: width w, height 2w.
-        let w = ((n as f64 / 2.0).sqrt()).round() as usize;
-        let mut lo = [0.0; D];
-        lo[0] = -(w as f64) * dx;
-        let mut cells = [w; D];
-        cells[1] = 2 * w;
-        let mut floor_lo = [0.0; D];
-        floor_lo[0] = -((6 * w) as f64) * dx;
-        floor_lo[1] = -3.0 * dx;
-        let mut floor_n = [12 * w; D];
-        floor_n[1] = 3;
-        sim.add_wall(&lattice(floor_lo, floor_n, dx), WallMotion::fixed())
-            .unwrap();
-        (lattice(lo, cells, dx), DruckerPragerMatch::PlaneStrain)
-    } else {
-        // Aspect-1 cylinder of radius r: pi r^2 * r / dx^3 = n.
-        let r = ((n as f64 / std::f64::consts::PI).cbrt()).round() as usize;
-        let rr = r as f64 * dx;
-        let mut lo = [-rr; D];
-        lo[D - 1] = 0.0;
-        let mut cells = [2 * r; D];
-        cells[D - 1] = r;
-        let mut floor_lo = [-3.0 * rr; D];
-        floor_lo[D - 1] = -3.0 * dx;
-        let mut floor_n = [6 * r; D];
-        floor_n[D - 1] = 3;
-        sim.add_wall(&lattice(floor_lo, floor_n, dx), WallMotion::fixed())
-            .unwrap();
-        let pts = lattice(lo, cells, dx)
-            .into_iter()
-            .filter(|x| x[0] * x[0] + x[1] * x[1] < rr * rr)
-            .collect();
-        (pts, DruckerPragerMatch::CompressionCone)
-    };
-    let mut pts: Vec<VecD<D>> = pts;
-    if shuffle {
-        // A fixed pseudo-random order: what long runs drift towards as particles mix.
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
-        for i in (1..pts.len()).rev() {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            pts.swap(i, (state % (i as u64 + 1)) as usize);
-        }
-    }
-    sim.add_sediment(&pts, sand(dp_match), InitialStress::Geostatic)
-        .unwrap();
+    let mut sim = collapse::<D>(n, threads, shuffle, reorder);
     sim.step(warm).unwrap();
     let start = Instant::now();
     sim.step(steps).unwrap();
