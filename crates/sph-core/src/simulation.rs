@@ -1821,6 +1821,30 @@ mod tests {
     }
 
     #[test]
+    fn bit_identical_with_and_without_the_simd_paths() {
+        let bits = |sim: &Simulation<2>| -> Vec<u64> {
+            let s = &sim.sediment;
+            s.position
+                .iter()
+                .flat_map(|x| x.iter().copied())
+                .chain(s.kirchhoff_stress.iter().flat_map(|t| t.iter().copied()))
+                .chain(s.velocity.iter().flat_map(|v| v.iter().copied()))
+                .chain(s.density.iter().copied())
+                .map(f64::to_bits)
+                .collect()
+        };
+        let mut runs = Vec::new();
+        for enabled in [false, true] {
+            crate::neighbors::set_simd_enabled(enabled);
+            let mut sim = column(2);
+            sim.step(400).unwrap();
+            runs.push(bits(&sim));
+        }
+        crate::neighbors::set_simd_enabled(true);
+        assert!(runs[0] == runs[1], "the AVX-512 and scalar paths differ");
+    }
+
+    #[test]
     fn momentum_is_conserved_without_gravity_or_walls() {
         let mut config = Config::<2>::new(0.02);
         config.gravity = VecD::<2>::zeros();
