@@ -86,6 +86,13 @@ impl<const D: usize> ActivePairs<D> {
         let h2 = support * support;
         let pairs = list.pair_count();
         assert!(pairs <= u32::MAX as usize, "too many neighbour pairs");
+        // Every index is below list.targets(): the SIMD path reads `to` unchecked.
+        assert!(
+            to.len() >= list.targets(),
+            "`to` has {} points, the list indexes {}",
+            to.len(),
+            list.targets()
+        );
         self.end.resize(list.len(), 0);
         if cache_gradients {
             self.factor.resize(pairs, 0.0);
@@ -116,8 +123,8 @@ impl<const D: usize> ActivePairs<D> {
             let mut spill = Vec::new();
             let (k, outside) = if simd && slots.len() + 8 <= STASH {
                 #[cfg(target_arch = "x86_64")]
-                // SAFETY: AVX-512F was detected; D is 2 or 3; the list's indices point into
-                // `to` (it was built on these points); the stash holds
+                // SAFETY: AVX-512F was detected; D is 2 or 3; the list's indices are below
+                // list.targets() <= to.len() (asserted above); the stash holds
                 // STASH >= slots.len() + 8 elements; `factors` is empty or as long as
                 // `slots`.
                 unsafe {

@@ -94,6 +94,16 @@ impl<const D: usize> CellGrid<D> {
         grid
     }
 
+    /// Number of points in the grid.
+    pub fn len(&self) -> usize {
+        self.sorted.len()
+    }
+
+    /// Whether the grid holds no points.
+    pub fn is_empty(&self) -> bool {
+        self.sorted.is_empty()
+    }
+
     /// Point indices in cell order (cells in row-major order, ascending index within a
     /// cell).
     pub fn order(&self) -> &[u32] {

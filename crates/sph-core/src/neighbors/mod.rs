@@ -22,6 +22,8 @@ use rayon::prelude::*;
 pub struct NeighborList {
     offsets: Vec<usize>,
     indices: Vec<u32>,
+    /// Number of points the neighbours index into (those of the grid of the build).
+    targets: usize,
 }
 
 /// Queries per parallel task of a build: large enough to amortise the scheduling, small
@@ -54,6 +56,10 @@ impl NeighborList {
     #[inline]
     pub fn range(&self, i: usize) -> std::ops::Range<usize> {
         self.offsets[i]..self.offsets[i + 1]
+    }
+    /// Number of points the neighbours index into: every index is below it.
+    pub fn targets(&self) -> usize {
+        self.targets
     }
     /// The neighbour of every pair, in pair order.
     pub fn indices(&self) -> &[u32] {
@@ -89,6 +95,7 @@ impl NeighborList {
         same_set: bool,
     ) {
         let r2 = radius * radius;
+        self.targets = grid.len();
         let visit = |i: usize, found: &mut dyn FnMut(u32)| {
             let xi = &queries[i];
             grid.for_each_candidate(xi, |j, xj| {
