@@ -8,16 +8,17 @@
 //! order (no fused multiply-adds), and the compress instructions keep the order of the
 //! pairs on both sides of the partition. Positions are read with one 16-byte (2D) or
 //! masked 24-byte (3D) load a neighbour and transposed by permutes: the processor's
-//! gather instructions made a first version slower than the scalar loop. The wheel is built for baseline x86-64; this
-//! path is compiled for AVX-512 separately and taken only where the processor has it.
-//! `GRANUSPH_SIMD=0` turns it off (for comparisons; results do not change).
+//! gather instructions made a first version slower than the scalar loop. The wheel is
+//! built for baseline x86-64; these functions are compiled for AVX-512 separately and
+//! taken only where the processor has it. `GRANUSPH_SIMD=0` turns them off (for
+//! comparisons; results do not change).
 
 use crate::kernel::{Kernel, WendlandC6};
 use crate::math::{Real, VecD};
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// Whether the AVX-512 partition is used: the processor supports it, `GRANUSPH_SIMD`
-/// is not `0` and [`set_simd_enabled`] has not turned it off.
+/// Whether the AVX-512 paths are taken: the processor supports AVX-512F,
+/// `GRANUSPH_SIMD` is not `0` and [`set_simd_enabled`] has not turned them off.
 pub(crate) fn available() -> bool {
     use std::sync::OnceLock;
     static DETECTED: OnceLock<bool> = OnceLock::new();
