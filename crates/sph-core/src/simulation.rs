@@ -894,26 +894,63 @@ impl<const D: usize> Simulation<D> {
     /// start-of-step positions: computed once, used by the deformation-gradient and
     /// momentum passes.
     fn start_of_step_geometry(&mut self) {
-        let s = &self.sediment;
-        self.volume.resize(s.len(), 0.0);
-        self.volume
-            .par_iter_mut()
-            .zip(s.mass.par_iter().zip(s.density.par_iter()))
-            .for_each(|(v, (m, rho))| *v = m / rho);
+        self.start_of_step(None);
+    }
+
+    /// [`Self::start_of_step_geometry`], and with `kinematics = Some(dt)` point 1 of the
+    /// step in the same loop as the volumes: `v_{n+1} = v_n + dt a_n`, `du = dt v_{n+1}`.
+    /// The loops are independent and run under one join, so that the pool synchronises
+    /// once, not four times (what small scenes pay for most).
+    fn start_of_step(&mut self, kinematics: Option<Real>) {
+        let n = self.sediment.len();
+        self.volume.resize(n, 0.0);
+        self.displacement.resize(n, VecD::<D>::zeros());
+        let (volume, displacement) = (&mut self.volume, &mut self.displacement);
+        let (kernel, walls) = (&self.kernel, &self.walls.position);
+        let s = &mut self.sediment;
+        let (velocity, acceleration) = (&mut s.velocity, &s.acceleration);
+        let (position, mass, density) = (&s.position, &s.mass, &s.density);
         let nb = &mut self.neighbors;
-        self.sediment_pairs.update(
-            &mut nb.sediment_sediment,
-            &s.position,
-            &s.position,
-            &self.kernel,
-            Self::CACHE_GRADIENTS,
-        );
-        self.wall_pairs.update(
-            &mut nb.sediment_wall,
-            &s.position,
-            &self.walls.position,
-            &self.kernel,
-            Self::CACHE_GRADIENTS,
+        let (sediment_pairs, wall_pairs) = (&mut self.sediment_pairs, &mut self.wall_pairs);
+        rayon::join(
+            || {
+                let volumes = volume
+                    .par_iter_mut()
+                    .zip(mass.par_iter().zip(density.par_iter()));
+                match kinematics {
+                    Some(dt) => volumes
+                        .zip(velocity.par_iter_mut())
+                        .zip(acceleration.par_iter().zip(displacement.par_iter_mut()))
+                        .for_each(|(((vol, (m, rho)), v), (a, du))| {
+                            *vol = m / rho;
+                            *v += a * dt;
+                            *du = *v * dt;
+                        }),
+                    None => volumes.for_each(|(vol, (m, rho))| *vol = m / rho),
+                }
+            },
+            || {
+                rayon::join(
+                    || {
+                        sediment_pairs.update(
+                            &mut nb.sediment_sediment,
+                            position,
+                            position,
+                            kernel,
+                            Self::CACHE_GRADIENTS,
+                        )
+                    },
+                    || {
+                        wall_pairs.update(
+                            &mut nb.sediment_wall,
+                            position,
+                            walls,
+                            kernel,
+                            Self::CACHE_GRADIENTS,
+                        )
+                    },
+                )
+            },
         );
     }
 
@@ -1444,23 +1481,13 @@ impl<const D: usize> Simulation<D> {
     fn step_once(&mut self) -> Result<()> {
         let dt = self.dt;
         let t = self.time;
-        // 1. Kinematics: v_{n+1} = v_n + dt a_n, du = dt v_{n+1}.
-        {
-            let s = &mut self.sediment;
-            s.velocity
-                .par_iter_mut()
-                .zip(s.acceleration.par_iter())
-                .zip(self.displacement.par_iter_mut())
-                .for_each(|((v, a), du)| {
-                    *v += a * dt;
-                    *du = *v * dt;
-                });
-        }
+        // 1. Kinematics: v_{n+1} = v_n + dt a_n, du = dt v_{n+1}; with it the volumes and
+        // the in-support pairs at the start-of-step positions.
+        self.start_of_step(Some(dt));
         let group_du = self.wall_displacements(t, dt);
         // The accelerations built in this step drive the next one, from t + dt: the wall
         // acceleration and the gravity ramp are taken there.
         let group_acc = self.wall_accelerations(t + dt);
-        self.start_of_step_geometry();
         // 2a. Wall displacement mirrored from the sediment.
         self.wall_shepard_and_displacement(&group_du);
         // 2b–5. Deformation gradient, material update, density, Piola stress.
