@@ -912,6 +912,8 @@ impl<const D: usize> Simulation<D> {
         let (position, mass, density) = (&s.position, &s.mass, &s.density);
         let nb = &mut self.neighbors;
         let (sediment_pairs, wall_pairs) = (&mut self.sediment_pairs, &mut self.wall_pairs);
+        sediment_pairs.reserve(&nb.sediment_sediment, Self::CACHE_GRADIENTS);
+        wall_pairs.reserve(&nb.sediment_wall, Self::CACHE_GRADIENTS);
         rayon::join(
             || {
                 let volumes = volume
