@@ -897,45 +897,68 @@ impl<const D: usize> Simulation<D> {
         self.start_of_step(None);
     }
 
-    /// [`Self::start_of_step_geometry`], and with `kinematics = Some(dt)` point 1 of the
-    /// step in the same loop as the volumes: `v_{n+1} = v_n + dt a_n`, `du = dt v_{n+1}`.
-    /// The loops are independent and run under one join, so that the pool synchronises
-    /// once, not four times (what small scenes pay for most).
-    fn start_of_step(&mut self, kinematics: Option<Real>) {
+    /// [`Self::start_of_step_geometry`], and with `step = Some((dt, group_du))` point 1 of
+    /// the step in the same loop as the volumes (`v_{n+1} = v_n + dt a_n`,
+    /// `du = dt v_{n+1}`) followed by point 2a, the walls' Shepard sums and mirrored
+    /// displacements (for the walls' prescribed displacements `group_du`). The partitions
+    /// run beside them under one join, so that the pool synchronises twice a step here,
+    /// not five times (what small scenes pay for most).
+    fn start_of_step(&mut self, step: Option<(Real, &[VecD<D>])>) {
         let n = self.sediment.len();
         self.volume.resize(n, 0.0);
         self.displacement.resize(n, VecD::<D>::zeros());
         let (volume, displacement) = (&mut self.volume, &mut self.displacement);
-        let (kernel, walls) = (&self.kernel, &self.walls.position);
+        let kernel = &self.kernel;
         let s = &mut self.sediment;
         let (velocity, acceleration) = (&mut s.velocity, &s.acceleration);
         let (position, mass, density) = (&s.position, &s.mass, &s.density);
-        let nb = &mut self.neighbors;
+        let SceneNeighbors {
+            sediment_sediment,
+            sediment_wall,
+            wall_sediment,
+            wall_image,
+            ..
+        } = &mut self.neighbors;
+        let w = &mut self.walls;
+        let (wall_position, wall_group) = (&w.position, &w.group);
+        let (shepard, mirrored) = (&mut w.shepard, &mut w.mirrored_displacement);
+        let images = &self.images;
         let (sediment_pairs, wall_pairs) = (&mut self.sediment_pairs, &mut self.wall_pairs);
-        sediment_pairs.reserve(&nb.sediment_sediment, Self::CACHE_GRADIENTS);
-        wall_pairs.reserve(&nb.sediment_wall, Self::CACHE_GRADIENTS);
+        sediment_pairs.reserve(sediment_sediment, Self::CACHE_GRADIENTS);
+        wall_pairs.reserve(sediment_wall, Self::CACHE_GRADIENTS);
         rayon::join(
             || {
                 let volumes = volume
                     .par_iter_mut()
                     .zip(mass.par_iter().zip(density.par_iter()));
-                match kinematics {
-                    Some(dt) => volumes
-                        .zip(velocity.par_iter_mut())
-                        .zip(acceleration.par_iter().zip(displacement.par_iter_mut()))
-                        .for_each(|(((vol, (m, rho)), v), (a, du))| {
-                            *vol = m / rho;
-                            *v += a * dt;
-                            *du = *v * dt;
-                        }),
-                    None => volumes.for_each(|(vol, (m, rho))| *vol = m / rho),
-                }
+                let Some((dt, group_du)) = step else {
+                    volumes.for_each(|(vol, (m, rho))| *vol = m / rho);
+                    return;
+                };
+                volumes
+                    .zip(velocity.par_iter_mut())
+                    .zip(acceleration.par_iter().zip(displacement.par_iter_mut()))
+                    .for_each(|(((vol, (m, rho)), v), (a, du))| {
+                        *vol = m / rho;
+                        *v += a * dt;
+                        *du = *v * dt;
+                    });
+                shepard_and_displacement(
+                    kernel,
+                    position,
+                    volume,
+                    displacement,
+                    wall_sediment,
+                    (images, wall_image),
+                    (wall_position, wall_group, group_du),
+                    (shepard, mirrored),
+                );
             },
             || {
                 rayon::join(
                     || {
                         sediment_pairs.update(
-                            &mut nb.sediment_sediment,
+                            sediment_sediment,
                             position,
                             position,
                             kernel,
@@ -944,9 +967,9 @@ impl<const D: usize> Simulation<D> {
                     },
                     || {
                         wall_pairs.update(
-                            &mut nb.sediment_wall,
+                            sediment_wall,
                             position,
-                            walls,
+                            wall_position,
                             kernel,
                             Self::CACHE_GRADIENTS,
                         )
@@ -1055,50 +1078,17 @@ impl<const D: usize> Simulation<D> {
     /// Shepard normalisation of each wall and its mirrored displacement
     /// `du_w = 2 du_wall - sum_s V_s du_s W~_ws` (physics.md, "Walls").
     fn wall_shepard_and_displacement(&mut self, group_du: &[VecD<D>]) {
-        let kernel = self.kernel;
-        let sed = &self.sediment;
-        let volume = &self.volume;
-        let du = &self.displacement;
-        let lists = &self.neighbors.wall_sediment;
-        let (images, image_lists) = (&self.images, &self.neighbors.wall_image);
         let w = &mut self.walls;
-        w.shepard
-            .par_iter_mut()
-            .zip(w.mirrored_displacement.par_iter_mut())
-            .enumerate()
-            .for_each(|(k, (shepard, mirrored))| {
-                let xw = w.position[k];
-                let mut sum_w = 0.0;
-                let mut sum_du = VecD::<D>::zeros();
-                for &s in lists.of(k) {
-                    let s = s as usize;
-                    let wk = kernel.value((sed.position[s] - xw).norm());
-                    if wk > 0.0 {
-                        let vw = volume[s] * wk;
-                        sum_w += vw;
-                        sum_du += du[s] * vw;
-                    }
-                }
-                for (image, list) in images.iter().zip(image_lists) {
-                    for &s in list.of(k) {
-                        let s = s as usize;
-                        let wk = kernel.value((image.point(&sed.position[s]) - xw).norm());
-                        if wk > 0.0 {
-                            let vw = volume[s] * wk;
-                            sum_w += vw;
-                            sum_du += image.vector(&du[s]) * vw;
-                        }
-                    }
-                }
-                let prescribed = group_du[w.group[k] as usize];
-                if sum_w > 0.0 {
-                    *shepard = 1.0 / sum_w;
-                    *mirrored = prescribed * 2.0 - sum_du / sum_w;
-                } else {
-                    *shepard = 0.0;
-                    *mirrored = prescribed;
-                }
-            });
+        shepard_and_displacement(
+            &self.kernel,
+            &self.sediment.position,
+            &self.volume,
+            &self.displacement,
+            &self.neighbors.wall_sediment,
+            (&self.images, &self.neighbors.wall_image),
+            (&w.position, &w.group, group_du),
+            (&mut w.shepard, &mut w.mirrored_displacement),
+        );
     }
 
     /// Wall stress (point 6): `P_w = sum_s V_s [P_s + rho_s ((g - a_w).(x_s - x_w)) 1] W~_ws`.
@@ -1483,15 +1473,14 @@ impl<const D: usize> Simulation<D> {
     fn step_once(&mut self) -> Result<()> {
         let dt = self.dt;
         let t = self.time;
-        // 1. Kinematics: v_{n+1} = v_n + dt a_n, du = dt v_{n+1}; with it the volumes and
-        // the in-support pairs at the start-of-step positions.
-        self.start_of_step(Some(dt));
         let group_du = self.wall_displacements(t, dt);
         // The accelerations built in this step drive the next one, from t + dt: the wall
         // acceleration and the gravity ramp are taken there.
         let group_acc = self.wall_accelerations(t + dt);
-        // 2a. Wall displacement mirrored from the sediment.
-        self.wall_shepard_and_displacement(&group_du);
+        // 1. Kinematics: v_{n+1} = v_n + dt a_n, du = dt v_{n+1}; with it the volumes, the
+        // in-support pairs at the start-of-step positions and (2a) the wall displacement
+        // mirrored from the sediment.
+        self.start_of_step(Some((dt, &group_du)));
         // 2b–5. Deformation gradient, material update, density, Piola stress.
         let tally = self.stress_pass()?;
         // 6. Wall stress from the new sediment stress.
@@ -1777,6 +1766,60 @@ impl Cycles {
             v[cycle[cycle.len() - 1] as usize] = first;
         }
     }
+}
+
+/// Shepard normalisation of each wall and its mirrored displacement
+/// `du_w = 2 du_wall - sum_s V_s du_s W~_ws` (physics.md, "Walls"), from the sediment's
+/// positions, volumes and displacements: the parts it reads and writes passed apart, so
+/// that it can run beside loops over other parts of the state.
+#[allow(clippy::too_many_arguments)]
+fn shepard_and_displacement<const D: usize>(
+    kernel: &WendlandC6,
+    position: &[VecD<D>],
+    volume: &[Real],
+    du: &[VecD<D>],
+    lists: &crate::neighbors::NeighborList,
+    (images, image_lists): (&[Image<D>], &[crate::neighbors::NeighborList]),
+    (wall_position, wall_group, group_du): (&[VecD<D>], &[u32], &[VecD<D>]),
+    (shepard, mirrored): (&mut [Real], &mut [VecD<D>]),
+) {
+    shepard
+        .par_iter_mut()
+        .zip(mirrored.par_iter_mut())
+        .enumerate()
+        .for_each(|(k, (shepard, mirrored))| {
+            let xw = wall_position[k];
+            let mut sum_w = 0.0;
+            let mut sum_du = VecD::<D>::zeros();
+            for &s in lists.of(k) {
+                let s = s as usize;
+                let wk = kernel.value((position[s] - xw).norm());
+                if wk > 0.0 {
+                    let vw = volume[s] * wk;
+                    sum_w += vw;
+                    sum_du += du[s] * vw;
+                }
+            }
+            for (image, list) in images.iter().zip(image_lists) {
+                for &s in list.of(k) {
+                    let s = s as usize;
+                    let wk = kernel.value((image.point(&position[s]) - xw).norm());
+                    if wk > 0.0 {
+                        let vw = volume[s] * wk;
+                        sum_w += vw;
+                        sum_du += image.vector(&du[s]) * vw;
+                    }
+                }
+            }
+            let prescribed = group_du[wall_group[k] as usize];
+            if sum_w > 0.0 {
+                *shepard = 1.0 / sum_w;
+                *mirrored = prescribed * 2.0 - sum_du / sum_w;
+            } else {
+                *shepard = 0.0;
+                *mirrored = prescribed;
+            }
+        });
 }
 
 fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<()> {
