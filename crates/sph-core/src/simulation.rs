@@ -890,7 +890,7 @@ impl<const D: usize> Simulation<D> {
         }
     }
 
-    /// Volumes, the in-support pairs and (in 2D) their kernel gradients at the
+    /// Volumes, the in-support pairs and (in 2D) their kernel-gradient factors at the
     /// start-of-step positions: computed once, used by the deformation-gradient and
     /// momentum passes.
     fn start_of_step_geometry(&mut self) {
