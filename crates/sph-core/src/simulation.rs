@@ -906,7 +906,8 @@ impl<const D: usize> Simulation<D> {
     fn start_of_step(&mut self, step: Option<(Real, &[VecD<D>])>) {
         let n = self.sediment.len();
         self.volume.resize(n, 0.0);
-        self.displacement.resize(n, VecD::<D>::zeros());
+        // Sized by `prepare` (which every change of the particle count calls again).
+        debug_assert_eq!(self.displacement.len(), n);
         let (volume, displacement) = (&mut self.volume, &mut self.displacement);
         let kernel = &self.kernel;
         let s = &mut self.sediment;

@@ -14,7 +14,7 @@
 
 use super::simd::Support;
 use super::NeighborList;
-use crate::kernel::{Kernel, WendlandC6};
+use crate::kernel::WendlandC6;
 use crate::math::{Real, VecD};
 use rayon::prelude::*;
 
@@ -82,8 +82,7 @@ impl<const D: usize> ActivePairs<D> {
         kernel: &WendlandC6,
         cache_gradients: bool,
     ) {
-        let support = kernel.support_radius();
-        let h2 = support * support;
+        let support = Support::of(kernel);
         self.reserve(list, cache_gradients);
         // Every index is below list.targets(): the SIMD path reads `to` unchecked.
         assert!(
@@ -126,7 +125,7 @@ impl<const D: usize> ActivePairs<D> {
                         factors,
                         &from[i],
                         to,
-                        Support::of(&kernel),
+                        support,
                         stash.as_mut_ptr() as *mut u32,
                     )
                 }
@@ -134,7 +133,7 @@ impl<const D: usize> ActivePairs<D> {
                 unreachable!("SIMD partition outside x86-64")
             } else {
                 partition_scalar(
-                    slots, factors, &from[i], to, h2, &kernel, &mut stash, &mut spill,
+                    slots, factors, &from[i], to, support.h2, &kernel, &mut stash, &mut spill,
                 )
             };
             *end = (range.start + k) as u32;
@@ -234,6 +233,7 @@ fn partition_scalar<const D: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernel::Kernel;
     use crate::neighbors::{CellGrid, NeighborList};
 
     #[test]
