@@ -154,6 +154,26 @@ def test_linear_displacement_gives_the_analytic_f(kind):
             assert err[~inner].max() > 0.1
 
 
+def test_gradient_correction_leaves_a_sheet_one_particle_thick_alone():
+    """Where the neighbourhood does not span the plane (a row of grains, one of them
+    lifted by a hundredth of a spacing), the moment matrix is near singular; inverting it
+    would blow a small displacement up into a huge f. The correction is then not
+    applied: f equals the uncorrected sum, particle for particle."""
+    pts = np.stack([(np.arange(15) + 0.5) * DX, np.full(15, 0.5 * DX)], axis=1)
+    pts[7, 1] += 0.01 * DX
+    rng = np.random.default_rng(5)
+    du = rng.normal(0.0, 1e-6, pts.shape)
+    fs = []
+    for correction in (False, True):
+        sim = granusph.Simulation(2, particle_spacing=DX, gravity=(0.0, 0.0),
+                                  gradient_correction=correction)
+        sim.add_sediment(pts, sand(), initial_stress="none")
+        fs.append(sim.deformation_gradients(du))
+    assert np.all(np.isfinite(fs[1]))
+    np.testing.assert_array_equal(fs[1], fs[0])
+    assert np.abs(fs[0] - np.eye(3)).max() < 1e-3
+
+
 def test_momentum_is_conserved_without_gravity_or_walls():
     sim, pts = free_block()
     rng = np.random.default_rng(3)
@@ -331,6 +351,7 @@ def test_non_finite_state_stops_with_a_diagnosis():
     assert info.value.step == 0
     assert info.value.quantity
     assert isinstance(info.value.particle, int)
+    assert f"at step 0, particle {info.value.particle}: {info.value.quantity}" in str(info.value)
 
 
 def test_a_vast_domain_box_does_not_exhaust_memory():

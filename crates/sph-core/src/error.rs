@@ -32,15 +32,14 @@ pub enum SphError {
         alpha: f64,
     },
     /// A non-finite value appeared during a step: the run is stopped with a diagnosis.
-    #[error(
-        "simulation went unstable at step {step}: {quantity} of particle {particle} is not finite"
-    )]
+    #[error("simulation went unstable at step {step}, particle {particle}: {quantity}")]
     NonFinite {
         /// Step index (counted from 0) at which the value appeared.
         step: u64,
         /// Index of the particle (in insertion order).
         particle: usize,
-        /// What went wrong, and in which quantity.
+        /// What went wrong, and in which quantity, as a clause ("the acceleration is not
+        /// finite").
         quantity: &'static str,
     },
 }

@@ -239,6 +239,13 @@ const NONE: usize = usize::MAX;
 #[cfg(target_arch = "x86_64")]
 const FACTOR_SCRATCH: usize = 512;
 
+/// The smallest singular value of the moment matrix `M = sum_j V_j (x_j - x_i) (x)
+/// grad W_ij` (about 0.99 in the interior, about 0.5 across a free surface, above 0.25 at
+/// a lattice corner) under which the first-order gradient correction is not applied:
+/// there the neighbourhood does not span the space (a sheet one particle thick, a lone
+/// grain) and `M^-1` would amplify the displacement noise without bound.
+const CORRECTION_MIN_SINGULAR_VALUE: Real = 0.25;
+
 /// Return branches of one stress pass, and its first failed particle, reduced in the
 /// pass's own parallel region.
 #[derive(Debug, Clone, Copy)]
@@ -1287,10 +1294,22 @@ impl<const D: usize> Simulation<D> {
         // copies of them), which the compiler does not do on its own.
         if self.config.gradient_correction {
             let (grad, moment) = self.deformation_sums::<true>(i);
-            // Corrected gradient M^-T grad W: exact for linear fields.
+            // Corrected gradient M^-T grad W: exact for linear fields where the
+            // neighbourhood spans the space; elsewhere the plain sum (see
+            // CORRECTION_MIN_SINGULAR_VALUE).
+            let embedded = Mat3::from_fn(|a, b| {
+                if a < D && b < D {
+                    moment[(a, b)]
+                } else if a == b {
+                    1.0
+                } else {
+                    0.0
+                }
+            });
+            let well_posed = embedded.singular_values().min() >= CORRECTION_MIN_SINGULAR_VALUE;
             match moment.try_inverse() {
-                Some(inv) => padded(&(grad * inv)),
-                None => padded(&grad),
+                Some(inv) if well_posed => padded(&(grad * inv)),
+                _ => padded(&grad),
             }
         } else {
             padded(&self.deformation_sums::<false>(i).0)
