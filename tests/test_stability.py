@@ -185,16 +185,35 @@ def test_coarse_3d_column_runs_to_rest():
     assert_healthy(sim)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: halving dt moves the runout by 2.8% "
-                   "(a = 2, dx = 0.02 m: 0.494 -> 0.508 m; a = 4, dx = 0.01 m: 5.80 -> "
-                   "5.96 d0; the final height by 0.3%); see docs/stability.md")
-def test_halving_the_time_step_changes_the_runout_by_under_1_percent():
-    got = []
+@pytest.fixture(scope="module")
+def deposits_at_two_time_steps():
+    """The a = 2 half column at dx = 0.02 m run to rest at cfl 0.2 and 0.1."""
+    sims = []
     for cfl in (0.2, 0.1):
         sim = scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True, cfl=cfl)
         run_to_rest(sim, 2.0)
-        got.append(measure.runout(sim))
+        sims.append(sim)
+    return sims
+
+
+@pytest.mark.xfail(strict=True, reason="measured: halving dt moves the runout by 2.8% "
+                   "(a = 2, dx = 0.02 m: 0.494 -> 0.508 m; a = 4, dx = 0.01 m: 5.80 -> "
+                   "5.96 d0; the final height by 0.3%); see docs/stability.md")
+def test_halving_the_time_step_changes_the_runout_by_under_1_percent(deposits_at_two_time_steps):
+    got = [measure.runout(sim) for sim in deposits_at_two_time_steps]
     assert got[1] == pytest.approx(got[0], rel=0.01)
+
+
+def test_halving_the_time_step_leaves_the_deposit_unchanged(deposits_at_two_time_steps):
+    """The deposit itself does not depend on the time step: the distance within which
+    90% of its mass lies moves by under 1% (measured 0.04%), and so does the final
+    height (0.3%). (The runout above samples the deposit's thin toe, where a particle's
+    kernel sum passing the threshold moves the runout by many spacings; see
+    docs/stability.md.)"""
+    ext = [measure.mass_extent(sim, fraction=0.9) for sim in deposits_at_two_time_steps]
+    height = [measure.final_height(sim) for sim in deposits_at_two_time_steps]
+    assert ext[1] == pytest.approx(ext[0], rel=0.01)
+    assert height[1] == pytest.approx(height[0], rel=0.01)
 
 
 @pytest.mark.parametrize("case", ["column", "flume"])

@@ -76,6 +76,24 @@ def test_transition_band_scoring():
     assert validation.score_runout_2d(1.0, 2.2) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_mass_extent_of_a_block_is_the_mass_quantile():
+    """A uniform block of half width 0.4 m against a mirror plane at x = 0: the fraction
+    f of its mass lies within f * 0.4 m (to one spacing: the quantile is a particle's
+    centre), in 2D and, for a quarter cylinder, within sqrt(f) * r0 (the area grows as
+    r^2)."""
+    dx = 0.02
+    sim = granusph.Simulation(2, particle_spacing=dx, symmetry_planes=[(0, 0.0)])
+    sim.add_sediment(scenes.block([0.0, 0.0], [0.4, 0.2], dx), scenes._sand(
+        2016.0, 20.16e6, 0.3, 37.0, 0.0, 0.0, "plane_strain"))
+    for f in (0.5, 0.9, 0.99):
+        assert measure.mass_extent(sim, fraction=f) == pytest.approx(f * 0.4, abs=dx)
+    sim3 = scenes.axisymmetric_collapse(aspect=0.5, r0=0.2, particle_spacing=0.02, quarter=True)
+    for f in (0.5, 0.9):
+        assert measure.mass_extent(sim3, fraction=f) == pytest.approx(np.sqrt(f) * 0.2, abs=0.02)
+    with pytest.raises(granusph.ParameterError, match="fraction"):
+        measure.mass_extent(sim, fraction=1.0)
+
+
 def test_validate_command_writes_results(tmp_path, monkeypatch):
     """`granusph validate` writes the JSON, the Markdown table and the plots."""
     monkeypatch.setattr(validation, "quick_cases", lambda: [

@@ -12,6 +12,7 @@ __all__ = [
     "runout",
     "radial_runout",
     "final_height",
+    "mass_extent",
     "at_rest",
     "impact_force",
     "checkerboard_index",
@@ -19,9 +20,10 @@ __all__ = [
 ]
 
 #: Default deposit threshold on the kernel sum, as a fraction of the interior value.
-#: A particle above 0.9 has (nearly) full kernel support: it lies inside the deposit,
-#: so the runout measured on such particles under-reads the true edge by about one
-#: support radius, a bias that vanishes as dx -> 0. Lower thresholds reach the
+#: A particle above 0.9 has (nearly) full kernel support, which a layer on the floor
+#: gives only where it is about 6 dx thick, so the runout measured on such particles
+#: under-reads the deposit's edge by the length of toe thinner than that (tens of spacings on a shallow toe), a bias that
+#: vanishes slowly as dx -> 0 (docs/validation.md, section 1b). Lower thresholds reach the
 #: free-surface particles (0.5-0.7) but also isolated grains (0.39 with h = 1.5 dx) and
 #: one-grain-thick sheets thrown ahead, which do not shrink with refinement. Measured on
 #: the a = 2 column: 0.9 gives 2.47 d0 at dx = 0.02 m and 3.38 d0 at 0.01 m (Lube 3.40);
@@ -90,6 +92,35 @@ def final_height(sim, *, origin=0.0) -> float:
     if not near.any():
         return 0.0
     return float(pos[near, -1].max() + 0.5 * dx)
+
+
+def mass_extent(sim, *, fraction: float = 0.9, origin=0.0) -> float:
+    """Distance (m) from the centreline (2D: ``x = origin``) or the axis (3D: ``(x, y) =
+    origin``) within which ``fraction`` of the sediment's mass lies.
+
+    A measure of how far a deposit reaches that converges with the particle spacing and
+    the time step where the runout of :func:`runout` converges slowly: the runout
+    samples the deposit's thin, shallow toe, where whether a particle passes the
+    kernel-sum threshold depends on the toe's thickness in spacings (so it moves by a
+    fraction of a spacing in thickness, which is many spacings along a toe of small
+    slope); a mass quantile depends only on where the sand is, and an isolated grain
+    carries ``1/N`` of it. It is not Lube's runout, which is the deposit's edge
+    (``fraction -> 1``). Both sides of a full column are pooled.
+    """
+    if not (0.0 < fraction < 1.0):
+        raise ParameterError(f"invalid parameter `fraction` = {fraction}: must be in (0, 1)")
+    pos = sim.positions
+    if pos.shape[1] == 3:
+        cx, cy = (origin, origin) if np.isscalar(origin) else origin
+        d = np.hypot(pos[:, 0] - cx, pos[:, 1] - cy)
+    else:
+        d = np.abs(pos[:, 0] - origin)
+    if d.size == 0:
+        return 0.0
+    order = np.argsort(d, kind="stable")
+    cum = np.cumsum(np.asarray(sim.masses)[order])
+    k = int(np.searchsorted(cum, fraction * cum[-1], side="left"))
+    return float(d[order[min(k, d.size - 1)]])
 
 
 def impact_force(sim, sensor, normal, *, width: float = 1.0) -> float:

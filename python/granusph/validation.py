@@ -97,6 +97,7 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                runout_error=score_runout_2d(aspect, runout), height=height, height_law=law_h,
                height_error=abs(height - law_h) / law_h,
                deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
+               mass_extent_90=measure.mass_extent(sim, fraction=0.9) / d0,
                diagnostics=sim.diagnostics(), **_cost(sim, wall))
     if keep_positions:
         out["positions"] = sim.positions.tolist()
@@ -124,6 +125,7 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                 runout_error=abs(runout - law_r) / law_r, height=height, height_law=law_h,
                 height_error=abs(height - law_h) / law_h,
                 deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
+                mass_extent_90=measure.mass_extent(sim, fraction=0.9) / r0,
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 
@@ -199,15 +201,16 @@ def _markdown(results: List[Dict]) -> str:
     cols = [r for r in results if r["case"] in ("column_2d", "column_3d")]
     if cols:
         lines += ["| case | a | phi | match | dx (m) | particles | steps | wall (s) | threads | "
-                  "p-steps/s | runout | law | error | height | law | error |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "p-steps/s | runout | law | error | height | law | error | 90% of mass within |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in cols:
             lines.append(
                 f"| {r['case']} | {r['aspect']:g} | {r['friction_angle']:g} | {r['match']} | "
                 f"{r['particle_spacing']:g} | {r['particles']} | {r['steps']} | "
                 f"{r['wall_time_s']:.1f} | {r['threads']} | {r['particle_steps_per_s']:.2e} | "
                 f"{r['runout']:.3f} | {r['runout_law']:.3f} | {r['runout_error']:.1%} | "
-                f"{r['height']:.3f} | {r['height_law']:.3f} | {r['height_error']:.1%} |")
+                f"{r['height']:.3f} | {r['height_law']:.3f} | {r['height_error']:.1%} | "
+                f"{r.get('mass_extent_90', float('nan')):.3f} |")
     fl = [r for r in results if r["case"] == "flume"]
     if fl:
         lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | "
@@ -358,6 +361,9 @@ def _resolution_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str
         dxs = [r["particle_spacing"] for r in runs]
         ax_r.plot(dxs, [r["runout"] for r in runs], "o-", label="runout")
         ax_r.plot(dxs, [r["height"] for r in runs], "s-", label="height")
+        if all("mass_extent_90" in r for r in runs):
+            ax_r.plot(dxs, [r["mass_extent_90"] for r in runs], "^-",
+                      label="90% of the mass within")
         ax_r.axhline(float(scenes.lube_2005_runout(aspect)), color="k", linestyle=":")
         ax_r.axhline(float(scenes.lube_2005_height(aspect)), color="k", linestyle="--")
         ax_r.set_xscale("log")
