@@ -72,6 +72,23 @@ def test_simple_shear_mobilises_mohr_coulomb_in_plane_strain(phi):
     assert mat.yield_function(s) <= 1e-9 * 100e3
 
 
+def test_plane_strain_match_without_dilation_mobilises_less_than_phi():
+    """The seed's 2D match (the associative plane-strain cone) with its psi = 0: plastic
+    plane-strain flow without dilation keeps sigma_zz at the in-plane mean, so the
+    mobilised Mohr–Coulomb angle is arcsin(alpha_phi / sqrt(3)), 34.64 deg for phi = 37
+    deg (alpha_phi = 0.985), not phi: the 2D columns run on a weaker sand than their
+    phi says (docs/validation.md)."""
+    mat = sand(37.0, "plane_strain")
+    path = granusph.simple_shear(mat, normal_stress=100e3, shear_strain=0.5, increments=500)
+    s = path.stress[-1]
+    t_max = np.hypot((s[0, 0] - s[1, 1]) / 2, s[0, 1])
+    s_mean = -(s[0, 0] + s[1, 1]) / 2
+    mobilised = np.degrees(np.arcsin(t_max / s_mean))
+    assert mobilised == pytest.approx(np.degrees(np.arcsin(mat.alpha_phi / np.sqrt(3))), rel=1e-6)
+    assert mobilised == pytest.approx(34.64, abs=0.01)
+    assert s[2, 2] == pytest.approx((s[0, 0] + s[1, 1]) / 2, rel=1e-6)
+
+
 def test_stress_path_plot(tmp_path):
     path = granusph.triaxial_compression(sand(37.0, "compression_cone"),
                                          confining_pressure=100e3, axial_strain=0.02,
