@@ -11,7 +11,7 @@
 use crate::boundary::WallMotion;
 use crate::error::{check, Result, SphError};
 use crate::kernel::{Kernel, WendlandC6};
-use crate::material::{DruckerPrager, ReturnBranch};
+use crate::material::{planar, DruckerPrager, ReturnBranch};
 use crate::math::{Mat3, MatD, Real, Vec3, VecD};
 use crate::neighbors::{ActivePairs, SceneNeighbors};
 use crate::particles::{Sediment, Walls};
@@ -1399,6 +1399,9 @@ impl<const D: usize> Simulation<D> {
     /// goes into the next-state buffer, since the accelerations use the start-of-step
     /// value. After a failed pass the state is that of the failed step.
     fn stress_pass(&mut self) -> Result<BranchTally> {
+        if D == 2 {
+            return self.stress_pass_planar();
+        }
         let plane_strain = D == 2;
         let mut be = std::mem::take(&mut self.sediment.elastic_left_cauchy_green);
         let mut tau = std::mem::take(&mut self.sediment.kirchhoff_stress);
@@ -1455,6 +1458,83 @@ impl<const D: usize> Simulation<D> {
                     Err(_) => *st = STATUS_DEFORMATION,
                 }
                 BranchTally::of(i, *branch, *st)
+            })
+            .reduce(BranchTally::default, BranchTally::merge);
+        let s = &mut self.sediment;
+        s.elastic_left_cauchy_green = be;
+        s.kirchhoff_stress = tau;
+        s.branch = branch;
+        s.piola_stress = piola;
+        self.density_next = rho_next;
+        self.status = status;
+        self.check_status(tally.first_bad)?;
+        Ok(tally)
+    }
+
+    /// [`Self::stress_pass`] in plane strain: the material update of [`planar::LANES`]
+    /// particles at a time ([`planar::update`], vector instructions where the processor
+    /// has them), the same arithmetic for every thread count and instruction set.
+    fn stress_pass_planar(&mut self) -> Result<BranchTally> {
+        let mut be = std::mem::take(&mut self.sediment.elastic_left_cauchy_green);
+        let mut tau = std::mem::take(&mut self.sediment.kirchhoff_stress);
+        let mut branch = std::mem::take(&mut self.sediment.branch);
+        let mut rho_next = std::mem::take(&mut self.density_next);
+        let mut piola = std::mem::take(&mut self.sediment.piola_stress);
+        let mut status = std::mem::take(&mut self.status);
+        let this = &*self;
+        let tally = be
+            .par_chunks_mut(planar::LANES)
+            .zip(tau.par_chunks_mut(planar::LANES))
+            .zip(rho_next.par_chunks_mut(planar::LANES))
+            .zip(branch.par_chunks_mut(planar::LANES))
+            .zip(piola.par_chunks_mut(planar::LANES))
+            .zip(status.par_chunks_mut(planar::LANES))
+            .enumerate()
+            .map(|(chunk, (((((be, tau), rho), branch), p), st))| {
+                let s = &this.sediment;
+                let base = chunk * planar::LANES;
+                let mut input = planar::PlanarInput::default();
+                for (l, b) in be.iter().enumerate() {
+                    let i = base + l;
+                    let f = this.deformation_gradient_of(i);
+                    input.f[0][l] = f[(0, 0)];
+                    input.f[1][l] = f[(0, 1)];
+                    input.f[2][l] = f[(1, 0)];
+                    input.f[3][l] = f[(1, 1)];
+                    input.f[4][l] = f[(2, 2)];
+                    input.be[0][l] = b[(0, 0)];
+                    input.be[1][l] = 0.5 * (b[(0, 1)] + b[(1, 0)]);
+                    input.be[2][l] = b[(1, 1)];
+                    input.be[3][l] = b[(2, 2)];
+                    input.density_ratio[l] = s.density[i] / s.reference_density[i];
+                    input.set_material(l, &this.materials[s.material[i] as usize]);
+                }
+                let mut out = planar::PlanarOutput::default();
+                planar::update(&input, &mut out);
+                let mut tally = BranchTally::default();
+                for l in 0..be.len() {
+                    let i = base + l;
+                    if out.valid[l] {
+                        let (b11, b12, b22, b33) =
+                            (out.be[0][l], out.be[1][l], out.be[2][l], out.be[3][l]);
+                        be[l] = Mat3::new(b11, b12, 0.0, b12, b22, 0.0, 0.0, 0.0, b33);
+                        let (t11, t12, t22, t33) =
+                            (out.tau[0][l], out.tau[1][l], out.tau[2][l], out.tau[3][l]);
+                        tau[l] = Mat3::new(t11, t12, 0.0, t12, t22, 0.0, 0.0, 0.0, t33);
+                        branch[l] = out.return_branch(l);
+                        p[l] = MatD::<D>::from_fn(|r, c| out.piola[2 * r + c][l]);
+                        rho[l] = s.density[i] / out.det[l];
+                        st[l] = if p[l].iter().all(|x| x.is_finite()) && rho[l].is_finite() {
+                            STATUS_OK
+                        } else {
+                            STATUS_STRESS
+                        };
+                    } else {
+                        st[l] = STATUS_DEFORMATION;
+                    }
+                    tally = BranchTally::merge(tally, BranchTally::of(i, branch[l], st[l]));
+                }
+                tally
             })
             .reduce(BranchTally::default, BranchTally::merge);
         let s = &mut self.sediment;

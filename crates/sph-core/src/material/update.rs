@@ -9,6 +9,7 @@
 use super::drucker_prager::{DruckerPrager, ReturnBranch};
 use super::eigen::{self, Spectral};
 use super::hencky;
+use super::planar::{self, PlanarInput, PlanarOutput};
 use crate::error::{Result, SphError};
 use crate::math::{Mat3, Real};
 
@@ -31,23 +32,6 @@ fn spectral(m: &Mat3, plane_strain: bool) -> Spectral {
     } else {
         eigen::general(m)
     }
-}
-
-/// `f be f^T`, symmetrised, for `f` and `be` with the third axis decoupled (checked by
-/// the caller): the 2x2 block and the `zz` product.
-#[inline]
-fn planar_push_forward(f: &Mat3, be: &Mat3) -> Mat3 {
-    let (f11, f12, f21, f22) = (f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)]);
-    let (b11, b22) = (be[(0, 0)], be[(1, 1)]);
-    let b12 = 0.5 * (be[(0, 1)] + be[(1, 0)]);
-    // Rows of f times be.
-    let (g11, g12) = (f11 * b11 + f12 * b12, f11 * b12 + f12 * b22);
-    let (g21, g22) = (f21 * b11 + f22 * b12, f21 * b12 + f22 * b22);
-    let t11 = g11 * f11 + g12 * f12;
-    let t22 = g21 * f21 + g22 * f22;
-    let t12 = 0.5 * ((g11 * f21 + g12 * f22) + (g21 * f11 + g22 * f12));
-    let tzz = f[(2, 2)] * be[(2, 2)] * f[(2, 2)];
-    Mat3::new(t11, t12, 0.0, t12, t22, 0.0, 0.0, 0.0, tzz)
 }
 
 fn has_out_of_plane_coupling(m: &Mat3) -> bool {
@@ -87,12 +71,11 @@ impl DruckerPrager {
     /// non-finite input, `det f <= 0`, or a `be_n` that is not positive definite.
     pub fn update(&self, f: &Mat3, be_n: &Mat3, plane_strain: bool) -> Result<MaterialUpdate> {
         check_deformation(f, be_n, plane_strain)?;
-        let be_trial = if plane_strain {
-            planar_push_forward(f, be_n)
-        } else {
-            let b = f * be_n * f.transpose();
-            0.5 * (b + b.transpose())
-        };
+        if plane_strain {
+            return self.update_planar(f, be_n);
+        }
+        let b = f * be_n * f.transpose();
+        let be_trial = 0.5 * (b + b.transpose());
         let spec = spectral(&be_trial, plane_strain);
         let lambda2 = spec.values;
         if lambda2.min().is_nan() || lambda2.min() <= 0.0 {
@@ -120,6 +103,41 @@ impl DruckerPrager {
             elastic_left_cauchy_green: be_new,
             plastic_multiplier: r.plastic_multiplier,
             branch: r.branch,
+        })
+    }
+
+    /// The plane-strain update through [`planar::update`] (one lane), so that a material
+    /// point and a simulation's particles share the same arithmetic.
+    fn update_planar(&self, f: &Mat3, be_n: &Mat3) -> Result<MaterialUpdate> {
+        let mut input = PlanarInput::default();
+        let b12 = 0.5 * (be_n[(0, 1)] + be_n[(1, 0)]);
+        for (k, x) in [f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)], f[(2, 2)]]
+            .into_iter()
+            .enumerate()
+        {
+            input.f[k][0] = x;
+        }
+        for (k, x) in [be_n[(0, 0)], b12, be_n[(1, 1)], be_n[(2, 2)]]
+            .into_iter()
+            .enumerate()
+        {
+            input.be[k][0] = x;
+        }
+        input.set_material(0, self);
+        let mut out = PlanarOutput::default();
+        planar::update(&input, &mut out);
+        if !out.valid[0] {
+            return Err(SphError::InvalidDeformation(format!(
+                "the trial elastic left Cauchy–Green tensor has eigenvalue {:e}: `be` must be positive definite",
+                out.min_eigenvalue[0]
+            )));
+        }
+        let (t, b) = (out.tau.map(|x| x[0]), out.be.map(|x| x[0]));
+        Ok(MaterialUpdate {
+            kirchhoff_stress: Mat3::new(t[0], t[1], 0.0, t[1], t[2], 0.0, 0.0, 0.0, t[3]),
+            elastic_left_cauchy_green: Mat3::new(b[0], b[1], 0.0, b[1], b[2], 0.0, 0.0, 0.0, b[3]),
+            plastic_multiplier: out.plastic_multiplier[0],
+            branch: out.return_branch(0),
         })
     }
 

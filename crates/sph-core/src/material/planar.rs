@@ -1,0 +1,604 @@
+//! The plane-strain material update for [`LANES`] particles at once.
+//!
+//! The same steps as [`DruckerPrager::update`] in plane strain (physics.md, "Material"):
+//! the elastic predictor `be_tr = f be_n f^T` on the in-plane block and the `zz` value,
+//! its closed-form 2x2 spectral decomposition, the trial principal logarithmic strains,
+//! the closed-form Drucker–Prager return, and the recomposed `tau` and `be_{n+1}`; for
+//! the step also the first Piola stress `P = (rho_n / rho_0) tau f^-T` (in-plane block)
+//! and `det f`.
+//!
+//! Written as straight-line loops over lanes, with selects instead of branches and with
+//! its own logarithm and exponential ([`ln_positive`], [`exp_bounded`]: basic IEEE
+//! operations and bit manipulation only, no fused multiply-adds), so that the compiler
+//! turns each loop into vector instructions where the processor has them: the AVX-512
+//! version (chosen at run time, see `neighbors::simd`) and the baseline one compute the
+//! same operations in the same order and give the same results bit for bit.
+
+use super::drucker_prager::ReturnBranch;
+use super::DruckerPrager;
+use crate::math::Real;
+
+/// Particles per call.
+pub const LANES: usize = 8;
+
+type Lanes = [Real; LANES];
+
+/// The inputs of one call, one particle per lane.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanarInput {
+    /// Relative deformation gradient: `f11, f12, f21, f22, f33`.
+    pub f: [Lanes; 5],
+    /// Elastic left Cauchy–Green tensor `be_n`: `b11, b12, b22, b33` (symmetric, the
+    /// third axis principal).
+    pub be: [Lanes; 4],
+    /// `rho_n / rho_0`, the factor of `P` (1 where only the material state is wanted).
+    pub density_ratio: Lanes,
+    /// Bulk modulus `K` (Pa).
+    pub bulk: Lanes,
+    /// Shear modulus `mu` (Pa).
+    pub shear: Lanes,
+    /// `alpha_phi`.
+    pub alpha_phi: Lanes,
+    /// `alpha_psi`.
+    pub alpha_psi: Lanes,
+    /// `kappa` (Pa).
+    pub kappa: Lanes,
+}
+
+impl Default for PlanarInput {
+    /// The undeformed, stress-free state of an elastic material in every lane.
+    fn default() -> Self {
+        let one = [1.0; LANES];
+        let zero = [0.0; LANES];
+        Self {
+            f: [one, zero, zero, one, one],
+            be: [one, zero, one, one],
+            density_ratio: one,
+            bulk: one,
+            shear: one,
+            alpha_phi: zero,
+            alpha_psi: zero,
+            kappa: one,
+        }
+    }
+}
+
+impl PlanarInput {
+    /// Sets the material constants of `lane`.
+    #[inline]
+    pub fn set_material(&mut self, lane: usize, m: &DruckerPrager) {
+        self.bulk[lane] = m.bulk_modulus();
+        self.shear[lane] = m.shear_modulus();
+        self.alpha_phi[lane] = m.alpha_phi();
+        self.alpha_psi[lane] = m.alpha_psi();
+        self.kappa[lane] = m.kappa();
+    }
+}
+
+/// The results of one call.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanarOutput {
+    /// Kirchhoff stress `tau_{n+1}`: `t11, t12, t22, t33` (Pa).
+    pub tau: [Lanes; 4],
+    /// `be_{n+1}`: `b11, b12, b22, b33`.
+    pub be: [Lanes; 4],
+    /// First Piola stress, in-plane block: `P11, P12, P21, P22` (Pa).
+    pub piola: [Lanes; 4],
+    /// `det f`.
+    pub det: Lanes,
+    /// Plastic multiplier increment (0 on the elastic branch).
+    pub plastic_multiplier: Lanes,
+    /// The smallest eigenvalue of `be_tr`.
+    pub min_eigenvalue: Lanes,
+    /// The return branch: 0 elastic, 1 cone, 2 apex.
+    pub branch: [u8; LANES],
+    /// Whether the lane's input was valid: finite, `det f > 0` and `be_tr` positive
+    /// definite (its eigenvalues normal positive numbers). Other outputs of an invalid
+    /// lane are meaningless.
+    pub valid: [bool; LANES],
+}
+
+impl Default for PlanarOutput {
+    fn default() -> Self {
+        let zero = [0.0; LANES];
+        Self {
+            tau: [zero; 4],
+            be: [zero; 4],
+            piola: [zero; 4],
+            det: zero,
+            plastic_multiplier: zero,
+            min_eigenvalue: zero,
+            branch: [0; LANES],
+            valid: [false; LANES],
+        }
+    }
+}
+
+impl PlanarOutput {
+    /// The branch of `lane` as a [`ReturnBranch`].
+    #[inline]
+    pub fn return_branch(&self, lane: usize) -> ReturnBranch {
+        match self.branch[lane] {
+            0 => ReturnBranch::Elastic,
+            1 => ReturnBranch::Cone,
+            _ => ReturnBranch::Apex,
+        }
+    }
+}
+
+/// Relative tolerance under which a trial state counts as on the yield surface (the
+/// same as the scalar return map's).
+const YIELD_TOLERANCE: Real = 1e-12;
+
+/// The plane-strain update of every lane of `input` into `out`.
+pub fn update(input: &PlanarInput, out: &mut PlanarOutput) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::neighbors::simd::available() {
+        // SAFETY: `available` checked that the processor has AVX-512F.
+        unsafe { update_avx512(input, out) };
+        return;
+    }
+    update_lanes(input, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn update_avx512(input: &PlanarInput, out: &mut PlanarOutput) {
+    update_lanes(input, out);
+}
+
+/// `ln 2` split for exact products with small integers (fdlibm's `ln2_hi`, `ln2_lo`).
+const LN2_HI: Real = Real::from_bits(0x3fe6_2e42_fee0_0000);
+const LN2_LO: Real = Real::from_bits(0x3dea_39ef_3579_3c76);
+/// Adding it rounds a float below 2^51 in magnitude to an integer, held in the low bits.
+const ROUNDING_SHIFT: Real = 6_755_399_441_055_744.0;
+
+/// Natural logarithm of a positive normal number, to about one unit in the last place.
+///
+/// `x = 2^e m` with `m` in `[sqrt(1/2), sqrt(2))`, `ln m = 2 atanh(s)`,
+/// `s = (m - 1)/(m + 1)` (|s| <= 0.172), summed to `s^21`. Zero, negative, subnormal and
+/// non-finite inputs give meaningless values (the caller rejects them).
+#[inline(always)]
+pub fn ln_positive(x: Real) -> Real {
+    let bits = x.to_bits();
+    let mantissa = Real::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = mantissa > std::f64::consts::SQRT_2;
+    let m = if big { 0.5 * mantissa } else { mantissa };
+    // The exponent as a float without an integer conversion: 2^52 + field, less the bias.
+    let field = Real::from_bits(0x4330_0000_0000_0000 | ((bits >> 52) & 0x7ff));
+    let e = field - (4_503_599_627_370_496.0 + 1023.0);
+    let e = if big { e + 1.0 } else { e };
+    let s = (m - 1.0) / (m + 1.0);
+    let z = s * s;
+    let mut p = 1.0 / 21.0;
+    p = 1.0 / 19.0 + z * p;
+    p = 1.0 / 17.0 + z * p;
+    p = 1.0 / 15.0 + z * p;
+    p = 1.0 / 13.0 + z * p;
+    p = 1.0 / 11.0 + z * p;
+    p = 1.0 / 9.0 + z * p;
+    p = 1.0 / 7.0 + z * p;
+    p = 1.0 / 5.0 + z * p;
+    p = 1.0 / 3.0 + z * p;
+    let two_s = 2.0 * s;
+    let ln_m = two_s + two_s * z * p;
+    e * LN2_HI + (ln_m + e * LN2_LO)
+}
+
+/// `exp(x)` for `x` in `[-708, 709]` (clamped to it), to about one unit in the last
+/// place: `x = k ln 2 + r`, `|r| <= ln 2 / 2`, the Taylor series of `exp(r)` to `r^13`,
+/// scaled by `2^k` built in the exponent bits.
+#[inline(always)]
+pub fn exp_bounded(x: Real) -> Real {
+    let x = x.clamp(-708.0, 709.0);
+    let shifted = x * std::f64::consts::LOG2_E + ROUNDING_SHIFT;
+    let k = shifted - ROUNDING_SHIFT;
+    let k_bits = shifted.to_bits().wrapping_sub(ROUNDING_SHIFT.to_bits());
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    const INV_FACT: [Real; 14] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    let mut p = INV_FACT[13];
+    let mut n = 13;
+    while n > 0 {
+        n -= 1;
+        p = INV_FACT[n] + r * p;
+    }
+    let scale = Real::from_bits(k_bits.wrapping_add(1023) << 52);
+    p * scale
+}
+
+/// The body of [`update`], for either instruction set.
+#[inline(always)]
+fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
+    let [f11, f12, f21, f22, f33] = input.f;
+    let [b11, b12, b22, b33] = input.be;
+    let (bulk, shear) = (input.bulk, input.shear);
+
+    // Elastic predictor be_tr = f be_n f^T (in-plane block, symmetrised, and zz).
+    let mut t11 = [0.0; LANES];
+    let mut t12 = [0.0; LANES];
+    let mut t22 = [0.0; LANES];
+    let mut t33 = [0.0; LANES];
+    let mut det = [0.0; LANES];
+    let mut finite = [false; LANES];
+    for l in 0..LANES {
+        let (g11, g12) = (
+            f11[l] * b11[l] + f12[l] * b12[l],
+            f11[l] * b12[l] + f12[l] * b22[l],
+        );
+        let (g21, g22) = (
+            f21[l] * b11[l] + f22[l] * b12[l],
+            f21[l] * b12[l] + f22[l] * b22[l],
+        );
+        t11[l] = g11 * f11[l] + g12 * f12[l];
+        t22[l] = g21 * f21[l] + g22 * f22[l];
+        t12[l] = 0.5 * ((g11 * f21[l] + g12 * f22[l]) + (g21 * f11[l] + g22 * f12[l]));
+        t33[l] = f33[l] * b33[l] * f33[l];
+        det[l] = (f11[l] * f22[l] - f12[l] * f21[l]) * f33[l];
+        finite[l] = f11[l].is_finite()
+            & f12[l].is_finite()
+            & f21[l].is_finite()
+            & f22[l].is_finite()
+            & f33[l].is_finite()
+            & b11[l].is_finite()
+            & b12[l].is_finite()
+            & b22[l].is_finite()
+            & b33[l].is_finite();
+    }
+
+    // Closed-form spectral decomposition of the in-plane block: eigenvalues (larger
+    // first) and the rotation (c, s) of their eigenvectors, from half-angle formulas on
+    // whichever of cos, sin of the double angle is far from zero.
+    let mut lam1 = [0.0; LANES];
+    let mut lam2 = [0.0; LANES];
+    let mut cos = [0.0; LANES];
+    let mut sin = [0.0; LANES];
+    for l in 0..LANES {
+        let mean = 0.5 * (t11[l] + t22[l]);
+        let half_diff = 0.5 * (t11[l] - t22[l]);
+        let radius = (half_diff * half_diff + t12[l] * t12[l]).sqrt();
+        let (c2, s2) = (half_diff / radius, t12[l] / radius);
+        let c_a = (0.5 * (1.0 + c2)).sqrt();
+        let s_a = s2 / (2.0 * c_a);
+        let s_b = (0.5 * (1.0 - c2)).sqrt().copysign(s2);
+        let s_b = if s2 == 0.0 { 1.0 } else { s_b };
+        let c_b = s2 / (2.0 * s_b);
+        let zero = radius == 0.0;
+        let first = c2 >= 0.0;
+        cos[l] = if zero {
+            1.0
+        } else if first {
+            c_a
+        } else {
+            c_b
+        };
+        sin[l] = if zero {
+            0.0
+        } else if first {
+            s_a
+        } else {
+            s_b
+        };
+        lam1[l] = mean + radius;
+        lam2[l] = mean - radius;
+    }
+
+    // Validity, and the trial principal logarithmic strains.
+    let mut valid = [false; LANES];
+    let mut e1 = [0.0; LANES];
+    let mut e2 = [0.0; LANES];
+    let mut e3 = [0.0; LANES];
+    for l in 0..LANES {
+        let min = lam1[l].min(lam2[l]).min(t33[l]);
+        out.min_eigenvalue[l] = min;
+        let ok = finite[l] & (det[l] > 0.0) & (min >= Real::MIN_POSITIVE);
+        valid[l] = ok;
+        e1[l] = 0.5 * ln_positive(if ok { lam1[l] } else { 1.0 });
+        e2[l] = 0.5 * ln_positive(if ok { lam2[l] } else { 1.0 });
+        e3[l] = 0.5 * ln_positive(if ok { t33[l] } else { 1.0 });
+    }
+
+    // The closed-form Drucker–Prager return (DruckerPrager::return_map).
+    let mut s1 = [0.0; LANES];
+    let mut s2 = [0.0; LANES];
+    let mut s3 = [0.0; LANES];
+    let mut branch = [0u8; LANES];
+    for l in 0..LANES {
+        let (k, mu) = (bulk[l], shear[l]);
+        let (a_phi, a_psi, kappa) = (input.alpha_phi[l], input.alpha_psi[l], input.kappa[l]);
+        let ev = e1[l] + e2[l] + e3[l];
+        let hydro = k * ev - 2.0 * mu * ev / 3.0;
+        let tr1 = hydro + 2.0 * mu * e1[l];
+        let tr2 = hydro + 2.0 * mu * e2[l];
+        let tr3 = hydro + 2.0 * mu * e3[l];
+        let p_tr = (tr1 + tr2 + tr3) / 3.0;
+        let (d1, d2, d3) = (tr1 - p_tr, tr2 - p_tr, tr3 - p_tr);
+        let q_tr = (1.5 * (d1 * d1 + d2 * d2 + d3 * d3)).sqrt();
+        let f_tr = q_tr + a_phi * p_tr - kappa;
+        let scale = q_tr.max(p_tr.abs()).max(kappa).max(Real::MIN_POSITIVE);
+        let elastic = f_tr <= YIELD_TOLERANCE * scale;
+        let dgamma = f_tr / (3.0 * mu + k * a_phi * a_psi);
+        let q = q_tr - 3.0 * mu * dgamma;
+        let apex = !elastic & (q <= 0.0);
+        let p_apex = if a_phi > 0.0 { kappa / a_phi } else { p_tr };
+        let p_cone = p_tr - k * a_psi * dgamma;
+        let ratio = q / q_tr;
+        let ret = |t: Real| {
+            if elastic {
+                t
+            } else if apex {
+                p_apex
+            } else {
+                p_cone + (t - p_tr) * ratio
+            }
+        };
+        s1[l] = ret(tr1);
+        s2[l] = ret(tr2);
+        s3[l] = ret(tr3);
+        branch[l] = if elastic {
+            0
+        } else if apex {
+            2
+        } else {
+            1
+        };
+        out.plastic_multiplier[l] = if elastic { 0.0 } else { dgamma };
+    }
+
+    // tau and be_{n+1} recomposed on the trial eigenvectors (the apex state, isotropic,
+    // without them; the elastic be_{n+1} is the trial state itself).
+    for l in 0..LANES {
+        let (c, s) = (cos[l], sin[l]);
+        let (cc, ss, cs) = (c * c, s * s, c * s);
+        let (k, mu) = (bulk[l], shear[l]);
+        let p = (s1[l] + s2[l] + s3[l]) / 3.0;
+        let vol = p / (3.0 * k);
+        let x1 = exp_bounded(2.0 * ((s1[l] - p) / (2.0 * mu) + vol));
+        let x2 = exp_bounded(2.0 * ((s2[l] - p) / (2.0 * mu) + vol));
+        let x3 = exp_bounded(2.0 * ((s3[l] - p) / (2.0 * mu) + vol));
+        let (elastic, apex) = (branch[l] == 0, branch[l] == 2);
+        out.tau[0][l] = if apex { s1[l] } else { cc * s1[l] + ss * s2[l] };
+        out.tau[1][l] = if apex { 0.0 } else { cs * (s1[l] - s2[l]) };
+        out.tau[2][l] = if apex { s1[l] } else { ss * s1[l] + cc * s2[l] };
+        out.tau[3][l] = s3[l];
+        out.be[0][l] = if elastic {
+            t11[l]
+        } else if apex {
+            x1
+        } else {
+            cc * x1 + ss * x2
+        };
+        out.be[1][l] = if elastic {
+            t12[l]
+        } else if apex {
+            0.0
+        } else {
+            cs * (x1 - x2)
+        };
+        out.be[2][l] = if elastic {
+            t22[l]
+        } else if apex {
+            x1
+        } else {
+            ss * x1 + cc * x2
+        };
+        out.be[3][l] = if elastic {
+            t33[l]
+        } else if apex {
+            x1
+        } else {
+            x3
+        };
+    }
+
+    // P = (rho_n / rho_0) tau f^-T on the in-plane block, and det f.
+    for l in 0..LANES {
+        let det2 = f11[l] * f22[l] - f12[l] * f21[l];
+        let (i11, i12, i21, i22) = (f22[l] / det2, -f21[l] / det2, -f12[l] / det2, f11[l] / det2);
+        let (a, b, d) = (out.tau[0][l], out.tau[1][l], out.tau[2][l]);
+        let scale = input.density_ratio[l];
+        out.piola[0][l] = (a * i11 + b * i21) * scale;
+        out.piola[1][l] = (a * i12 + b * i22) * scale;
+        out.piola[2][l] = (b * i11 + d * i21) * scale;
+        out.piola[3][l] = (b * i12 + d * i22) * scale;
+        out.det[l] = det[l];
+    }
+    out.branch = branch;
+    out.valid = valid;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::{DruckerPragerMatch, MaterialParams};
+
+    fn ulps(a: Real, b: Real) -> Real {
+        (a - b).abs() / (b.abs() * Real::EPSILON)
+    }
+
+    #[test]
+    fn logarithm_is_within_two_units_in_the_last_place() {
+        let mut worst: Real = 0.0;
+        let mut x: Real = 1e-300;
+        while x < 1e300 {
+            let r2 = std::f64::consts::SQRT_2;
+            for y in [
+                x,
+                x * (1.0 + 1e-9),
+                x * 1.3,
+                x * r2 * (1.0 - 1e-15),
+                x * r2,
+                x * 1.5,
+            ] {
+                let want = y.ln();
+                if want != 0.0 {
+                    worst = worst.max(ulps(ln_positive(y), want));
+                }
+            }
+            x *= 1.7;
+        }
+        // Near 1, where the strains live: the absolute error matters, relative to |ln x|.
+        for k in 1..20_000 {
+            let y = 1.0 + (k as Real - 10_000.0) * 1.3e-6;
+            let want = y.ln();
+            if want != 0.0 {
+                worst = worst.max(ulps(ln_positive(y), want));
+            }
+        }
+        assert!(worst <= 2.0, "ln: {worst} ulps");
+        assert_eq!(ln_positive(1.0), 0.0);
+    }
+
+    /// Lanes of random states: small and large deformations of prior elastic states of
+    /// several materials, with every branch, and two invalid lanes.
+    fn random_input(seed: u64) -> (PlanarInput, Vec<DruckerPrager>) {
+        let mut state = seed;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as Real) / ((1u64 << 53) as Real) * 2.0 - 1.0
+        };
+        let mut input = PlanarInput::default();
+        let mut materials = Vec::new();
+        for l in 0..LANES {
+            let amp = [1e-5, 1e-3, 0.05, 0.3][l % 4];
+            input.f[0][l] = 1.0 + amp * next();
+            input.f[1][l] = amp * next();
+            input.f[2][l] = amp * next();
+            input.f[3][l] = 1.0 + amp * next();
+            let (e, g) = (1e-3 * next(), 1e-3 * next());
+            input.be[0][l] = 1.0 + e;
+            input.be[1][l] = g;
+            input.be[2][l] = 1.0 - e;
+            input.be[3][l] = 1.0 + 1e-3 * next();
+            input.density_ratio[l] = 1.0 + 0.1 * next();
+            let m = DruckerPrager::new(MaterialParams {
+                density: 2016.0,
+                youngs_modulus: 20.16e6,
+                poisson_ratio: 0.3,
+                friction_angle: 30.0 + 10.0 * next(),
+                dilation_angle: 5.0 * (1.0 + next()),
+                cohesion: if l % 3 == 0 { 2e3 } else { 0.0 },
+                dp_match: DruckerPragerMatch::ALL[l % 4],
+            })
+            .unwrap();
+            input.set_material(l, &m);
+            materials.push(m);
+        }
+        input.f[0][5] = -1.0; // det f < 0
+        input.be[2][6] = Real::NAN;
+        (input, materials)
+    }
+
+    #[test]
+    fn vector_and_scalar_paths_agree_bit_for_bit() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            let mut branches = [0usize; 3];
+            for seed in 0..500 {
+                let (input, _) = random_input(seed);
+                let (mut a, mut b) = (PlanarOutput::default(), PlanarOutput::default());
+                update_lanes(&input, &mut a);
+                // SAFETY: the processor has AVX-512F (checked above).
+                unsafe { update_avx512(&input, &mut b) };
+                assert_eq!(a.valid, b.valid);
+                assert_eq!(a.branch, b.branch);
+                for l in (0..LANES).filter(|&l| a.valid[l]) {
+                    branches[a.branch[l] as usize] += 1;
+                    let bits = |o: &PlanarOutput| {
+                        let mut v: Vec<u64> = Vec::new();
+                        for k in 0..4 {
+                            v.extend([o.tau[k][l], o.be[k][l], o.piola[k][l]].map(Real::to_bits));
+                        }
+                        v.extend([o.det[l], o.plastic_multiplier[l]].map(Real::to_bits));
+                        v
+                    };
+                    assert_eq!(bits(&a), bits(&b), "seed {seed}, lane {l}");
+                }
+                assert!(!a.valid[5] && !a.valid[6]);
+            }
+            assert!(
+                branches.iter().all(|&n| n > 50),
+                "branches taken: {branches:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn lanes_equal_the_general_update() {
+        // Each valid lane against the 3x3 path of `DruckerPrager::update` (nalgebra's
+        // decomposition, the standard library's ln and exp).
+        for seed in 0..200 {
+            let (input, materials) = random_input(seed);
+            let mut out = PlanarOutput::default();
+            update(&input, &mut out);
+            for l in (0..LANES).filter(|&l| out.valid[l]) {
+                let f = crate::math::Mat3::new(
+                    input.f[0][l],
+                    input.f[1][l],
+                    0.0,
+                    input.f[2][l],
+                    input.f[3][l],
+                    0.0,
+                    0.0,
+                    0.0,
+                    input.f[4][l],
+                );
+                let be = crate::math::Mat3::new(
+                    input.be[0][l],
+                    input.be[1][l],
+                    0.0,
+                    input.be[1][l],
+                    input.be[2][l],
+                    0.0,
+                    0.0,
+                    0.0,
+                    input.be[3][l],
+                );
+                let mat = &materials[l];
+                let general = mat.update(&f, &be, false).unwrap();
+                let tau = general.kirchhoff_stress;
+                let scale = tau.norm() + mat.kappa() + 1e-6 * 20e6;
+                let got = [out.tau[0][l], out.tau[1][l], out.tau[2][l], out.tau[3][l]];
+                let want = [tau[(0, 0)], tau[(0, 1)], tau[(1, 1)], tau[(2, 2)]];
+                for (g, w) in got.iter().zip(want) {
+                    assert!(
+                        (g - w).abs() <= 1e-9 * scale,
+                        "seed {seed}, lane {l}: {got:?} vs {want:?}"
+                    );
+                }
+                assert_eq!(out.return_branch(l), general.branch);
+            }
+        }
+    }
+
+    #[test]
+    fn exponential_is_within_two_units_in_the_last_place() {
+        let mut worst: Real = 0.0;
+        for k in -70_000..=70_000 {
+            let x = k as Real * 1.0e-2 + 1e-7 * (k % 7) as Real;
+            worst = worst.max(ulps(exp_bounded(x), x.exp()));
+        }
+        for k in -10_000..=10_000 {
+            let x = k as Real * 1.7e-7;
+            worst = worst.max(ulps(exp_bounded(x), x.exp()));
+        }
+        assert!(worst <= 2.0, "exp: {worst} ulps");
+        assert_eq!(exp_bounded(0.0), 1.0);
+    }
+}
