@@ -21,7 +21,8 @@ def _validate(args) -> int:
 def _bench(args) -> int:
     from . import benchmark
 
-    benchmark.main(["--output", args.output] + (["--quick"] if args.quick else []))
+    benchmark.main(["--output", args.output] + (["--quick"] if args.quick else [])
+                   + (["--no-accuracy"] if args.no_accuracy else []))
     return 0
 
 
@@ -36,8 +37,11 @@ def main(argv=None) -> int:
     v.add_argument("--output", default="granusph-validation", help="output folder")
     v.add_argument("--threads", type=int, default=None)
     v.set_defaults(func=_validate)
-    b = sub.add_parser("bench", help="throughput table (particle-steps/s against size)")
-    b.add_argument("--quick", action="store_true", help="small sizes only")
+    b = sub.add_parser("bench", help="throughput table (particle-steps/s against size) and "
+                       "speed-against-error table (the 2D a = 2 column at several spacings)")
+    b.add_argument("--quick", action="store_true", help="small sizes and coarse spacings only")
+    b.add_argument("--no-accuracy", action="store_true",
+                   help="skip the speed-against-error table")
     b.add_argument("--output", default="granusph-bench.json", help="JSON output file")
     b.set_defaults(func=_bench)
     args = parser.parse_args(argv)
