@@ -1,6 +1,8 @@
 """The SPH solver: walls, kinematics of the deformation gradient, equilibrium,
 conservation, determinism and input checks (the solver issue's acceptance tests)."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -116,6 +118,55 @@ def free_block(**options):
 
 def interior(pts, margin):
     return np.all((pts > margin) & (pts < 0.3 - margin), axis=1)
+
+
+def sliding_block_friction(dim, dx, match="plane_strain_psi0", width=0.3):
+    """A 0.3 m long, 0.06 m high block of sand launched at 1 m/s along a no-slip floor
+    (3D: a slab ``width`` wide against a mirror plane at y = 0, so that it stays near
+    plane strain): its mean velocity falls at mu_b g, where mu_b is the basal friction
+    the floor mobilises (the floor's shear force over the weight: no other horizontal
+    force acts on the sand). Fitted over 10 ms to 80 ms while the block still slides."""
+    if dim == 2:
+        sim = granusph.Simulation(2, particle_spacing=dx, threads=2)
+        sim.add_wall(scenes.floor(-0.1, 1.2, dx, layers(sim)))
+        pts = scenes.block([0.0, 0.0], [0.3, 0.06], dx)
+    else:
+        sim = granusph.Simulation(3, particle_spacing=dx, threads=2, symmetry_planes=[(1, 0.0)])
+        n = layers(sim)
+        sim.add_wall(scenes.block([-0.1 - n * dx, -n * dx, -n * dx],
+                                  [1.2 + n * dx, width + 0.1, 0.0], dx))
+        pts = scenes.block([0.0, 0.0, 0.0], [0.3, width, 0.06], dx)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # a plane-strain match in 3D, on purpose
+        sim.add_sediment(pts, sand(match=match))
+    v = np.zeros((sim.n_sediment, dim))
+    v[:, 0] = 1.0
+    sim.set_velocities(v)
+    ts, vs = [], []
+    while sim.time < 0.08:
+        sim.run(sim.time + 0.005, progress=False)
+        ts.append(sim.time)
+        vs.append(sim.velocities[:, 0].mean())
+    ts, vs = np.array(ts), np.array(vs)
+    keep = ts > 0.01
+    assert vs[-1] > 0.2  # still sliding over the whole fit
+    return -np.polyfit(ts[keep], vs[keep], 1)[0] / G
+
+
+def test_no_slip_floor_mobilises_the_sands_shear_strength():
+    """A block sliding on the no-slip dummy floor is braked by the sand's own strength in
+    the sheared layer above the floor. Rigid-plastic simple shear without dilation, with
+    the principal stresses at 45 deg, gives tau / sigma_n = sin(phi) on the floor (the psi
+    = 0 match is exact Mohr–Coulomb in plane strain): 0.602 at 37 deg. Measured 0.510 at
+    dx = 0.01 m (0.461 at 0.02, 0.531 at 0.005: it grows towards sin(phi) as the sheared
+    layer is resolved); bound: below sin(phi) and within 20% of it. The 3D floor gives
+    the same friction as the 2D one within 6% (measured 4%) on a wide slab."""
+    mu_2d = sliding_block_friction(2, 0.01)
+    sin_phi = np.sin(np.radians(37.0))
+    assert 0.8 * sin_phi < mu_2d < sin_phi, mu_2d
+    mu_2d_coarse = sliding_block_friction(2, 0.02)
+    mu_3d_coarse = sliding_block_friction(3, 0.02)
+    assert mu_3d_coarse == pytest.approx(mu_2d_coarse, rel=0.06), (mu_2d_coarse, mu_3d_coarse)
 
 
 def test_rigid_translation_produces_no_stress():
