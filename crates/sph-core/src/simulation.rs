@@ -246,6 +246,16 @@ const FACTOR_SCRATCH: usize = 512;
 /// grain) and `M^-1` would amplify the displacement noise without bound.
 const CORRECTION_MIN_SINGULAR_VALUE: Real = 0.25;
 
+/// The per-particle outputs of a stress pass, taken out of the simulation while it runs.
+struct StressBuffers<const D: usize> {
+    be: Vec<Mat3>,
+    tau: Vec<Mat3>,
+    branch: Vec<ReturnBranch>,
+    rho_next: Vec<Real>,
+    piola: Vec<MatD<D>>,
+    status: Vec<u8>,
+}
+
 /// Return branches of one stress pass, and its first failed particle, reduced in the
 /// pass's own parallel region.
 #[derive(Debug, Clone, Copy)]
@@ -1399,56 +1409,54 @@ impl<const D: usize> Simulation<D> {
     /// goes into the next-state buffer, since the accelerations use the start-of-step
     /// value. After a failed pass the state is that of the failed step.
     fn stress_pass(&mut self) -> Result<BranchTally> {
-        if D == 2 {
-            return self.stress_pass_planar();
-        }
-        let plane_strain = D == 2;
-        let mut be = std::mem::take(&mut self.sediment.elastic_left_cauchy_green);
-        let mut tau = std::mem::take(&mut self.sediment.kirchhoff_stress);
-        let mut branch = std::mem::take(&mut self.sediment.branch);
-        let mut rho_next = std::mem::take(&mut self.density_next);
-        let mut piola = std::mem::take(&mut self.sediment.piola_stress);
-        let mut status = std::mem::take(&mut self.status);
-        let this = &*self;
-        let tally = be
+        let mut out = StressBuffers {
+            be: std::mem::take(&mut self.sediment.elastic_left_cauchy_green),
+            tau: std::mem::take(&mut self.sediment.kirchhoff_stress),
+            branch: std::mem::take(&mut self.sediment.branch),
+            rho_next: std::mem::take(&mut self.density_next),
+            piola: std::mem::take(&mut self.sediment.piola_stress),
+            status: std::mem::take(&mut self.status),
+        };
+        let tally = if D == 2 {
+            self.planar_updates(&mut out)
+        } else {
+            self.general_updates(&mut out)
+        };
+        let s = &mut self.sediment;
+        s.elastic_left_cauchy_green = out.be;
+        s.kirchhoff_stress = out.tau;
+        s.branch = out.branch;
+        s.piola_stress = out.piola;
+        self.density_next = out.rho_next;
+        self.status = out.status;
+        self.check_status(tally.first_bad)?;
+        Ok(tally)
+    }
+
+    /// The 3D material updates of [`Self::stress_pass`], one particle at a time.
+    fn general_updates(&self, out: &mut StressBuffers<D>) -> BranchTally {
+        out.be
             .par_iter_mut()
-            .zip(tau.par_iter_mut())
-            .zip(rho_next.par_iter_mut())
-            .zip(branch.par_iter_mut())
-            .zip(piola.par_iter_mut())
-            .zip(status.par_iter_mut())
+            .zip(out.tau.par_iter_mut())
+            .zip(out.rho_next.par_iter_mut())
+            .zip(out.branch.par_iter_mut())
+            .zip(out.piola.par_iter_mut())
+            .zip(out.status.par_iter_mut())
             .enumerate()
             .map(|(i, (((((be, tau), rho), branch), p), st))| {
-                let s = &this.sediment;
-                let f = this.deformation_gradient_of(i);
-                let mat = &this.materials[s.material[i] as usize];
-                match mat.update(&f, be, plane_strain) {
+                let s = &self.sediment;
+                let f = self.deformation_gradient_of(i);
+                let mat = &self.materials[s.material[i] as usize];
+                match mat.update(&f, be, false) {
                     Ok(u) => {
                         *be = u.elastic_left_cauchy_green;
                         *tau = u.kirchhoff_stress;
                         *branch = u.branch;
                         // P = det(f) sigma f^-T = (rho_n / rho_0) tau f^-T.
                         let scale = s.density[i] / s.reference_density[i];
-                        let det = if plane_strain {
-                            // The in-plane block alone (the third axis is decoupled and
-                            // only P's in-plane block is used).
-                            let (f11, f12, f21, f22) = (f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)]);
-                            let det2 = f11 * f22 - f12 * f21;
-                            let inv_t = MatD::<D>::from_fn(|r, c| match (r, c) {
-                                (0, 0) => f22,
-                                (0, 1) => -f21,
-                                (1, 0) => -f12,
-                                _ => f11,
-                            }) / det2;
-                            let tau2: MatD<D> = in_plane(&u.kirchhoff_stress);
-                            *p = tau2 * inv_t * scale;
-                            det2 * f[(2, 2)]
-                        } else {
-                            let f_inv_t = f.try_inverse().unwrap_or_else(Mat3::zeros).transpose();
-                            *p = in_plane(&(u.kirchhoff_stress * f_inv_t * scale));
-                            f.determinant()
-                        };
-                        *rho = s.density[i] / det;
+                        let f_inv_t = f.try_inverse().unwrap_or_else(Mat3::zeros).transpose();
+                        *p = in_plane(&(u.kirchhoff_stress * f_inv_t * scale));
+                        *rho = s.density[i] / f.determinant();
                         *st = if p.iter().all(|x| x.is_finite()) && rho.is_finite() {
                             STATUS_OK
                         } else {
@@ -1459,44 +1467,29 @@ impl<const D: usize> Simulation<D> {
                 }
                 BranchTally::of(i, *branch, *st)
             })
-            .reduce(BranchTally::default, BranchTally::merge);
-        let s = &mut self.sediment;
-        s.elastic_left_cauchy_green = be;
-        s.kirchhoff_stress = tau;
-        s.branch = branch;
-        s.piola_stress = piola;
-        self.density_next = rho_next;
-        self.status = status;
-        self.check_status(tally.first_bad)?;
-        Ok(tally)
+            .reduce(BranchTally::default, BranchTally::merge)
     }
 
-    /// [`Self::stress_pass`] in plane strain: the material update of [`planar::LANES`]
+    /// The plane-strain material updates of [`Self::stress_pass`], [`planar::LANES`]
     /// particles at a time ([`planar::update`], vector instructions where the processor
-    /// has them), the same arithmetic for every thread count and instruction set.
-    fn stress_pass_planar(&mut self) -> Result<BranchTally> {
-        let mut be = std::mem::take(&mut self.sediment.elastic_left_cauchy_green);
-        let mut tau = std::mem::take(&mut self.sediment.kirchhoff_stress);
-        let mut branch = std::mem::take(&mut self.sediment.branch);
-        let mut rho_next = std::mem::take(&mut self.density_next);
-        let mut piola = std::mem::take(&mut self.sediment.piola_stress);
-        let mut status = std::mem::take(&mut self.status);
-        let this = &*self;
-        let tally = be
-            .par_chunks_mut(planar::LANES)
-            .zip(tau.par_chunks_mut(planar::LANES))
-            .zip(rho_next.par_chunks_mut(planar::LANES))
-            .zip(branch.par_chunks_mut(planar::LANES))
-            .zip(piola.par_chunks_mut(planar::LANES))
-            .zip(status.par_chunks_mut(planar::LANES))
+    /// has them): the same arithmetic for every thread count and instruction set.
+    fn planar_updates(&self, out: &mut StressBuffers<D>) -> BranchTally {
+        const L: usize = planar::LANES;
+        out.be
+            .par_chunks_mut(L)
+            .zip(out.tau.par_chunks_mut(L))
+            .zip(out.rho_next.par_chunks_mut(L))
+            .zip(out.branch.par_chunks_mut(L))
+            .zip(out.piola.par_chunks_mut(L))
+            .zip(out.status.par_chunks_mut(L))
             .enumerate()
             .map(|(chunk, (((((be, tau), rho), branch), p), st))| {
-                let s = &this.sediment;
-                let base = chunk * planar::LANES;
+                let s = &self.sediment;
+                let base = chunk * L;
                 let mut input = planar::PlanarInput::default();
                 for (l, b) in be.iter().enumerate() {
                     let i = base + l;
-                    let f = this.deformation_gradient_of(i);
+                    let f = self.deformation_gradient_of(i);
                     input.f[0][l] = f[(0, 0)];
                     input.f[1][l] = f[(0, 1)];
                     input.f[2][l] = f[(1, 0)];
@@ -1507,23 +1500,21 @@ impl<const D: usize> Simulation<D> {
                     input.be[2][l] = b[(1, 1)];
                     input.be[3][l] = b[(2, 2)];
                     input.density_ratio[l] = s.density[i] / s.reference_density[i];
-                    input.set_material(l, &this.materials[s.material[i] as usize]);
+                    input.set_material(l, &self.materials[s.material[i] as usize]);
                 }
-                let mut out = planar::PlanarOutput::default();
-                planar::update(&input, &mut out);
+                let mut res = planar::PlanarOutput::default();
+                planar::update(&input, &mut res);
                 let mut tally = BranchTally::default();
                 for l in 0..be.len() {
                     let i = base + l;
-                    if out.valid[l] {
-                        let (b11, b12, b22, b33) =
-                            (out.be[0][l], out.be[1][l], out.be[2][l], out.be[3][l]);
+                    if res.valid[l] {
+                        let [b11, b12, b22, b33] = res.be.map(|x| x[l]);
                         be[l] = Mat3::new(b11, b12, 0.0, b12, b22, 0.0, 0.0, 0.0, b33);
-                        let (t11, t12, t22, t33) =
-                            (out.tau[0][l], out.tau[1][l], out.tau[2][l], out.tau[3][l]);
+                        let [t11, t12, t22, t33] = res.tau.map(|x| x[l]);
                         tau[l] = Mat3::new(t11, t12, 0.0, t12, t22, 0.0, 0.0, 0.0, t33);
-                        branch[l] = out.return_branch(l);
-                        p[l] = MatD::<D>::from_fn(|r, c| out.piola[2 * r + c][l]);
-                        rho[l] = s.density[i] / out.det[l];
+                        branch[l] = res.return_branch(l);
+                        p[l] = MatD::<D>::from_fn(|r, c| res.piola[2 * r + c][l]);
+                        rho[l] = s.density[i] / res.det[l];
                         st[l] = if p[l].iter().all(|x| x.is_finite()) && rho[l].is_finite() {
                             STATUS_OK
                         } else {
@@ -1536,16 +1527,7 @@ impl<const D: usize> Simulation<D> {
                 }
                 tally
             })
-            .reduce(BranchTally::default, BranchTally::merge);
-        let s = &mut self.sediment;
-        s.elastic_left_cauchy_green = be;
-        s.kirchhoff_stress = tau;
-        s.branch = branch;
-        s.piola_stress = piola;
-        self.density_next = rho_next;
-        self.status = status;
-        self.check_status(tally.first_bad)?;
-        Ok(tally)
+            .reduce(BranchTally::default, BranchTally::merge)
     }
 
     /// Runs one pass of the step on the current state without advancing time, for
