@@ -375,34 +375,19 @@ fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
         out.tau[1][l] = if apex { 0.0 } else { cs * (s1[l] - s2[l]) };
         out.tau[2][l] = if apex { s1[l] } else { ss * s1[l] + cc * s2[l] };
         out.tau[3][l] = s3[l];
-        out.be[0][l] = if elastic {
-            t11[l]
-        } else if apex {
-            x1
-        } else {
-            cc * x1 + ss * x2
+        let pick = |on_elastic: Real, on_apex: Real, on_cone: Real| {
+            if elastic {
+                on_elastic
+            } else if apex {
+                on_apex
+            } else {
+                on_cone
+            }
         };
-        out.be[1][l] = if elastic {
-            t12[l]
-        } else if apex {
-            0.0
-        } else {
-            cs * (x1 - x2)
-        };
-        out.be[2][l] = if elastic {
-            t22[l]
-        } else if apex {
-            x1
-        } else {
-            ss * x1 + cc * x2
-        };
-        out.be[3][l] = if elastic {
-            t33[l]
-        } else if apex {
-            x1
-        } else {
-            x3
-        };
+        out.be[0][l] = pick(t11[l], x1, cc * x1 + ss * x2);
+        out.be[1][l] = pick(t12[l], 0.0, cs * (x1 - x2));
+        out.be[2][l] = pick(t22[l], x1, ss * x1 + cc * x2);
+        out.be[3][l] = pick(t33[l], x1, x3);
     }
 
     // P = (rho_n / rho_0) tau f^-T on the in-plane block, and det f.
@@ -425,6 +410,7 @@ fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
 mod tests {
     use super::*;
     use crate::material::{DruckerPragerMatch, MaterialParams};
+    use crate::math::Mat3;
 
     fn ulps(a: Real, b: Real) -> Real {
         (a - b).abs() / (b.abs() * Real::EPSILON)
@@ -548,28 +534,10 @@ mod tests {
             let mut out = PlanarOutput::default();
             update(&input, &mut out);
             for l in (0..LANES).filter(|&l| out.valid[l]) {
-                let f = crate::math::Mat3::new(
-                    input.f[0][l],
-                    input.f[1][l],
-                    0.0,
-                    input.f[2][l],
-                    input.f[3][l],
-                    0.0,
-                    0.0,
-                    0.0,
-                    input.f[4][l],
-                );
-                let be = crate::math::Mat3::new(
-                    input.be[0][l],
-                    input.be[1][l],
-                    0.0,
-                    input.be[1][l],
-                    input.be[2][l],
-                    0.0,
-                    0.0,
-                    0.0,
-                    input.be[3][l],
-                );
+                let [f11, f12, f21, f22, f33] = input.f.map(|x| x[l]);
+                let [b11, b12, b22, b33] = input.be.map(|x| x[l]);
+                let f = Mat3::new(f11, f12, 0.0, f21, f22, 0.0, 0.0, 0.0, f33);
+                let be = Mat3::new(b11, b12, 0.0, b12, b22, 0.0, 0.0, 0.0, b33);
                 let mat = &materials[l];
                 let general = mat.update(&f, &be, false).unwrap();
                 let tau = general.kirchhoff_stress;
