@@ -1,8 +1,11 @@
-//! Throughput of the material update (updates per second), plane strain and 3D.
+//! Throughput of the material update (updates per second): plane strain one particle a
+//! call (`DruckerPrager::update`, the element-test path), plane strain eight particles a
+//! call (`material::planar::update`, the simulation's path) and 3D.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 mod support;
 
+use sph_core::material::planar::{self, PlanarInput, PlanarOutput, LANES};
 use sph_core::material::{DruckerPrager, DruckerPragerMatch};
 use sph_core::math::{Mat3, Vec3};
 use std::hint::black_box;
@@ -57,6 +60,43 @@ fn material_update(c: &mut Criterion) {
             })
         });
     }
+    let lanes: Vec<PlanarInput> = inputs(n, true, &mat)
+        .chunks(LANES)
+        .map(|chunk| {
+            let mut input = PlanarInput::default();
+            for (l, (f, be)) in chunk.iter().enumerate() {
+                for (k, v) in [f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)], f[(2, 2)]]
+                    .into_iter()
+                    .enumerate()
+                {
+                    input.f[k][l] = v;
+                }
+                for (k, v) in [be[(0, 0)], be[(0, 1)], be[(1, 1)], be[(2, 2)]]
+                    .into_iter()
+                    .enumerate()
+                {
+                    input.be[k][l] = v;
+                }
+                input.set_material(l, &mat);
+            }
+            input
+        })
+        .collect();
+    group.bench_with_input(
+        BenchmarkId::new("plane_strain_lanes", n),
+        &lanes,
+        |b, lanes| {
+            b.iter(|| {
+                let mut acc = 0.0;
+                let mut out = PlanarOutput::default();
+                for input in lanes {
+                    planar::update(black_box(input), &mut out);
+                    acc += out.tau[2].iter().sum::<f64>();
+                }
+                black_box(acc)
+            })
+        },
+    );
     group.finish();
 }
 
