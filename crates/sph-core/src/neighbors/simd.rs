@@ -17,7 +17,8 @@ use crate::kernel::{Kernel, WendlandC6};
 use crate::math::{Real, VecD};
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// Whether the AVX-512 paths are taken: the processor supports AVX-512F,
+/// Whether the AVX-512 paths are taken (the pair geometry here and the plane-strain
+/// material update of `material::planar`): the processor supports AVX-512F,
 /// `GRANUSPH_SIMD` is not `0` and [`set_simd_enabled`] has not turned them off.
 pub(crate) fn available() -> bool {
     use std::sync::OnceLock;
