@@ -24,7 +24,7 @@ def test_bench_writes_throughput_and_speed_against_error(tmp_path, capsys):
         assert r["runout_error"] == pytest.approx(validation.score_runout_2d(2.0, r["runout"]))
         assert r["height_error"] == pytest.approx(abs(r["height"] - r["height_law"])
                                                   / r["height_law"])
-        assert 0 < r["mass_extent_90"] < r["runout"] + 1.0
+        assert 0 < r["mass_extent_90"] < r["mass_extent_99"]
         assert r["wall_time_s"] > 0 and r["steps"] > 0
     printed = capsys.readouterr().out
-    assert "90% mass/d0" in printed and "p-steps/s" in printed
+    assert "99% mass/d0" in printed and "p-steps/s" in printed

@@ -77,8 +77,8 @@ def accuracy_case(particle_spacing: float, *, aspect: float = 2.0,
     """One row of the speed-against-error table: the half column of ``aspect`` (phi =
     37 deg, the seed's plane-strain match) at ``particle_spacing`` (m), run to rest by
     :func:`granusph.validation.run_column_2d`; runout and height over d0 with their
-    errors against Lube (2005), and the distance within which 90% of the mass lies
-    (:func:`granusph.measure.mass_extent`), which converges where the runout does so
+    errors against Lube (2005), and the distances within which 90% and 99% of the mass
+    lie (:func:`granusph.measure.mass_extent`), which converge where the runout does so
     slowly (docs/validation.md)."""
     from . import validation
 
@@ -86,14 +86,14 @@ def accuracy_case(particle_spacing: float, *, aspect: float = 2.0,
                                  threads=threads)
     keys = ("aspect", "particle_spacing", "particles", "steps", "wall_time_s", "threads",
             "particle_steps_per_s", "runout", "runout_law", "runout_error", "height",
-            "height_law", "height_error", "mass_extent_90", "ended")
+            "height_law", "height_error", "mass_extent_90", "mass_extent_99", "ended")
     return {k: r[k] for k in keys}
 
 
 def _accuracy_table(spacings, threads) -> list:
     print(f"\n{'a':>3} {'dx (m)':>7} {'particles':>9} {'steps':>7} {'wall (s)':>9} "
           f"{'p-steps/s':>10} {'runout/d0':>9} {'error':>7} {'height/d0':>9} {'error':>7} "
-          f"{'90% mass/d0':>11}")
+          f"{'90% mass/d0':>11} {'99% mass/d0':>11}")
     rows = []
     for dx in spacings:
         r = accuracy_case(dx, threads=threads)
@@ -101,7 +101,8 @@ def _accuracy_table(spacings, threads) -> list:
         print(f"{r['aspect']:>3g} {dx:>7g} {r['particles']:>9} {r['steps']:>7} "
               f"{r['wall_time_s']:>9.1f} {r['particle_steps_per_s']:>10.2e} "
               f"{r['runout']:>9.3f} {r['runout_error']:>7.1%} {r['height']:>9.3f} "
-              f"{r['height_error']:>7.1%} {r['mass_extent_90']:>11.3f}", flush=True)
+              f"{r['height_error']:>7.1%} {r['mass_extent_90']:>11.3f} "
+              f"{r['mass_extent_99']:>11.3f}", flush=True)
     return rows
 
 

@@ -98,6 +98,7 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                height_error=abs(height - law_h) / law_h,
                deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                mass_extent_90=measure.mass_extent(sim, fraction=0.9) / d0,
+               mass_extent_99=measure.mass_extent(sim, fraction=0.99) / d0,
                diagnostics=sim.diagnostics(), **_cost(sim, wall))
     if keep_positions:
         out["positions"] = sim.positions.tolist()
@@ -126,6 +127,7 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                 height_error=abs(height - law_h) / law_h,
                 deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                 mass_extent_90=measure.mass_extent(sim, fraction=0.9) / r0,
+                mass_extent_99=measure.mass_extent(sim, fraction=0.99) / r0,
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 
@@ -201,7 +203,7 @@ def _markdown(results: List[Dict]) -> str:
     cols = [r for r in results if r["case"] in ("column_2d", "column_3d")]
     if cols:
         lines += ["| case | a | phi | match | dx (m) | particles | steps | wall (s) | threads | "
-                  "p-steps/s | runout | law | error | height | law | error | 90% of mass within |",
+                  "p-steps/s | runout | law | error | height | law | error | 90% / 99% of mass within |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in cols:
             lines.append(
@@ -210,7 +212,8 @@ def _markdown(results: List[Dict]) -> str:
                 f"{r['wall_time_s']:.1f} | {r['threads']} | {r['particle_steps_per_s']:.2e} | "
                 f"{r['runout']:.3f} | {r['runout_law']:.3f} | {r['runout_error']:.1%} | "
                 f"{r['height']:.3f} | {r['height_law']:.3f} | {r['height_error']:.1%} | "
-                f"{r.get('mass_extent_90', float('nan')):.3f} |")
+                f"{r.get('mass_extent_90', float('nan')):.3f} / "
+                f"{r.get('mass_extent_99', float('nan')):.3f} |")
     fl = [r for r in results if r["case"] == "flume"]
     if fl:
         lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | "
