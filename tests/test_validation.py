@@ -107,8 +107,12 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
     data = json.loads((tmp_path / "results.json").read_text())
     assert [d["case"] for d in data] == ["column_2d", "flume"]
     for key in ("particles", "steps", "wall_time_s", "threads", "particle_steps_per_s",
-                "runout", "runout_law", "runout_error", "match"):
+                "runout", "runout_law", "runout_error", "match", "mass_extent_90",
+                "mass_extent_99", "mass_extent_99_error"):
         assert key in data[0]
+    r = data[0]
+    assert r["mass_extent_99_error"] == pytest.approx(
+        validation.score_runout_2d(r["aspect"], r["mass_extent_99"]))
     assert "| column_2d | 1 | 37 |" in (tmp_path / "results.md").read_text()
     for name in ("runout_height_2d.png", "flume_force.png", "flume_snapshots.png"):
         assert (tmp_path / name).stat().st_size > 5000

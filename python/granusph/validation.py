@@ -70,6 +70,13 @@ def _run_to_rest(sim, until: float, *, fraction: float = 1e-4, min_time: float =
     return time.perf_counter() - start, ended
 
 
+def _mass_extent_99(value: float, score) -> Dict:
+    """The distance within which 99% of the mass lies (over d0 or r0) and its error
+    against the runout law: a converged measure of the deposit's reach, reported beside
+    physics.md's runout, which converges slowly (docs/validation.md, section 1c)."""
+    return dict(mass_extent_99=value, mass_extent_99_error=score(value))
+
+
 def _cost(sim, wall: float) -> Dict:
     return dict(particles=int(sim.n_sediment), walls=int(sim.n_walls), steps=int(sim.step_count),
                 wall_time_s=wall, threads=int(sim.threads), dt_s=float(sim.dt),
@@ -98,7 +105,8 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                height_error=abs(height - law_h) / law_h,
                deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                mass_extent_90=measure.mass_extent(sim, fraction=0.9) / d0,
-               mass_extent_99=measure.mass_extent(sim, fraction=0.99) / d0,
+               **_mass_extent_99(measure.mass_extent(sim, fraction=0.99) / d0,
+                                 lambda v: score_runout_2d(aspect, v)),
                diagnostics=sim.diagnostics(), **_cost(sim, wall))
     if keep_positions:
         out["positions"] = sim.positions.tolist()
@@ -127,7 +135,8 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                 height_error=abs(height - law_h) / law_h,
                 deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                 mass_extent_90=measure.mass_extent(sim, fraction=0.9) / r0,
-                mass_extent_99=measure.mass_extent(sim, fraction=0.99) / r0,
+                **_mass_extent_99(measure.mass_extent(sim, fraction=0.99) / r0,
+                                  lambda v: abs(v - law_r) / law_r),
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 
