@@ -151,7 +151,7 @@ def main(argv=None) -> list:
     accuracy = []
     if not args.no_accuracy:
         spacings = ACCURACY_SPACINGS_QUICK if args.quick else ACCURACY_SPACINGS
-        accuracy = _accuracy_table(spacings, max(args.threads))
+        accuracy = _accuracy_table(spacings, max(args.threads, default=None))
     with open(args.output, "w") as f:
         json.dump(dict(throughput=rows, accuracy=accuracy), f, indent=1)
     print(f"wrote {args.output}")

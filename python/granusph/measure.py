@@ -22,11 +22,11 @@ __all__ = [
 #: Default deposit threshold on the kernel sum, as a fraction of the interior value.
 #: A particle above 0.9 has (nearly) full kernel support, which a layer on the floor
 #: gives only where it is about 6 dx thick, so the runout measured on such particles
-#: under-reads the deposit's edge by the length of toe thinner than that (tens of spacings on a shallow toe), a bias that
-#: vanishes slowly as dx -> 0 (docs/validation.md, section 1b). Lower thresholds reach the
-#: free-surface particles (0.5-0.7) but also isolated grains (0.39 with h = 1.5 dx) and
-#: one-grain-thick sheets thrown ahead, which do not shrink with refinement. Measured on
-#: the a = 2 column: 0.9 gives 2.47 d0 at dx = 0.02 m and 3.38 d0 at 0.01 m (Lube 3.40);
+#: under-reads the deposit's edge by the length of toe thinner than that (tens of
+#: spacings on a shallow toe), a bias that vanishes slowly as dx -> 0
+#: (docs/validation.md, section 1b). Lower thresholds reach the free-surface particles
+#: (0.5-0.7) but also isolated grains (0.39 with h = 1.5 dx) and one-grain-thick sheets
+#: thrown ahead, which do not shrink with refinement. Measured on the a = 2 column: 0.9 gives 2.47 d0 at dx = 0.02 m and 3.38 d0 at 0.01 m (Lube 3.40);
 #: 0.5 gives 5.24 and 4.55.
 DEFAULT_DEPOSIT_THRESHOLD = 0.9
 
@@ -98,14 +98,13 @@ def mass_extent(sim, *, fraction: float = 0.9, origin=0.0) -> float:
     """Distance (m) from the centreline (2D: ``x = origin``) or the axis (3D: ``(x, y) =
     origin``) within which ``fraction`` of the sediment's mass lies.
 
-    A measure of how far a deposit reaches that converges with the particle spacing and
-    the time step where the runout of :func:`runout` converges slowly: the runout
-    samples the deposit's thin, shallow toe, where whether a particle passes the
-    kernel-sum threshold depends on the toe's thickness in spacings (so it moves by a
-    fraction of a spacing in thickness, which is many spacings along a toe of small
-    slope); a mass quantile depends only on where the sand is, and an isolated grain
-    carries ``1/N`` of it. It is not Lube's runout, which is the deposit's edge
-    (``fraction -> 1``). Both sides of a full column are pooled.
+    How far a deposit reaches, in a form that converges with the particle spacing and
+    the time step. The runout of :func:`runout` converges slowly: it lies where the
+    deposit's shallow toe is a few spacings thick, so a change of a fraction of a
+    spacing in thickness moves it by many spacings. A mass quantile depends only on
+    where the sand is, and an isolated grain carries ``1/N`` of it. It is not Lube's
+    runout, which is the deposit's edge (``fraction -> 1``). Both sides of a full column
+    are pooled.
     """
     if not (0.0 < fraction < 1.0):
         raise ParameterError(f"invalid parameter `fraction` = {fraction}: must be in (0, 1)")

@@ -70,13 +70,6 @@ def _run_to_rest(sim, until: float, *, fraction: float = 1e-4, min_time: float =
     return time.perf_counter() - start, ended
 
 
-def _mass_extent_99(value: float, score) -> Dict:
-    """The distance within which 99% of the mass lies (over d0 or r0) and its error
-    against the runout law: a converged measure of the deposit's reach, reported beside
-    physics.md's runout, which converges slowly (docs/validation.md, section 1c)."""
-    return dict(mass_extent_99=value, mass_extent_99_error=score(value))
-
-
 def _cost(sim, wall: float) -> Dict:
     return dict(particles=int(sim.n_sediment), walls=int(sim.n_walls), steps=int(sim.step_count),
                 wall_time_s=wall, threads=int(sim.threads), dt_s=float(sim.dt),
@@ -96,6 +89,9 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
     wall, ended = _run_to_rest(sim, until)
     runout = measure.runout(sim) / d0
     height = measure.final_height(sim) / d0
+    # The deposit's reach by mass quantiles, which converge where the runout does so
+    # slowly (docs/validation.md, section 1c).
+    ext90, ext99 = (measure.mass_extent(sim, fraction=f) / d0 for f in (0.9, 0.99))
     law_h = float(scenes.lube_2005_height(aspect))
     out = dict(case="column_2d", aspect=aspect, friction_angle=friction_angle, match=match,
                particle_spacing=particle_spacing, d0=d0, half=half, ended=ended,
@@ -104,9 +100,8 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                runout_error=score_runout_2d(aspect, runout), height=height, height_law=law_h,
                height_error=abs(height - law_h) / law_h,
                deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
-               mass_extent_90=measure.mass_extent(sim, fraction=0.9) / d0,
-               **_mass_extent_99(measure.mass_extent(sim, fraction=0.99) / d0,
-                                 lambda v: score_runout_2d(aspect, v)),
+               mass_extent_90=ext90, mass_extent_99=ext99,
+               mass_extent_99_error=score_runout_2d(aspect, ext99),
                diagnostics=sim.diagnostics(), **_cost(sim, wall))
     if keep_positions:
         out["positions"] = sim.positions.tolist()
@@ -126,6 +121,7 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
     wall, ended = _run_to_rest(sim, until)
     runout = measure.radial_runout(sim) / r0
     height = measure.final_height(sim) / r0
+    ext90, ext99 = (measure.mass_extent(sim, fraction=f) / r0 for f in (0.9, 0.99))
     law_r = float(scenes.lube_2004_runout(aspect))
     law_h = float(scenes.lube_2004_height(aspect))
     return dict(case="column_3d", aspect=aspect, friction_angle=friction_angle, match=match,
@@ -134,9 +130,8 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                 runout_error=abs(runout - law_r) / law_r, height=height, height_law=law_h,
                 height_error=abs(height - law_h) / law_h,
                 deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
-                mass_extent_90=measure.mass_extent(sim, fraction=0.9) / r0,
-                **_mass_extent_99(measure.mass_extent(sim, fraction=0.99) / r0,
-                                  lambda v: abs(v - law_r) / law_r),
+                mass_extent_90=ext90, mass_extent_99=ext99,
+                mass_extent_99_error=abs(ext99 - law_r) / law_r,
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 

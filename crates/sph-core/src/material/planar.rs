@@ -303,9 +303,14 @@ fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
     let mut e2 = [0.0; LANES];
     let mut e3 = [0.0; LANES];
     for l in 0..LANES {
-        let min = lam1[l].min(lam2[l]).min(t33[l]);
-        out.min_eigenvalue[l] = min;
-        let ok = finite[l] & (det[l] > 0.0) & (min >= Real::MIN_POSITIVE);
+        // lam2 <= lam1; each test is false for NaN (an overflow in be_tr).
+        out.min_eigenvalue[l] = lam2[l].min(t33[l]);
+        let ok = finite[l]
+            & (det[l] > 0.0)
+            & (lam2[l] >= Real::MIN_POSITIVE)
+            & (t33[l] >= Real::MIN_POSITIVE)
+            & (lam1[l] < Real::INFINITY)
+            & (t33[l] < Real::INFINITY);
         valid[l] = ok;
         e1[l] = 0.5 * ln_positive(if ok { lam1[l] } else { 1.0 });
         e2[l] = 0.5 * ln_positive(if ok { lam2[l] } else { 1.0 });
@@ -450,7 +455,7 @@ mod tests {
     }
 
     /// Lanes of random states: small and large deformations of prior elastic states of
-    /// several materials, with every branch, and two invalid lanes.
+    /// several materials, with every branch, and three invalid lanes.
     fn random_input(seed: u64) -> (PlanarInput, Vec<DruckerPrager>) {
         let mut state = seed;
         let mut next = move || {
@@ -488,6 +493,7 @@ mod tests {
         }
         input.f[0][5] = -1.0; // det f < 0
         input.be[2][6] = Real::NAN;
+        input.f[0][7] = 1e200; // be_tr overflows
         (input, materials)
     }
 
@@ -516,7 +522,7 @@ mod tests {
                     };
                     assert_eq!(bits(&a), bits(&b), "seed {seed}, lane {l}");
                 }
-                assert!(!a.valid[5] && !a.valid[6]);
+                assert!(!a.valid[5] && !a.valid[6] && !a.valid[7]);
             }
             assert!(
                 branches.iter().all(|&n| n > 50),
