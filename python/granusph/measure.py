@@ -26,8 +26,9 @@ __all__ = [
 #: spacings on a shallow toe), a bias that vanishes slowly as dx -> 0
 #: (docs/validation.md, section 1b). Lower thresholds reach the free-surface particles
 #: (0.5-0.7) but also isolated grains (0.39 with h = 1.5 dx) and one-grain-thick sheets
-#: thrown ahead, which do not shrink with refinement. Measured on the a = 2 column: 0.9 gives 2.47 d0 at dx = 0.02 m and 3.38 d0 at 0.01 m (Lube 3.40);
-#: 0.5 gives 5.24 and 4.55.
+#: thrown ahead, which do not shrink with refinement. Measured on the a = 2 column: 0.9
+#: gives 2.47 d0 at dx = 0.02 m and 3.38 d0 at 0.01 m (Lube 3.40); 0.5 gives 5.24 and
+#: 4.55.
 DEFAULT_DEPOSIT_THRESHOLD = 0.9
 
 
