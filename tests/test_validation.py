@@ -120,7 +120,8 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
 
 def test_resolution_studies_are_plotted(tmp_path):
     """The resolution studies give the plots of seed Figs. 3 and 15: the deposits of one
-    column at several spacings, and the flume force at several spacings."""
+    column at several spacings, and the flume force at several spacings; a sweep of one
+    match and spacing gives the mass-extent plot."""
     # As in `full_cases`: the base spacing comes from the sweep (no study tag), the
     # other spacings from the study.
     cases = [dict(kind="column_2d", aspect=1.0, particle_spacing=0.02, until=0.2,
@@ -130,9 +131,13 @@ def test_resolution_studies_are_plotted(tmp_path):
     cases += [dict(kind="flume", friction_angle=35.0, particle_spacing=0.02, duration=0.1),
               dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.1,
                    study="resolution")]
+    # Three aspect ratios of one match and spacing: the mass-extent plot.
+    cases += [dict(kind="column_2d", aspect=a, particle_spacing=0.04, until=0.1,
+                   match="plane_strain_psi0", study="fine") for a in (0.5, 1.0, 2.0)]
     results = validation.run_suite(cases, tmp_path, echo=lambda *_: None)
     assert [len(r["positions"]) for r in results[:2]] == [r["particles"] for r in results[:2]]
-    for name in ("resolution_2d.png", "flume_resolution.png", "flume_force.png"):
+    for name in ("resolution_2d.png", "flume_resolution.png", "flume_force.png",
+                 "mass_extent_2d.png"):
         assert (tmp_path / name).stat().st_size > 5000
 
 

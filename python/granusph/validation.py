@@ -295,6 +295,7 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
         plt.close(fig)
         written.append(name)
     written += _resolution_plot_2d(results, out, plt)
+    written += _mass_extent_plot_2d(results, out, plt)
     fl = [r for r in results if r["case"] == "flume"]
     # Fig. 14 (force against time for the friction angles) and Fig. 15 (one friction
     # angle at several resolutions).
@@ -336,6 +337,40 @@ def _flume_resolution_set(flumes: List[Dict]) -> List[Dict]:
     phis = {r["friction_angle"] for r in flumes if r.get("study") == "resolution"}
     sel = [r for r in flumes if r["friction_angle"] in phis]
     return sel if len({r["particle_spacing"] for r in sel}) > 1 else []
+
+
+def _mass_extent_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str]:
+    """The 99% mass extent and the final height of the plane-strain columns against a,
+    with Lube's laws: one line per match and spacing that has three or more aspect
+    ratios (docs/validation.md, section 1c)."""
+    series: Dict = {}
+    for r in results:
+        if r["case"] == "column_2d" and "mass_extent_99" in r:
+            series.setdefault((r["match"], r["particle_spacing"], r["friction_angle"]),
+                              {})[r["aspect"]] = r
+    series = {k: v for k, v in series.items() if len(v) >= 3}
+    if not series:
+        return []
+    a = np.linspace(0.3, 10.5, 300)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].plot(a, scenes.lube_2005_runout(a), "k-", label="Lube's runout")
+    ax[1].plot(a, scenes.lube_2005_height(a), "k-", label="Lube's height")
+    for (match, dx, phi), rows in sorted(series.items()):
+        aspects = sorted(rows)
+        label = f"{match}, phi = {phi:g}, dx = {dx:g} m"
+        ax[0].plot(aspects, [rows[k]["mass_extent_99"] for k in aspects], "o-", markersize=4,
+                   linewidth=0.8, label=label)
+        ax[1].plot(aspects, [rows[k]["height"] for k in aspects], "o-", markersize=4,
+                   linewidth=0.8, label=label)
+    ax[0].set_ylabel("99% of the mass within / d0")
+    ax[1].set_ylabel("final height / d0")
+    for x in ax:
+        x.set_xlabel("a = h0 / d0")
+        x.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(out / "mass_extent_2d.png", dpi=110)
+    plt.close(fig)
+    return ["mass_extent_2d.png"]
 
 
 def _resolution_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str]:
@@ -400,8 +435,9 @@ def full_cases() -> List[Dict]:
     resolution studies: 2D a = 2 and a = 8 at dx = 0.04, 0.02, 0.01, 0.005 m (the
     deposits kept for the plot of seed Fig. 3), Table 1 again at dx = 0.01 m (phi = 37
     and 33 deg) and at 0.005 m (phi = 37 deg), to show how the runout and the height
-    move with the spacing (docs/validation.md, section 1b), and the flume at dx = 0.02,
-    0.01, 0.005 m."""
+    move with the spacing (docs/validation.md, section 1b), the psi = 0 match at phi =
+    37 deg at dx = 0.01 and 0.005 m (section 1c), and the flume at dx = 0.02, 0.01,
+    0.005 m."""
     cases = []
     studied = ((2.0, 37.0), (8.0, 37.0))
     for match in ("plane_strain", "plane_strain_psi0"):
@@ -420,6 +456,10 @@ def full_cases() -> List[Dict]:
                    study="fine") for a, phi in TABLE_1 if (a, phi) not in studied]
     cases += [dict(kind="column_2d", aspect=a, friction_angle=37.0, particle_spacing=0.005,
                    study="fine") for a, phi in TABLE_1 if phi == 37.0 and (a, phi) not in studied]
+    # The psi = 0 match at phi = 37 deg, both fine spacings (section 1c).
+    cases += [dict(kind="column_2d", aspect=a, friction_angle=37.0, particle_spacing=dx,
+                   match="plane_strain_psi0", study="fine")
+              for dx in (0.01, 0.005) for a, phi in TABLE_1 if phi == 37.0]
     cases += [dict(kind="flume", friction_angle=35.0, particle_spacing=dx, study="resolution")
               for dx in (0.02, 0.005)]
     return cases
