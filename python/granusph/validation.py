@@ -290,10 +290,7 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
         ax[1].set_ylabel("final height / d0")
         for x in ax:
             x.legend()
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        written.append(name)
+        written.append(_save(fig, out, name, plt))
     written += _resolution_plot_2d(results, out, plt)
     written += _mass_extent_plot_2d(results, out, plt)
     fl = [r for r in results if r["case"] == "flume"]
@@ -311,23 +308,17 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
         ax.set_xlabel("t (s)")
         ax.set_ylabel("impact force (N)")
         ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-        written.append(name)
-        shots = [(r, t, s) for r in fl for t, s in r["snapshots"].items()]
-        if shots:
-            fig, axes = plt.subplots(len(shots), 1, figsize=(8, 2.2 * len(shots)), squeeze=False)
-            for (r, t, s), ax in zip(shots, axes[:, 0]):
-                p = np.array(s["positions"])
-                sc = ax.scatter(p[:, 0], p[:, 1], c=s["speed"], s=2, cmap="viridis")
-                ax.set_title(f"phi = {r['friction_angle']:g}, t = {t} s (flume frame)")
-                ax.set_aspect("equal")
-                fig.colorbar(sc, ax=ax, label="speed (m/s)")
-            fig.tight_layout()
-            fig.savefig(out / "flume_snapshots.png", dpi=110)
-            plt.close(fig)
-            written.append("flume_snapshots.png")
+        written.append(_save(fig, out, name, plt))
+    shots = [(r, t, s) for r in fl for t, s in r["snapshots"].items()]
+    if shots:
+        fig, axes = plt.subplots(len(shots), 1, figsize=(8, 2.2 * len(shots)), squeeze=False)
+        for (r, t, s), ax in zip(shots, axes[:, 0]):
+            p = np.array(s["positions"])
+            sc = ax.scatter(p[:, 0], p[:, 1], c=s["speed"], s=2, cmap="viridis")
+            ax.set_title(f"phi = {r['friction_angle']:g}, t = {t} s (flume frame)")
+            ax.set_aspect("equal")
+            fig.colorbar(sc, ax=ax, label="speed (m/s)")
+        written.append(_save(fig, out, "flume_snapshots.png", plt))
     return written
 
 
@@ -337,6 +328,13 @@ def _flume_resolution_set(flumes: List[Dict]) -> List[Dict]:
     phis = {r["friction_angle"] for r in flumes if r.get("study") == "resolution"}
     sel = [r for r in flumes if r["friction_angle"] in phis]
     return sel if len({r["particle_spacing"] for r in sel}) > 1 else []
+
+
+def _save(fig, out: pathlib.Path, name: str, plt) -> str:
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    return name
 
 
 def _mass_extent_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str]:
@@ -367,10 +365,7 @@ def _mass_extent_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[st
     for x in ax:
         x.set_xlabel("a = h0 / d0")
         x.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(out / "mass_extent_2d.png", dpi=110)
-    plt.close(fig)
-    return ["mass_extent_2d.png"]
+    return [_save(fig, out, "mass_extent_2d.png", plt)]
 
 
 def _resolution_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str]:
@@ -412,10 +407,7 @@ def _resolution_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str
         ax_r.set_xlabel("dx (m)")
         ax_r.set_ylabel("/ d0")
         ax_r.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "resolution_2d.png", dpi=110)
-    plt.close(fig)
-    return ["resolution_2d.png"]
+    return [_save(fig, out, "resolution_2d.png", plt)]
 
 
 def quick_cases() -> List[Dict]:
