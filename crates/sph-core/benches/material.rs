@@ -65,18 +65,7 @@ fn material_update(c: &mut Criterion) {
         .map(|chunk| {
             let mut input = PlanarInput::default();
             for (l, (f, be)) in chunk.iter().enumerate() {
-                for (k, v) in [f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)], f[(2, 2)]]
-                    .into_iter()
-                    .enumerate()
-                {
-                    input.f[k][l] = v;
-                }
-                for (k, v) in [be[(0, 0)], be[(0, 1)], be[(1, 1)], be[(2, 2)]]
-                    .into_iter()
-                    .enumerate()
-                {
-                    input.be[k][l] = v;
-                }
+                input.set_state(l, f, be);
                 input.set_material(l, &mat);
             }
             input

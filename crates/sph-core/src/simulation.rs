@@ -1489,16 +1489,7 @@ impl<const D: usize> Simulation<D> {
                 let mut input = planar::PlanarInput::default();
                 for (l, b) in be.iter().enumerate() {
                     let i = base + l;
-                    let f = self.deformation_gradient_of(i);
-                    input.f[0][l] = f[(0, 0)];
-                    input.f[1][l] = f[(0, 1)];
-                    input.f[2][l] = f[(1, 0)];
-                    input.f[3][l] = f[(1, 1)];
-                    input.f[4][l] = f[(2, 2)];
-                    input.be[0][l] = b[(0, 0)];
-                    input.be[1][l] = 0.5 * (b[(0, 1)] + b[(1, 0)]);
-                    input.be[2][l] = b[(1, 1)];
-                    input.be[3][l] = b[(2, 2)];
+                    input.set_state(l, &self.deformation_gradient_of(i), b);
                     input.density_ratio[l] = s.density[i] / s.reference_density[i];
                     input.set_material(l, &self.materials[s.material[i] as usize]);
                 }
@@ -1508,10 +1499,8 @@ impl<const D: usize> Simulation<D> {
                 for l in 0..be.len() {
                     let i = base + l;
                     if res.valid[l] {
-                        let [b11, b12, b22, b33] = res.be.map(|x| x[l]);
-                        be[l] = Mat3::new(b11, b12, 0.0, b12, b22, 0.0, 0.0, 0.0, b33);
-                        let [t11, t12, t22, t33] = res.tau.map(|x| x[l]);
-                        tau[l] = Mat3::new(t11, t12, 0.0, t12, t22, 0.0, 0.0, 0.0, t33);
+                        be[l] = res.elastic_left_cauchy_green(l);
+                        tau[l] = res.kirchhoff_stress(l);
                         branch[l] = res.return_branch(l);
                         p[l] = MatD::<D>::from_fn(|r, c| res.piola[2 * r + c][l]);
                         rho[l] = s.density[i] / res.det[l];

@@ -16,7 +16,7 @@
 
 use super::drucker_prager::ReturnBranch;
 use super::DruckerPrager;
-use crate::math::Real;
+use crate::math::{Mat3, Real};
 
 /// Particles per call.
 pub const LANES: usize = 8;
@@ -64,6 +64,26 @@ impl Default for PlanarInput {
 }
 
 impl PlanarInput {
+    /// Sets the state of `lane`: the deformation gradient `f` and `be_n` (symmetrised),
+    /// both with the third axis decoupled (only their in-plane blocks and `zz` entries
+    /// are read).
+    #[inline]
+    pub fn set_state(&mut self, lane: usize, f: &Mat3, be: &Mat3) {
+        let f = [f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)], f[(2, 2)]];
+        let be = [
+            be[(0, 0)],
+            0.5 * (be[(0, 1)] + be[(1, 0)]),
+            be[(1, 1)],
+            be[(2, 2)],
+        ];
+        for (k, x) in f.into_iter().enumerate() {
+            self.f[k][lane] = x;
+        }
+        for (k, x) in be.into_iter().enumerate() {
+            self.be[k][lane] = x;
+        }
+    }
+
     /// Sets the material constants of `lane`.
     #[inline]
     pub fn set_material(&mut self, lane: usize, m: &DruckerPrager) {
@@ -114,7 +134,27 @@ impl Default for PlanarOutput {
     }
 }
 
+/// The symmetric tensor with in-plane block `[[x11, x12], [x12, x22]]` and `zz` entry
+/// `x33` from the `lane` of four lane arrays.
+#[inline]
+fn planar_tensor(x: &[Lanes; 4], lane: usize) -> Mat3 {
+    let [x11, x12, x22, x33] = x.map(|v| v[lane]);
+    Mat3::new(x11, x12, 0.0, x12, x22, 0.0, 0.0, 0.0, x33)
+}
+
 impl PlanarOutput {
+    /// The Kirchhoff stress `tau_{n+1}` of `lane` (Pa).
+    #[inline]
+    pub fn kirchhoff_stress(&self, lane: usize) -> Mat3 {
+        planar_tensor(&self.tau, lane)
+    }
+
+    /// `be_{n+1}` of `lane`.
+    #[inline]
+    pub fn elastic_left_cauchy_green(&self, lane: usize) -> Mat3 {
+        planar_tensor(&self.be, lane)
+    }
+
     /// The branch of `lane` as a [`ReturnBranch`].
     #[inline]
     pub fn return_branch(&self, lane: usize) -> ReturnBranch {
@@ -415,7 +455,6 @@ fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
 mod tests {
     use super::*;
     use crate::material::{DruckerPragerMatch, MaterialParams};
-    use crate::math::Mat3;
 
     fn ulps(a: Real, b: Real) -> Real {
         (a - b).abs() / (b.abs() * Real::EPSILON)
@@ -541,9 +580,8 @@ mod tests {
             update(&input, &mut out);
             for l in (0..LANES).filter(|&l| out.valid[l]) {
                 let [f11, f12, f21, f22, f33] = input.f.map(|x| x[l]);
-                let [b11, b12, b22, b33] = input.be.map(|x| x[l]);
                 let f = Mat3::new(f11, f12, 0.0, f21, f22, 0.0, 0.0, 0.0, f33);
-                let be = Mat3::new(b11, b12, 0.0, b12, b22, 0.0, 0.0, 0.0, b33);
+                let be = planar_tensor(&input.be, l);
                 let mat = &materials[l];
                 let general = mat.update(&f, &be, false).unwrap();
                 let tau = general.kirchhoff_stress;

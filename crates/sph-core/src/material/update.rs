@@ -110,19 +110,7 @@ impl DruckerPrager {
     /// point and a simulation's particles share the same arithmetic.
     fn update_planar(&self, f: &Mat3, be_n: &Mat3) -> Result<MaterialUpdate> {
         let mut input = PlanarInput::default();
-        let b12 = 0.5 * (be_n[(0, 1)] + be_n[(1, 0)]);
-        for (k, x) in [f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)], f[(2, 2)]]
-            .into_iter()
-            .enumerate()
-        {
-            input.f[k][0] = x;
-        }
-        for (k, x) in [be_n[(0, 0)], b12, be_n[(1, 1)], be_n[(2, 2)]]
-            .into_iter()
-            .enumerate()
-        {
-            input.be[k][0] = x;
-        }
+        input.set_state(0, f, be_n);
         input.set_material(0, self);
         let mut out = PlanarOutput::default();
         planar::update(&input, &mut out);
@@ -132,10 +120,9 @@ impl DruckerPrager {
                 out.min_eigenvalue[0]
             )));
         }
-        let (t, b) = (out.tau.map(|x| x[0]), out.be.map(|x| x[0]));
         Ok(MaterialUpdate {
-            kirchhoff_stress: Mat3::new(t[0], t[1], 0.0, t[1], t[2], 0.0, 0.0, 0.0, t[3]),
-            elastic_left_cauchy_green: Mat3::new(b[0], b[1], 0.0, b[1], b[2], 0.0, 0.0, 0.0, b[3]),
+            kirchhoff_stress: out.kirchhoff_stress(0),
+            elastic_left_cauchy_green: out.elastic_left_cauchy_green(0),
             plastic_multiplier: out.plastic_multiplier[0],
             branch: out.return_branch(0),
         })
