@@ -236,7 +236,6 @@ const NONE: usize = usize::MAX;
 /// Most in-support pairs of one particle whose kernel-gradient factors the 3D passes
 /// compute eight at a time into the stack (4 KiB); a particle with more (never at
 /// `h` <= 2 dx in a continuum) takes the scalar loop.
-#[cfg(target_arch = "x86_64")]
 const FACTOR_SCRATCH: usize = 512;
 
 /// The smallest singular value of the moment matrix `M = sum_j V_j (x_j - x_i) (x)
@@ -1041,35 +1040,53 @@ impl<const D: usize> Simulation<D> {
                 visit(j as usize, (xi - to[j as usize]) * *f);
             }
         } else {
-            let index = pairs.of(list, i);
-            #[cfg(target_arch = "x86_64")]
-            if index.len() <= FACTOR_SCRATCH && crate::neighbors::simd::available() {
-                // The factors eight pairs at a time into the stack (bit-identical to the
-                // scalar loop below), then the same visits.
-                let mut factor = [std::mem::MaybeUninit::<Real>::uninit(); FACTOR_SCRATCH];
-                // SAFETY: AVX-512F is available; the indices point into `to` (the list was
-                // built on these points); the scratch holds index.len() elements.
-                unsafe {
-                    crate::neighbors::simd::gradient_factors::<D>(
-                        index,
-                        &xi,
-                        to,
-                        crate::neighbors::simd::Support::of(&self.kernel),
-                        factor.as_mut_ptr() as *mut Real,
-                    )
-                };
-                for (&j, f) in index.iter().zip(&factor) {
-                    // SAFETY: the first index.len() factors were written above.
-                    let f = unsafe { f.assume_init() };
-                    visit(j as usize, (xi - to[j as usize]) * f);
+            // The factors into a stack scratch a chunk at a time (eight pairs at a time
+            // with AVX-512, bit-identical to the scalar loop), then one visit loop: a
+            // single call site, so that the visitor is inlined into it.
+            let mut scratch = [std::mem::MaybeUninit::<Real>::uninit(); FACTOR_SCRATCH];
+            for chunk in pairs.of(list, i).chunks(FACTOR_SCRATCH) {
+                let factor = self.gradient_factors(chunk, &xi, to, &mut scratch);
+                for (&j, f) in chunk.iter().zip(factor) {
+                    visit(j as usize, (xi - to[j as usize]) * *f);
                 }
-                return;
-            }
-            for &j in index {
-                let xij = xi - to[j as usize];
-                visit(j as usize, xij * self.kernel.gradient_factor(xij.norm()));
             }
         }
+    }
+
+    /// The kernel-gradient factors `F(|x_i - x_j|)` of the neighbours `chunk` (at most
+    /// [`FACTOR_SCRATCH`], all inside the support) of the particle at `xi`, written
+    /// into the front of `scratch`: eight at a time with AVX-512 where available, the
+    /// same values bit for bit as the scalar loop.
+    #[inline]
+    fn gradient_factors<'s>(
+        &self,
+        chunk: &[u32],
+        xi: &VecD<D>,
+        to: &[VecD<D>],
+        scratch: &'s mut [std::mem::MaybeUninit<Real>; FACTOR_SCRATCH],
+    ) -> &'s [Real] {
+        let out = &mut scratch[..chunk.len()];
+        #[cfg(target_arch = "x86_64")]
+        if crate::neighbors::simd::available() {
+            // SAFETY: AVX-512F is available; the indices point into `to` (the list was
+            // built on these points); `out` holds chunk.len() elements.
+            unsafe {
+                crate::neighbors::simd::gradient_factors::<D>(
+                    chunk,
+                    xi,
+                    to,
+                    crate::neighbors::simd::Support::of(&self.kernel),
+                    out.as_mut_ptr() as *mut Real,
+                );
+                // SAFETY: all chunk.len() elements were written.
+                return std::slice::from_raw_parts(out.as_ptr() as *const Real, out.len());
+            }
+        }
+        for (f, &j) in out.iter_mut().zip(chunk) {
+            f.write(self.kernel.gradient_factor((xi - to[j as usize]).norm()));
+        }
+        // SAFETY: all chunk.len() elements were written.
+        unsafe { std::slice::from_raw_parts(out.as_ptr() as *const Real, out.len()) }
     }
 
     /// Calls `visit(image, j, grad_i W_ij')` for the image neighbours `j'` of sediment
@@ -1963,28 +1980,63 @@ mod tests {
         assert!(one.kinetic_energy() > 0.0);
     }
 
-    #[test]
-    fn bit_identical_with_and_without_the_simd_paths() {
-        let bits = |sim: &Simulation<2>| -> Vec<u64> {
-            let s = &sim.sediment;
-            s.position
-                .iter()
-                .flat_map(|x| x.iter().copied())
-                .chain(s.kirchhoff_stress.iter().flat_map(|t| t.iter().copied()))
-                .chain(s.velocity.iter().flat_map(|v| v.iter().copied()))
-                .chain(s.density.iter().copied())
-                .map(f64::to_bits)
+    /// A small 3D block of 6 x 6 x 8 particles on a floor, collapsing.
+    fn block_3d(threads: usize) -> Simulation<3> {
+        let dx = 0.02;
+        let grid = |n: [usize; 3], z0: f64| -> Vec<VecD<3>> {
+            (0..n[0] * n[1] * n[2])
+                .map(|k| {
+                    let (a, b, c) = (k % n[0], (k / n[0]) % n[1], k / (n[0] * n[1]));
+                    VecD::<3>::new(a as f64 + 0.5, b as f64 + 0.5, c as f64 + 0.5) * dx
+                        + VecD::<3>::new(0.0, 0.0, z0)
+                })
                 .collect()
         };
+        let mut sim = Simulation::<3>::new(Config::new(dx), Some(threads)).unwrap();
+        let floor: Vec<VecD<3>> = grid([16, 16, 3], -3.0 * dx)
+            .into_iter()
+            .map(|x| x - VecD::<3>::new(5.0 * dx, 5.0 * dx, 0.0))
+            .collect();
+        sim.add_wall(&floor, WallMotion::fixed()).unwrap();
+        sim.add_sediment(&grid([6, 6, 8], 0.0), sand(), InitialStress::Geostatic)
+            .unwrap();
+        sim
+    }
+
+    /// The bits of the positions, Kirchhoff stresses, velocities and densities.
+    fn state_bits<const D: usize>(sim: &Simulation<D>) -> Vec<u64> {
+        let s = &sim.sediment;
+        s.position
+            .iter()
+            .flat_map(|x| x.iter().copied())
+            .chain(s.kirchhoff_stress.iter().flat_map(|t| t.iter().copied()))
+            .chain(s.velocity.iter().flat_map(|v| v.iter().copied()))
+            .chain(s.density.iter().copied())
+            .map(f64::to_bits)
+            .collect()
+    }
+
+    #[test]
+    fn bit_identical_with_and_without_the_simd_paths() {
         let mut runs = Vec::new();
         for enabled in [false, true] {
             crate::neighbors::set_simd_enabled(enabled);
             let mut sim = column(2);
             sim.step(400).unwrap();
-            runs.push(bits(&sim));
+            let mut sim3 = block_3d(2);
+            sim3.step(60).unwrap();
+            assert!(sim3.kinetic_energy() > 0.0);
+            runs.push((state_bits(&sim), state_bits(&sim3)));
         }
         crate::neighbors::set_simd_enabled(true);
-        assert!(runs[0] == runs[1], "the AVX-512 and scalar paths differ");
+        assert!(
+            runs[0].0 == runs[1].0,
+            "the AVX-512 and scalar paths differ in 2D"
+        );
+        assert!(
+            runs[0].1 == runs[1].1,
+            "the AVX-512 and scalar paths differ in 3D"
+        );
     }
 
     #[test]
