@@ -32,6 +32,46 @@ def test_quarter_cylinder_equals_full_cylinder():
     assert quarter["height"] == pytest.approx(full["height"], rel=0.01)
 
 
+def test_3d_slab_between_two_mirrors_reproduces_the_plane_strain_column():
+    """The 3D code path on a plane-strain problem: the a = 1 half column (dx = 0.02 m,
+    plane-strain match) extruded five particles along y between mirror planes at y = 0
+    and y = 5 dx gives the 2D column's deposit. Measured: 90% of the mass within 1.514
+    (2D) and 1.506 d0 (3D), heights 0.913 and 0.892 d0; held to 2% and 4% (the two
+    runs' sums differ in order and the collapse amplifies round-off)."""
+    dx, d0, aspect = 0.02, 0.2, 1.0
+    two = scenes.column_collapse(aspect=aspect, d0=d0, particle_spacing=dx, half=True)
+    validation._run_to_rest(two, 1.5)
+    width = 5 * dx
+    three = granusph.Simulation(3, particle_spacing=dx,
+                                symmetry_planes=[(0, 0.0), (1, 0.0), (1, width)])
+    layers = scenes.wall_layers(three.smoothing_length, dx)
+    three.add_wall(scenes.block([-layers * dx, -layers * dx, -layers * dx],
+                                [two.scene["floor_half_length"], width + layers * dx, 0.0], dx))
+    with pytest.warns(UserWarning, match="plane-strain"):
+        three.add_sediment(scenes.block([0.0, 0.0, 0.0], [d0, width, aspect * d0], dx),
+                           two.scene["material"])
+    validation._run_to_rest(three, 1.5)
+    p2, p3 = two.positions, three.positions
+    assert three.diagnostics()["escaped"] == 0
+    # Every particle stays between the mirrors (crossers are replaced by their images).
+    assert 0.0 < p3[:, 1].min() and p3[:, 1].max() < width
+    ext2, ext3 = (np.quantile(p[:, 0], 0.9) / d0 for p in (p2, p3))
+    assert ext3 == pytest.approx(ext2, rel=0.02)
+    top = lambda x, z: z[x < 2 * dx].max() / d0
+    assert top(p3[:, 0], p3[:, 2]) == pytest.approx(top(p2[:, 0], p2[:, 1]), rel=0.04)
+
+
+def test_two_mirrors_on_one_axis_must_enclose_the_sediment_a_neighbour_radius_apart():
+    sand = granusph.DruckerPrager(density=2016, youngs_modulus=20.16e6, poisson_ratio=0.3,
+                                  friction_angle=37, match="compression_cone")
+    with pytest.raises(granusph.InputError, match="neighbour radius"):
+        granusph.Simulation(3, particle_spacing=0.02, symmetry_planes=[(1, 0.0), (1, 0.06)])
+    sim = granusph.Simulation(3, particle_spacing=0.02, symmetry_planes=[(1, 0.0), (1, -0.1)])
+    sim.add_sediment(scenes.block([0.0, 0.0, 0.0], [0.1, 0.1, 0.1], 0.02), sand)
+    with pytest.raises(granusph.InputError, match="between them"):
+        sim.step()
+
+
 def test_sediment_crossing_a_symmetry_plane_is_an_error_before_stepping():
     sim = granusph.Simulation(2, particle_spacing=0.02, symmetry_planes=[(0, 0.0)])
     sim.add_sediment(scenes.block([-0.04, 0.0], [0.2, 0.2], 0.02),

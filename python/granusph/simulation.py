@@ -58,9 +58,12 @@ class Simulation(_core.Simulation):
         Box (m) outside which sediment counts as escaped; default the scene's bounding
         box grown by its size on every side.
     symmetry_planes : sequence of (axis, position), optional
-        Mirror planes ``x[axis] = position`` (m), at most one per axis: the scene is the
-        half (quarter) of a symmetric one on one side of them; sediment that crosses a
-        plane counts as escaped. Walls should extend across a plane by their thickness.
+        Mirror planes ``x[axis] = position`` (m): the scene is the half (quarter) of a
+        symmetric one on one side of them; a particle that crosses a plane is replaced
+        by its image (the twin that crosses from the other side). Walls should extend
+        across a plane by their thickness. At most two planes per axis: two normal to
+        one axis bound a slice of sediment between them (a plane-strain slab run in 3D,
+        or frictionless side walls) and must lie at least ``2 h (1 + skin)`` apart.
     artificial_viscosity : (alpha, beta), default (0, 0)
         Monaghan artificial viscosity ``Pi_ij = (-alpha c h mu + beta mu^2) / rho`` for
         approaching pairs, ``c = sqrt(E / rho_0)``; off by default (the seed used none).

@@ -65,8 +65,10 @@ pub struct Config<const D: usize> {
     /// The domain box; particles outside it are counted as escaped. `None`: the bounding
     /// box of the scene grown by its size on every side.
     pub domain: Option<(VecD<D>, VecD<D>)>,
-    /// Mirror symmetry planes (at most one per axis): the scene is one half (quarter)
-    /// of a symmetric one, the rest represented by images.
+    /// Mirror symmetry planes: the scene is one half (quarter) of a symmetric one, the
+    /// rest represented by images. At most two per axis; two normal to one axis bound a
+    /// slice of sediment between them (a plane-strain slab in 3D, or frictionless side
+    /// walls) and must lie at least the neighbour radius `H (1 + skin)` apart.
     pub symmetry_planes: Vec<SymmetryPlane>,
     /// Monaghan artificial viscosity `(alpha, beta)`; `(0, 0)` (default) is none, as in the
     /// seed paper. `Pi_ij = (-alpha c h mu_ij + beta mu_ij^2) / rho_ij` for approaching pairs.
@@ -340,6 +342,22 @@ impl<const D: usize> Simulation<D> {
                         .unwrap_or(1)
                 }),
         };
+        // Two mirrors normal to one axis bound a slice; reflecting by both is a
+        // translation by twice their distance, which the sums leave out (symmetry.rs):
+        // exact while no pair reaches across the slice to a twice-reflected neighbour.
+        let radius = 2.0 * config.smoothing_length * (1.0 + config.skin_fraction);
+        let planes = &config.symmetry_planes;
+        for (k, p) in planes.iter().enumerate() {
+            if let Some(q) = planes[..k].iter().find(|q| q.axis == p.axis) {
+                let gap = (p.position - q.position).abs();
+                if gap < radius {
+                    return Err(SphError::InvalidInput(format!(
+                        "symmetry planes normal to axis {} lie {gap:.4e} m apart: two planes normal to one axis must be at least the neighbour radius 2 h (1 + skin) = {radius:.4e} m apart",
+                        p.axis
+                    )));
+                }
+            }
+        }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -653,6 +671,17 @@ impl<const D: usize> Simulation<D> {
                 }
             })
             .collect();
+        let planes = &self.config.symmetry_planes;
+        for (k, p) in planes.iter().enumerate() {
+            if let Some(m) = (0..k).find(|&m| planes[m].axis == p.axis) {
+                if self.plane_side[m] == self.plane_side[k] {
+                    return Err(SphError::InvalidInput(format!(
+                        "symmetry planes {m} and {k} are both normal to axis {}: the sediment must lie between them",
+                        p.axis
+                    )));
+                }
+            }
+        }
         let dx = self.config.particle_spacing;
         let g = self.config.gravity;
         for (k, p) in self.config.symmetry_planes.iter().enumerate() {

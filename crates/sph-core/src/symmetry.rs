@@ -5,6 +5,12 @@
 //! extrapolation, kernel sums). An image of particle j has the reflected position,
 //! the reflected displacement `S du_j` and the reflected stress `S P_j S`, with `S` the
 //! diagonal of signs. With two planes there are three images (each plane and both).
+//!
+//! Two planes may be normal to the same axis: the scene is then a slice between two
+//! mirrors (a plane-strain slab run in 3D, or a channel with frictionless side walls).
+//! Reflecting by both is a translation, not an image the sums need as long as the
+//! planes lie at least a neighbour radius apart (checked by the simulation), so such
+//! combinations are void: they have no neighbours.
 
 use crate::error::{Result, SphError};
 use crate::math::{MatD, Real, VecD};
@@ -25,6 +31,8 @@ pub struct Image<const D: usize> {
     offset: VecD<D>,
     /// The planes this image reflects by, as the bits of their indices.
     mask: u32,
+    /// Reflects by two planes normal to one axis: never a neighbour (see the module).
+    void: bool,
 }
 
 impl<const D: usize> Image<D> {
@@ -47,15 +55,17 @@ impl<const D: usize> Image<D> {
     /// `radius` of every plane this image reflects by.
     #[inline]
     pub fn near(&self, x: &VecD<D>, planes: &[SymmetryPlane], radius: Real) -> bool {
-        planes
-            .iter()
-            .enumerate()
-            .filter(|(k, _)| self.mask & (1 << k) != 0)
-            .all(|(_, p)| (x[p.axis] - p.position).abs() < radius)
+        !self.void
+            && planes
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| self.mask & (1 << k) != 0)
+                .all(|(_, p)| (x[p.axis] - p.position).abs() < radius)
     }
 }
 
-/// Checks the planes (distinct axes below `D`) and returns every image.
+/// Checks the planes (axes below `D`, at most two per axis) and returns every image, in
+/// the order of their masks (image `2^k - 1` reflects by plane `k` alone).
 pub fn images<const D: usize>(planes: &[SymmetryPlane]) -> Result<Vec<Image<D>>> {
     for (k, p) in planes.iter().enumerate() {
         if p.axis >= D || !p.position.is_finite() {
@@ -63,24 +73,43 @@ pub fn images<const D: usize>(planes: &[SymmetryPlane]) -> Result<Vec<Image<D>>>
                 "symmetry plane {k}: the axis must be below {D} and the position finite"
             )));
         }
-        if planes[..k].iter().any(|q| q.axis == p.axis) {
-            return Err(SphError::InvalidInput(format!(
-                "symmetry plane {k}: two planes normal to axis {}",
-                p.axis
-            )));
+        match planes[..k].iter().filter(|q| q.axis == p.axis).count() {
+            0 => {}
+            1 if planes[..k]
+                .iter()
+                .all(|q| q.axis != p.axis || q.position != p.position) => {}
+            1 => {
+                return Err(SphError::InvalidInput(format!(
+                    "symmetry plane {k}: two planes normal to axis {} at the same position",
+                    p.axis
+                )))
+            }
+            _ => {
+                return Err(SphError::InvalidInput(format!(
+                    "symmetry plane {k}: more than two planes normal to axis {}",
+                    p.axis
+                )))
+            }
         }
     }
     Ok((1u32..(1 << planes.len()))
         .map(|mask| {
             let mut sign = VecD::<D>::repeat(1.0);
             let mut offset = VecD::<D>::zeros();
+            let mut void = false;
             for (k, p) in planes.iter().enumerate() {
                 if mask & (1 << k) != 0 {
+                    void |= sign[p.axis] < 0.0;
                     sign[p.axis] = -1.0;
                     offset[p.axis] = 2.0 * p.position;
                 }
             }
-            Image { sign, offset, mask }
+            Image {
+                sign,
+                offset,
+                mask,
+                void,
+            }
         })
         .collect())
 }
@@ -115,21 +144,43 @@ mod tests {
 
     #[test]
     fn rejects_bad_planes() {
-        let same = [
-            SymmetryPlane {
-                axis: 0,
-                position: 0.0,
-            },
-            SymmetryPlane {
-                axis: 0,
-                position: 1.0,
-            },
-        ];
-        assert!(images::<2>(&same).is_err());
+        let plane = |axis, position| SymmetryPlane { axis, position };
+        assert!(images::<2>(&[plane(0, 0.0), plane(0, 0.0)]).is_err());
+        assert!(images::<2>(&[plane(0, 0.0), plane(0, 1.0), plane(0, 2.0)]).is_err());
         assert!(images::<2>(&[SymmetryPlane {
             axis: 2,
             position: 0.0
         }])
         .is_err());
+    }
+
+    #[test]
+    fn two_planes_on_one_axis_bound_a_slice() {
+        let planes = [
+            SymmetryPlane {
+                axis: 1,
+                position: 0.0,
+            },
+            SymmetryPlane {
+                axis: 1,
+                position: 0.5,
+            },
+            SymmetryPlane {
+                axis: 0,
+                position: 0.0,
+            },
+        ];
+        let im = images::<3>(&planes).unwrap();
+        assert_eq!(im.len(), 7);
+        let x = VecD::<3>::new(0.1, 0.45, 0.2);
+        // Across y = 0.5 alone, and with x = 0.
+        assert_eq!(im[1].point(&x), VecD::<3>::new(0.1, 0.55, 0.2));
+        assert_eq!(im[5].point(&x), VecD::<3>::new(-0.1, 0.55, 0.2));
+        assert!(im[1].near(&x, &planes, 0.1) && !im[0].near(&x, &planes, 0.1));
+        // Both y planes: void, even for a point near both.
+        let both = [im[2], im[6]];
+        let mid = VecD::<3>::new(0.05, 0.25, 0.2);
+        assert!(both.iter().all(|i| !i.near(&mid, &planes, 1.0)));
+        assert!(im[4].near(&mid, &planes, 1.0));
     }
 }
