@@ -17,6 +17,7 @@ __all__ = [
     "impact_force",
     "checkerboard_index",
     "total_energy",
+    "mobilised_friction",
 ]
 
 #: Default deposit threshold on the kernel sum, as a fraction of the interior value.
@@ -176,3 +177,31 @@ def total_energy(sim) -> float:
     """Kinetic plus gravitational plus stored elastic energy of the sediment (J; J/m in
     2D). Plastic flow dissipates it; it must never grow by more than round-off."""
     return float(sim.kinetic_energy() + sim.potential_energy() + sim.elastic_energy())
+
+
+def mobilised_friction(stress) -> tuple:
+    """The Mohr–Coulomb friction angle that a stress mobilises, and its Lode parameter.
+
+    ``stress``: Cauchy stresses (Pa, tension positive), shape (N, 3, 3), for example
+    ``sim.cauchy_stress`` (plane strain included: the out-of-plane stress is the third
+    principal value). With the principal stresses ``s1 >= s2 >= s3``, returns two arrays:
+    ``phi = arcsin((s1 - s3) / -(s1 + s3))`` in degrees (the friction angle at which
+    the stress lies on a cohesionless Mohr–Coulomb surface; nan where ``s1 + s3 >= 0``,
+    no compression) and the Lode parameter ``b = (s2 - s3) / (s1 - s3)``: 1 in
+    triaxial compression (the two smaller compressions equal), 0 in triaxial extension,
+    0.5 midway (the plane-strain flow of a non-dilatant cone); nan for an isotropic stress.
+
+    A Drucker–Prager cone equals Mohr–Coulomb at one ``b`` only (the compression cone
+    at 1, the extension cone at 0, ``plane_strain_psi0`` at 0.5); elsewhere it mobilises
+    another angle, which this measures on a running simulation (docs/validation.md,
+    section 2).
+    """
+    s = np.asarray(stress, dtype=float)
+    if s.ndim != 3 or s.shape[1:] != (3, 3):
+        raise ParameterError(f"invalid parameter `stress`: shape {s.shape}, must be (N, 3, 3)")
+    ev = np.linalg.eigvalsh(0.5 * (s + np.swapaxes(s, 1, 2)))
+    s3, s2, s1 = ev[:, 0], ev[:, 1], ev[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sin_phi = np.where(s1 + s3 < 0.0, (s1 - s3) / -(s1 + s3), np.nan)
+        b = np.where(s1 > s3, (s2 - s3) / (s1 - s3), np.nan)
+    return np.degrees(np.arcsin(np.clip(sin_phi, 0.0, 1.0))), b
