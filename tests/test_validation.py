@@ -94,6 +94,15 @@ def test_quick_plane_strain_columns_against_lube(aspect, runout_tol, height_tol)
     assert r["height_error"] < height_tol, r
     assert r["diagnostics"]["escaped"] == 0 and r["diagnostics"]["inside_walls"] == 0
     assert r["ended"].startswith("at rest")
+    # The flow, sampled every 0.05 s: non-dilatant plastic flow in plane strain keeps the
+    # out-of-plane stress at the in-plane mean (Lode parameter 0.5), where the seed's
+    # associative plane-strain cone mobilises arcsin(alpha_phi / sqrt(3)) = 34.64 deg,
+    # not 37 (measured: 0.5000 and 34.644 deg for both aspects).
+    assert r["flow_samples"] >= 5
+    assert r["flow_lode_parameter"] == pytest.approx(0.5, abs=0.01)
+    alpha = 3 * np.tan(np.radians(37)) / np.sqrt(3 + 4 * np.tan(np.radians(37)) ** 2)
+    phi_ps = np.degrees(np.arcsin(alpha / np.sqrt(3)))
+    assert r["flow_mobilised_friction"] == pytest.approx(phi_ps, abs=0.2)
 
 
 def test_quick_flume_impact():
@@ -198,3 +207,15 @@ def test_a_particle_crossing_a_symmetry_plane_is_replaced_by_its_image():
     assert sim.velocities[0, 0] > 0.0
     d = sim.diagnostics()
     assert d["plane_reflections"] == 1 and d["escaped"] == 0
+
+
+def test_axisymmetric_flow_is_not_in_triaxial_compression():
+    """The a = 1 quarter cylinder (dx = 0.02 m, compression cone, phi = 37 deg): the
+    flowing sand's Lode parameter lies between plane strain (0.5) and triaxial
+    compression (1), where the compression cone, exact only at 1, mobilises more than
+    phi. Measured: b = 0.64-0.76 and 47-53 deg over the flow (docs/validation.md,
+    section 2); held to b in (0.55, 0.9) and above 42 deg."""
+    r = validation.run_column_3d(1.0, particle_spacing=0.02, until=0.4)
+    assert r["flow_samples"] >= 5
+    assert 0.55 < r["flow_lode_parameter"] < 0.9
+    assert r["flow_mobilised_friction"] > 42.0

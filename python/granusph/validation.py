@@ -55,13 +55,45 @@ def score_runout_2d(aspect: float, value: float) -> float:
     return abs(value - law) / law
 
 
+#: The flow sample of :class:`_FlowFriction`: particles on the cone (not the apex) and
+#: faster than this (m/s).
+FLOW_SPEED = 0.05
+
+
+class _FlowFriction:
+    """Samples, after each chunk of a run, the median Lode parameter and mobilised
+    Mohr–Coulomb angle (:func:`measure.mobilised_friction`) of the flowing particles:
+    on the cone and faster than :data:`FLOW_SPEED`, at least 10 of them. Tells which
+    Drucker–Prager cone fits the flow (docs/validation.md, section 2)."""
+
+    def __init__(self):
+        self.lode, self.phi = [], []
+
+    def __call__(self, sim):
+        moving = np.linalg.norm(sim.velocities, axis=1) > FLOW_SPEED
+        on_cone = sim.plastic & ~sim.apex & moving
+        if on_cone.sum() < 10:
+            return
+        phi, b = measure.mobilised_friction(sim.cauchy_stress[on_cone])
+        self.phi.append(float(np.nanmedian(phi)))
+        self.lode.append(float(np.nanmedian(b)))
+
+    def summary(self) -> Dict:
+        """The medians over the samples (nan without any)."""
+        med = lambda v: float(np.median(v)) if v else float("nan")
+        return dict(flow_samples=len(self.phi), flow_lode_parameter=med(self.lode),
+                    flow_mobilised_friction=med(self.phi))
+
+
 def _run_to_rest(sim, until: float, *, fraction: float = 1e-4, min_time: float = 0.2,
-                 chunk: float = 0.05):
+                 chunk: float = 0.05, observe=None):
     peak = 0.0
     start = time.perf_counter()
     ended = "end time"
     while sim.time < until - 0.5 * sim.dt:
         sim.run(min(until, sim.time + chunk), progress=False)
+        if observe is not None:
+            observe(sim)
         ke = sim.kinetic_energy()
         peak = max(peak, ke)
         if sim.time > min_time and peak > 0 and measure.at_rest(ke, peak, fraction=fraction):
@@ -86,7 +118,8 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                                  threads=threads, **options)
     h0 = aspect * d0
     until = 3.5 * math.sqrt(h0 / G) + 0.5 if until is None else until
-    wall, ended = _run_to_rest(sim, until)
+    flow = _FlowFriction()
+    wall, ended = _run_to_rest(sim, until, observe=flow)
     runout = measure.runout(sim) / d0
     height = measure.final_height(sim) / d0
     # The deposit's reach by mass quantiles, which converge where the runout does so
@@ -101,7 +134,7 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                height_error=abs(height - law_h) / law_h,
                deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                mass_extent_90=ext90, mass_extent_99=ext99,
-               mass_extent_99_error=score_runout_2d(aspect, ext99),
+               mass_extent_99_error=score_runout_2d(aspect, ext99), **flow.summary(),
                diagnostics=sim.diagnostics(), **_cost(sim, wall))
     if keep_positions:
         out["positions"] = sim.positions.tolist()
@@ -118,7 +151,8 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                                        particle_spacing=particle_spacing, quarter=quarter,
                                        match=match, threads=threads, **options)
     until = 3.5 * math.sqrt(aspect * r0 / G) + 0.5 if until is None else until
-    wall, ended = _run_to_rest(sim, until)
+    flow = _FlowFriction()
+    wall, ended = _run_to_rest(sim, until, observe=flow)
     runout = measure.radial_runout(sim) / r0
     height = measure.final_height(sim) / r0
     ext90, ext99 = (measure.mass_extent(sim, fraction=f) / r0 for f in (0.9, 0.99))
@@ -131,7 +165,7 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                 height_error=abs(height - law_h) / law_h,
                 deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                 mass_extent_90=ext90, mass_extent_99=ext99,
-                mass_extent_99_error=abs(ext99 - law_r) / law_r,
+                mass_extent_99_error=abs(ext99 - law_r) / law_r, **flow.summary(),
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 
@@ -207,8 +241,9 @@ def _markdown(results: List[Dict]) -> str:
     cols = [r for r in results if r["case"] in ("column_2d", "column_3d")]
     if cols:
         lines += ["| case | a | phi | match | dx (m) | particles | steps | wall (s) | threads | "
-                  "p-steps/s | runout | law | error | height | law | error | 90% / 99% of mass within |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "p-steps/s | runout | law | error | height | law | error | 90% / 99% of mass within | "
+                  "flow: Lode b, mobilised phi |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in cols:
             lines.append(
                 f"| {r['case']} | {r['aspect']:g} | {r['friction_angle']:g} | {r['match']} | "
@@ -217,7 +252,9 @@ def _markdown(results: List[Dict]) -> str:
                 f"{r['runout']:.3f} | {r['runout_law']:.3f} | {r['runout_error']:.1%} | "
                 f"{r['height']:.3f} | {r['height_law']:.3f} | {r['height_error']:.1%} | "
                 f"{r.get('mass_extent_90', float('nan')):.3f} / "
-                f"{r.get('mass_extent_99', float('nan')):.3f} |")
+                f"{r.get('mass_extent_99', float('nan')):.3f} | "
+                f"{r.get('flow_lode_parameter', float('nan')):.2f}, "
+                f"{r.get('flow_mobilised_friction', float('nan')):.1f} |")
     fl = [r for r in results if r["case"] == "flume"]
     if fl:
         lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | "
