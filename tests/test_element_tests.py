@@ -98,3 +98,28 @@ def test_stress_path_plot(tmp_path):
     fig.savefig(out)
     assert out.stat().st_size > 10_000
     assert fig.axes[0].get_xlabel().startswith("p'")
+
+
+def test_mohr_coulomb_fails_in_triaxial_compression_where_the_compression_cone_does():
+    """On the compression meridian the Mohr–Coulomb surface and the compression cone
+    coincide: drained triaxial paths end at the same stress (to 1e-9)."""
+    paths = [granusph.triaxial_compression(sand(35.0, m, cohesion=5e3), confining_pressure=50e3,
+                                           axial_strain=0.05)
+             for m in ("mohr_coulomb", "compression_cone")]
+    assert paths[0].plastic.any()
+    np.testing.assert_allclose(paths[0].stress[-1], paths[1].stress[-1], rtol=0, atol=1e-9 * 50e3)
+
+
+@pytest.mark.parametrize("match,expected", [
+    # Plane-strain simple shear without dilation: the Mohr–Coulomb surface mobilises phi;
+    # the seed's plane-strain cone arcsin(alpha_phi / sqrt(3)) (34.64 deg at 37).
+    ("mohr_coulomb", 37.0),
+    ("plane_strain", float(np.degrees(np.arcsin(
+        3 * np.tan(np.radians(37)) / np.sqrt(3 + 4 * np.tan(np.radians(37)) ** 2) / np.sqrt(3))))),
+])
+def test_simple_shear_mobilises_the_friction_angle_of_the_surface(match, expected):
+    mat = sand(37.0, match)
+    path = granusph.simple_shear(mat, normal_stress=50e3, shear_strain=0.3)
+    assert path.plastic[-1]
+    phi, b = granusph.measure.mobilised_friction(path.stress[-1:])
+    assert phi[0] == pytest.approx(expected, abs=1e-3)

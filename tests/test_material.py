@@ -145,6 +145,19 @@ def test_derived_constants(sand):
     assert "friction_angle=37.0" in repr(sand)
 
 
+def on_yield_surface(material, b):
+    """A stress on the yield surface at Lode parameter ``b`` (principal stresses
+    ``-(1 - x) >= s2 >= -(1 + x)`` kPa, x by bisection on the yield function)."""
+    def stress(x):
+        s1, s3 = -(1 - x), -(1 + x)
+        return np.diag([s1, s3 + b * (s1 - s3), s3])[None] * 1e3
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if material.yield_function(stress(mid))[0] < 0 else (lo, mid)
+    return stress(lo)
+
+
 @pytest.mark.parametrize("match,lode", [
     ("compression_cone", 1.0), ("extension_cone", 0.0), ("plane_strain_psi0", 0.5)])
 def test_each_cone_mobilises_the_friction_angle_at_its_lode_parameter(match, lode):
@@ -154,27 +167,24 @@ def test_each_cone_mobilises_the_friction_angle_at_its_lode_parameter(match, lod
     mobilises more and the extension cone less."""
     sand = granusph.DruckerPrager(density=2016, youngs_modulus=20.16e6, poisson_ratio=0.3,
                                   friction_angle=37, match=match)
-
-    def on_cone(b):
-        def stress(x):  # principal stresses -(1 - x) >= s2 >= -(1 + x) (kPa), b fixed
-            s1, s3 = -(1 - x), -(1 + x)
-            return np.diag([s1, s3 + b * (s1 - s3), s3])[None] * 1e3
-        lo, hi = 0.0, 1.0
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if sand.yield_function(stress(mid))[0] < 0 else (lo, mid)
-        return stress(lo)
-
-    phi, b = measure.mobilised_friction(on_cone(lode))
+    phi, b = measure.mobilised_friction(on_yield_surface(sand, lode))
     assert b[0] == pytest.approx(lode, abs=1e-9)
     assert phi[0] == pytest.approx(37.0, abs=1e-6)
     other = [x for x in (0.0, 0.25, 0.5, 0.75, 1.0) if x != lode]
-    mobilised = [measure.mobilised_friction(on_cone(x))[0][0] for x in other]
+    mobilised = [measure.mobilised_friction(on_yield_surface(sand, x))[0][0] for x in other]
     if match == "compression_cone":
         assert min(mobilised) > 37.1
     if match == "extension_cone":
         assert max(mobilised) < 37.0 + 1.0  # 37.8 deg at b = 0.25, below elsewhere
         assert mobilised[-1] < 26.0  # triaxial compression: 25.4 deg
+
+
+def test_mohr_coulomb_mobilises_the_friction_angle_at_every_lode_parameter():
+    sand = granusph.DruckerPrager(density=2016, youngs_modulus=20.16e6, poisson_ratio=0.3,
+                                  friction_angle=37, match="mohr_coulomb")
+    for lode in np.linspace(0.0, 1.0, 11):
+        phi, b = measure.mobilised_friction(on_yield_surface(sand, lode))
+        assert phi[0] == pytest.approx(37.0, abs=1e-6), lode
 
 
 def test_mobilised_friction_rejects_a_bad_shape():

@@ -219,3 +219,16 @@ def test_axisymmetric_flow_is_not_in_triaxial_compression():
     assert r["flow_samples"] >= 5
     assert 0.55 < r["flow_lode_parameter"] < 0.9
     assert r["flow_mobilised_friction"] > 42.0
+
+
+def test_mohr_coulomb_plane_strain_flow_mobilises_phi_at_the_elastic_out_of_plane_stress():
+    """The Mohr–Coulomb surface in a 2D collapse (a = 1, dx = 0.02 m, psi = 0): on its
+    face the plastic flow has no out-of-plane part, so the out-of-plane strain stays
+    elastic and zero and sigma_zz = nu (s1 + s3); with s1 + s3 = -2 p' and s1 - s3 =
+    2 p' sin(phi) the Lode parameter is (1 - 2 nu + sin(phi)) / (2 sin(phi)) = 0.832,
+    and the mobilised friction is phi. Measured: 0.832 and 37.0 deg."""
+    r = validation.run_column_2d(1.0, particle_spacing=0.02, match="mohr_coulomb", until=0.6)
+    s, nu = np.sin(np.radians(37.0)), 0.3
+    assert r["flow_samples"] >= 5
+    assert r["flow_lode_parameter"] == pytest.approx((1 - 2 * nu + s) / (2 * s), abs=0.005)
+    assert r["flow_mobilised_friction"] == pytest.approx(37.0, abs=0.05)

@@ -16,7 +16,7 @@ from .errors import (
     ParameterError,
     TimeStepError,
 )
-from .material import DP_MATCHES, DruckerPrager
+from .material import DP_MATCHES, MATCHES, DruckerPrager
 from .simulation import Simulation
 
 __all__ = [
@@ -28,6 +28,7 @@ __all__ = [
     "Simulation",
     "DruckerPrager",
     "DP_MATCHES",
+    "MATCHES",
     "StressPath",
     "triaxial_compression",
     "simple_shear",

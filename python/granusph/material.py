@@ -9,10 +9,14 @@ import numpy as np
 from . import _core
 from .errors import InputError
 
-__all__ = ["DruckerPrager", "DP_MATCHES"]
+__all__ = ["DruckerPrager", "DP_MATCHES", "MATCHES"]
 
 #: The Drucker–Prager matches to Mohr–Coulomb, by name (physics.md, "Material").
 DP_MATCHES = ("compression_cone", "extension_cone", "plane_strain", "plane_strain_psi0")
+
+#: Every accepted ``match``: the cones, and ``"mohr_coulomb"``, the Mohr–Coulomb surface
+#: itself (an extension of physics.md; see :class:`DruckerPrager`).
+MATCHES = DP_MATCHES + ("mohr_coulomb",)
 
 
 def _as_stack(name: str, a) -> Tuple[np.ndarray, bool]:
@@ -51,6 +55,13 @@ class DruckerPrager(_core.DruckerPrager):
         ``"extension_cone"``, ``"plane_strain"`` (associative, the seed's 2D choice) or
         ``"plane_strain_psi0"``. Use ``"compression_cone"`` for 3D scenes (the seed's 3D
         choice) and for triaxial calibration against ``6 sin(phi) / (3 - sin(phi))``.
+        ``"mohr_coulomb"`` replaces the cone by the Mohr–Coulomb surface itself,
+        ``F = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi)`` on the ordered principal
+        stresses with the potential of ``dilation_angle`` (returned onto its faces,
+        edges and apex in closed form): it mobilises ``phi`` at every Lode angle, where
+        a cone is exact at one only. Not in the seed's method; ``alpha_phi`` and
+        ``kappa`` then report the circumscribing compression cone. In 2D it takes the
+        per-particle update (the eight-lane plane-strain path knows the cones only).
 
     Raises
     ------

@@ -465,7 +465,8 @@ def full_cases() -> List[Dict]:
     deposits kept for the plot of seed Fig. 3), Table 1 again at dx = 0.01 m (phi = 37
     and 33 deg) and at 0.005 m (phi = 37 deg), to show how the runout and the height
     move with the spacing (docs/validation.md, section 1b), the psi = 0 match at phi =
-    37 deg at dx = 0.01 and 0.005 m (section 1c), and the flume at dx = 0.02, 0.01,
+    37 deg at dx = 0.01 and 0.005 m (section 1c), Table 2 with the Mohr–Coulomb surface
+    as well as the compression cone (section 2), and the flume at dx = 0.02, 0.01,
     0.005 m."""
     cases = []
     studied = ((2.0, 37.0), (8.0, 37.0))
@@ -476,6 +477,10 @@ def full_cases() -> List[Dict]:
                        keep_positions=match == "plane_strain" and (a, phi) in studied)
                   for a, phi in TABLE_1]
     cases += [dict(kind="column_3d", aspect=a, friction_angle=phi) for a, phi in TABLE_2]
+    # The Mohr–Coulomb surface in 3D, where the compression cone is too strong for the
+    # flow (docs/validation.md, section 2).
+    cases += [dict(kind="column_3d", aspect=a, friction_angle=phi, match="mohr_coulomb")
+              for a, phi in TABLE_2]
     cases += [dict(kind="flume", friction_angle=phi, snapshots=(0.5, 1.0, 2.0, 3.0))
               for phi in FLUME_FRICTION_ANGLES]
     cases += [dict(kind="column_2d", aspect=a, friction_angle=phi, particle_spacing=dx,

@@ -1463,7 +1463,9 @@ impl<const D: usize> Simulation<D> {
             piola: std::mem::take(&mut self.sediment.piola_stress),
             status: std::mem::take(&mut self.status),
         };
-        let tally = if D == 2 {
+        // The eight-lane plane-strain update knows the cones, not the Mohr–Coulomb
+        // surface: a 2D scene with it takes the per-particle update.
+        let tally = if D == 2 && !self.materials.iter().any(|m| m.is_mohr_coulomb()) {
             self.planar_updates(&mut out)
         } else {
             self.general_updates(&mut out)
@@ -1479,7 +1481,8 @@ impl<const D: usize> Simulation<D> {
         Ok(tally)
     }
 
-    /// The 3D material updates of [`Self::stress_pass`], one particle at a time.
+    /// The material updates of [`Self::stress_pass`] one particle at a time: 3D, and 2D
+    /// scenes with a Mohr–Coulomb material.
     fn general_updates(&self, out: &mut StressBuffers<D>) -> BranchTally {
         out.be
             .par_iter_mut()
@@ -1493,7 +1496,7 @@ impl<const D: usize> Simulation<D> {
                 let s = &self.sediment;
                 let f = self.deformation_gradient_of(i);
                 let mat = &self.materials[s.material[i] as usize];
-                match mat.update(&f, be, false) {
+                match mat.update(&f, be, D == 2) {
                     Ok(u) => {
                         *be = u.elastic_left_cauchy_green;
                         *tau = u.kirchhoff_stress;

@@ -4,6 +4,7 @@
 //! Yield function `F = q + alpha_phi p - kappa`, plastic potential `Q = q + alpha_psi p`.
 
 use super::hencky;
+use super::mohr_coulomb::MohrCoulomb;
 use crate::error::{check, Result, SphError};
 use crate::math::{radians, Mat3, Real};
 
@@ -26,15 +27,20 @@ pub enum DruckerPragerMatch {
     /// Plane-strain match for non-dilatant flow (psi = 0):
     /// `alpha = sqrt(3) sin(phi)`, `kappa = sqrt(3) c cos(phi)`.
     PlaneStrainZeroDilation,
+    /// No cone: the Mohr–Coulomb surface itself (`super::mohr_coulomb`), which
+    /// mobilises phi at every Lode angle. An extension of physics.md. Its `alpha_phi`
+    /// and `kappa` are reported as the compression cone's, the cone circumscribing it.
+    MohrCoulomb,
 }
 
 impl DruckerPragerMatch {
     /// Every match, in documentation order.
-    pub const ALL: [DruckerPragerMatch; 4] = [
+    pub const ALL: [DruckerPragerMatch; 5] = [
         Self::CompressionCone,
         Self::ExtensionCone,
         Self::PlaneStrain,
         Self::PlaneStrainZeroDilation,
+        Self::MohrCoulomb,
     ];
 
     /// The match's name as used in Python and in results files.
@@ -44,6 +50,7 @@ impl DruckerPragerMatch {
             Self::ExtensionCone => "extension_cone",
             Self::PlaneStrain => "plane_strain",
             Self::PlaneStrainZeroDilation => "plane_strain_psi0",
+            Self::MohrCoulomb => "mohr_coulomb",
         }
     }
 
@@ -54,7 +61,7 @@ impl DruckerPragerMatch {
             .find(|m| m.name() == name)
             .ok_or_else(|| {
                 SphError::InvalidInput(format!(
-                    "unknown Drucker–Prager match `{name}`: must be one of compression_cone, extension_cone, plane_strain, plane_strain_psi0"
+                    "unknown Drucker–Prager match `{name}`: must be one of compression_cone, extension_cone, plane_strain, plane_strain_psi0, mohr_coulomb"
                 ))
             })
     }
@@ -72,7 +79,9 @@ impl DruckerPragerMatch {
     pub fn coefficients(self, angle: Real, cohesion: Real) -> (Real, Real) {
         let (s, c) = angle.sin_cos();
         match self {
-            Self::CompressionCone => (6.0 * s / (3.0 - s), 6.0 * cohesion * c / (3.0 - s)),
+            Self::CompressionCone | Self::MohrCoulomb => {
+                (6.0 * s / (3.0 - s), 6.0 * cohesion * c / (3.0 - s))
+            }
             Self::ExtensionCone => (6.0 * s / (3.0 + s), 6.0 * cohesion * c / (3.0 + s)),
             Self::PlaneStrain => {
                 let t = angle.tan();
@@ -139,6 +148,8 @@ pub struct DruckerPrager {
     alpha_phi: Real,
     alpha_psi: Real,
     kappa: Real,
+    /// The Mohr–Coulomb surface, for `MohrCoulomb`.
+    mohr_coulomb: Option<MohrCoulomb>,
 }
 
 /// Relative tolerance under which a trial state counts as on the yield surface, so that
@@ -179,13 +190,31 @@ impl DruckerPrager {
             .dp_match
             .coefficients(radians(p.friction_angle), p.cohesion);
         let (alpha_psi, _) = p.dp_match.coefficients(radians(p.dilation_angle), 0.0);
+        let bulk_modulus = p.youngs_modulus / (3.0 * (1.0 - 2.0 * p.poisson_ratio));
+        let shear_modulus = p.youngs_modulus / (2.0 * (1.0 + p.poisson_ratio));
+        let mohr_coulomb = (p.dp_match == DruckerPragerMatch::MohrCoulomb).then(|| {
+            let (sin_phi, cos_phi) = radians(p.friction_angle).sin_cos();
+            MohrCoulomb {
+                sin_phi,
+                sin_psi: radians(p.dilation_angle).sin(),
+                strength: 2.0 * p.cohesion * cos_phi,
+                apex: if sin_phi > 0.0 {
+                    p.cohesion * cos_phi / sin_phi
+                } else {
+                    Real::INFINITY
+                },
+                bulk: bulk_modulus,
+                shear: shear_modulus,
+            }
+        });
         Ok(Self {
             params,
-            bulk_modulus: p.youngs_modulus / (3.0 * (1.0 - 2.0 * p.poisson_ratio)),
-            shear_modulus: p.youngs_modulus / (2.0 * (1.0 + p.poisson_ratio)),
+            bulk_modulus,
+            shear_modulus,
             alpha_phi,
             alpha_psi,
             kappa,
+            mohr_coulomb,
         })
     }
 
@@ -226,13 +255,28 @@ impl DruckerPrager {
         self.params.poisson_ratio / (1.0 - self.params.poisson_ratio)
     }
 
-    /// Yield function `F = q + alpha_phi p - kappa` of a stress tensor (Pa).
+    /// Whether this is the Mohr–Coulomb surface rather than a cone.
+    pub fn is_mohr_coulomb(&self) -> bool {
+        self.mohr_coulomb.is_some()
+    }
+
+    /// Yield function `F = q + alpha_phi p - kappa` of a stress tensor (Pa); for the
+    /// Mohr–Coulomb surface `F = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi)` of its
+    /// ordered principal values.
     pub fn yield_function(&self, tau: &Mat3) -> Real {
+        if let Some(mc) = &self.mohr_coulomb {
+            let sym = 0.5 * (tau + tau.transpose());
+            let ev = sym.symmetric_eigenvalues();
+            return mc.yield_function([ev[0], ev[1], ev[2]]);
+        }
         super::equivalent_stress(tau) + self.alpha_phi * super::mean_stress(tau) - self.kappa
     }
 
     /// Yield function of principal stresses (Pa).
     pub fn yield_function_principal(&self, stress: [Real; 3]) -> Real {
+        if let Some(mc) = &self.mohr_coulomb {
+            return mc.yield_function(stress);
+        }
         let (p, q) = hencky::invariants(stress);
         q + self.alpha_phi * p - self.kappa
     }
@@ -244,6 +288,9 @@ impl DruckerPrager {
     /// cone with `dgamma = F_tr / (3 mu + K alpha_phi alpha_psi)`, or the apex
     /// (`q = 0`, `p = kappa / alpha_phi`) when that return would pass it.
     pub fn return_map(&self, trial_strain: [Real; 3]) -> ReturnMapping {
+        if let Some(mc) = &self.mohr_coulomb {
+            return mc.return_map(trial_strain);
+        }
         let (k, mu) = (self.bulk_modulus, self.shear_modulus);
         let trial = hencky::principal_stress(k, mu, trial_strain);
         let (p_tr, q_tr) = hencky::invariants(trial);
@@ -283,7 +330,7 @@ impl DruckerPrager {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     pub(crate) fn sand(dp_match: DruckerPragerMatch, phi: f64, psi: f64, c: f64) -> DruckerPrager {

@@ -8,12 +8,15 @@
 //! - [`eigen`]: symmetric eigen-decompositions (closed form in plane strain, nalgebra
 //!   with a Jacobi fallback in 3D).
 //! - [`update`]: the per-particle update `(f, be_n) -> (tau, be_{n+1})` built on them.
+//! - [`mohr_coulomb`]: the Mohr–Coulomb surface itself and its return, an option
+//!   beside the cones (`DruckerPragerMatch::MohrCoulomb`).
 //! - [`planar`]: the plane-strain update of eight particles at once, in vector
 //!   instructions where the processor has them; [`update`] takes it in plane strain.
 
 pub mod drucker_prager;
 pub mod eigen;
 pub mod hencky;
+pub mod mohr_coulomb;
 pub mod planar;
 pub mod update;
 

@@ -71,7 +71,8 @@ impl DruckerPrager {
     /// non-finite input, `det f <= 0`, or a `be_n` that is not positive definite.
     pub fn update(&self, f: &Mat3, be_n: &Mat3, plane_strain: bool) -> Result<MaterialUpdate> {
         check_deformation(f, be_n, plane_strain)?;
-        if plane_strain {
+        // The eight-lane plane-strain update knows the cones only.
+        if plane_strain && !self.is_mohr_coulomb() {
             return self.update_planar(f, be_n);
         }
         let b = f * be_n * f.transpose();
