@@ -139,6 +139,18 @@ pub struct ReturnMapping {
     pub branch: ReturnBranch,
 }
 
+impl ReturnMapping {
+    /// The trial state kept: the elastic branch.
+    pub(crate) fn elastic(stress: [Real; 3], strain: [Real; 3]) -> Self {
+        Self {
+            stress,
+            elastic_strain: strain,
+            plastic_multiplier: 0.0,
+            branch: ReturnBranch::Elastic,
+        }
+    }
+}
+
 /// A validated Drucker–Prager material with its derived constants.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DruckerPrager {
@@ -154,7 +166,7 @@ pub struct DruckerPrager {
 
 /// Relative tolerance under which a trial state counts as on the yield surface, so that
 /// returning a returned state changes nothing.
-const YIELD_TOLERANCE: Real = 1e-12;
+pub(crate) const YIELD_TOLERANCE: Real = 1e-12;
 
 impl DruckerPrager {
     /// Validates the parameters and derives `K`, `mu`, `alpha_phi`, `alpha_psi`, `kappa`.
@@ -297,12 +309,7 @@ impl DruckerPrager {
         let f_tr = q_tr + self.alpha_phi * p_tr - self.kappa;
         let scale = q_tr.max(p_tr.abs()).max(self.kappa).max(Real::MIN_POSITIVE);
         if f_tr <= YIELD_TOLERANCE * scale {
-            return ReturnMapping {
-                stress: trial,
-                elastic_strain: trial_strain,
-                plastic_multiplier: 0.0,
-                branch: ReturnBranch::Elastic,
-            };
+            return ReturnMapping::elastic(trial, trial_strain);
         }
         let dgamma = f_tr / (3.0 * mu + k * self.alpha_phi * self.alpha_psi);
         let q = q_tr - 3.0 * mu * dgamma;

@@ -17,7 +17,7 @@
 //! main-plane return leaves the ordering; onto the apex `p = c cot(phi)` where the edge
 //! return would pass it. Each is a closed-form linear solve.
 
-use super::drucker_prager::{ReturnBranch, ReturnMapping};
+use super::drucker_prager::{ReturnBranch, ReturnMapping, YIELD_TOLERANCE};
 use super::hencky;
 use crate::math::Real;
 
@@ -37,9 +37,6 @@ pub(crate) struct MohrCoulomb {
     /// Shear modulus (Pa).
     pub shear: Real,
 }
-
-/// Relative tolerance under which a trial state counts as admissible (as the cones').
-const YIELD_TOLERANCE: Real = 1e-12;
 
 /// A plane of the pyramid in the ordered principal space: the gradients of its yield
 /// function (`m`) and of its potential (`n`), and the elastic image `D n`.
@@ -104,12 +101,7 @@ impl MohrCoulomb {
             .max(self.strength)
             .max(Real::MIN_POSITIVE);
         if f_tr <= YIELD_TOLERANCE * scale {
-            return ReturnMapping {
-                stress: trial,
-                elastic_strain: trial_strain,
-                plastic_multiplier: 0.0,
-                branch: ReturnBranch::Elastic,
-            };
+            return ReturnMapping::elastic(trial, trial_strain);
         }
         let (ordered, dgamma, branch) = self.return_ordered(st, f_tr);
         let mut stress = [0.0; 3];
