@@ -79,8 +79,8 @@ class _FlowFriction:
         self.lode.append(float(np.nanmedian(b)))
 
     def summary(self) -> Dict:
-        """The medians over the samples (nan without any)."""
-        med = lambda v: float(np.median(v)) if v else float("nan")
+        """The medians over the samples (None without any)."""
+        med = lambda v: float(np.median(v)) if v else None
         return dict(flow_samples=len(self.phi), flow_lode_parameter=med(self.lode),
                     flow_mobilised_friction=med(self.phi))
 
@@ -236,6 +236,12 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 
+def _flow(r: Dict) -> str:
+    """The flow's Lode parameter and mobilised friction for the table ("-" if none)."""
+    b, phi = r.get("flow_lode_parameter"), r.get("flow_mobilised_friction")
+    return "-" if b is None or phi is None else f"{b:.2f}, {phi:.1f}"
+
+
 def _markdown(results: List[Dict]) -> str:
     lines = []
     cols = [r for r in results if r["case"] in ("column_2d", "column_3d")]
@@ -253,8 +259,7 @@ def _markdown(results: List[Dict]) -> str:
                 f"{r['height']:.3f} | {r['height_law']:.3f} | {r['height_error']:.1%} | "
                 f"{r.get('mass_extent_90', float('nan')):.3f} / "
                 f"{r.get('mass_extent_99', float('nan')):.3f} | "
-                f"{r.get('flow_lode_parameter', float('nan')):.2f}, "
-                f"{r.get('flow_mobilised_friction', float('nan')):.1f} |")
+                f"{_flow(r)} |")
     fl = [r for r in results if r["case"] == "flume"]
     if fl:
         lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | "

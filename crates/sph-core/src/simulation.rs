@@ -236,8 +236,8 @@ const STATUS_ACCELERATION: u8 = 3;
 /// No particle (for "first failed particle" reductions).
 const NONE: usize = usize::MAX;
 /// Most in-support pairs of one particle whose kernel-gradient factors the 3D passes
-/// compute eight at a time into the stack (4 KiB); a particle with more (never at
-/// `h` <= 2 dx in a continuum) takes the scalar loop.
+/// compute at once into a stack scratch (4 KiB); a particle with more (never at
+/// `h` <= 2 dx in a continuum) is taken in chunks of this size.
 const FACTOR_SCRATCH: usize = 512;
 
 /// The smallest singular value of the moment matrix `M = sum_j V_j (x_j - x_i) (x)
