@@ -120,7 +120,8 @@ pub struct MaterialParams {
 pub enum ReturnBranch {
     /// The trial state is admissible and is kept unchanged.
     Elastic,
-    /// Radial return onto the cone.
+    /// Radial return onto the cone (with the Mohr–Coulomb surface: onto a face or an
+    /// edge).
     Cone,
     /// The return passed the cone's apex: the tension cut-off (`tau = p_apex 1`).
     Apex,
