@@ -157,7 +157,8 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
     assert [d["case"] for d in data] == ["column_2d", "flume"]
     for key in ("particles", "steps", "wall_time_s", "threads", "particle_steps_per_s",
                 "runout", "runout_law", "runout_error", "match", "mass_extent_90",
-                "mass_extent_99", "mass_extent_99_error"):
+                "mass_extent_99", "mass_extent_99_error", "flow_samples",
+                "flow_lode_parameter", "flow_mobilised_friction"):
         assert key in data[0]
     r = data[0]
     assert r["mass_extent_99_error"] == pytest.approx(
@@ -165,6 +166,13 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
     assert "| column_2d | 1 | 37 |" in (tmp_path / "results.md").read_text()
     for name in ("runout_height_2d.png", "flume_force.png", "flume_snapshots.png"):
         assert (tmp_path / name).stat().st_size > 5000
+
+
+def test_full_suite_runs_table_2_with_the_compression_cone_and_mohr_coulomb():
+    cases = [c for c in validation.full_cases() if c["kind"] == "column_3d"]
+    for match in (None, "mohr_coulomb"):
+        got = sorted((c["aspect"], c["friction_angle"]) for c in cases if c.get("match") == match)
+        assert got == sorted(validation.TABLE_2), match
 
 
 def test_resolution_studies_are_plotted(tmp_path):
