@@ -113,7 +113,9 @@ class DruckerPrager(_core.DruckerPrager):
 
     def yield_function(self, tau):
         """Yield function ``F = q + alpha_phi p - kappa`` (Pa) of stresses of shape
-        (3, 3) or (N, 3, 3); admissible states have ``F <= 0``."""
+        (3, 3) or (N, 3, 3); with ``match="mohr_coulomb"`` ``F = (s1 - s3) + (s1 + s3)
+        sin(phi) - 2 c cos(phi)`` of the ordered principal stresses. Admissible states
+        have ``F <= 0``."""
         arr, single = _as_stack("tau", tau)
         values = self._yield_function(arr)
         return float(values[0]) if single else values
