@@ -1,13 +1,17 @@
 """Axisymmetric collapse of a sand cylinder (seed §4.2; Lube et al. 2004).
 
-Runs a quarter cylinder between two mirror planes to rest and prints its cost and its
-runout and height against Lube's law.
+Runs a quarter cylinder between two mirror planes to rest and prints its cost, its
+runout, the radius within which 99% of its mass lies, and its height against Lube's
+law. ``--match mohr_coulomb`` replaces the seed's compression cone by the Mohr–Coulomb
+surface, which the axisymmetric flow needs (docs/validation.md, section 2).
 
 Run: python3 examples/axisymmetric_collapse_3d.py [--aspect 1] [--dx 0.02]
+     [--match compression_cone|mohr_coulomb|...]
 """
 
 import argparse
 
+import granusph
 from granusph import validation
 
 
@@ -17,11 +21,13 @@ def main(argv=None):
     parser.add_argument("--friction-angle", type=float, default=37.0, help="phi (degrees)")
     parser.add_argument("--dx", type=float, default=0.02,
                         help="particle spacing (m); the seed used 0.01")
+    parser.add_argument("--match", default="compression_cone", choices=granusph.MATCHES,
+                        help="yield surface: a Drucker–Prager cone or mohr_coulomb")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--until", type=float, default=None, help="end time (s)")
     args = parser.parse_args(argv)
     r = validation.run_column_3d(args.aspect, args.friction_angle, particle_spacing=args.dx,
-                                 threads=args.threads, until=args.until)
+                                 match=args.match, threads=args.threads, until=args.until)
     print(f"axisymmetric collapse: a = {args.aspect}, phi = {args.friction_angle} deg, "
           f"match = {r['match']}, dx = {args.dx} m (quarter cylinder)")
     print(f"{'particles':>10} {'steps':>8} {'wall (s)':>9} {'threads':>7} {'p-steps/s':>10}")
@@ -29,6 +35,8 @@ def main(argv=None):
           f"{r['particle_steps_per_s']:>10.3e}")
     print(f"r_inf/r0 = {r['runout']:.3f}  Lube {r['runout_law']:.3f}  relative error "
           f"{r['runout_error']:.1%}")
+    print(f"99% of the mass within {r['mass_extent_99']:.3f} r0  relative error against "
+          f"Lube {r['mass_extent_99_error']:.1%}")
     print(f"h_inf/r0 = {r['height']:.3f}  Lube {r['height_law']:.3f}  relative error "
           f"{r['height_error']:.1%}")
     print(f"stopped: {r['ended']} at t = {r['time_s']:.3f} s")

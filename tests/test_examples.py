@@ -45,6 +45,15 @@ def test_axisymmetric_example(capsys):
     line = re.search(r"r_inf/r0 = ([0-9.]+)\s+Lube ([0-9.]+)", out)
     assert line and float(line.group(2)) == 1.62
     assert float(line.group(1)) == round(r["runout"], 3)
+    assert r["match"] == "compression_cone"
+    assert f"99% of the mass within {r['mass_extent_99']:.3f} r0" in out
+
+
+def test_axisymmetric_example_takes_the_mohr_coulomb_surface(capsys):
+    r = load("axisymmetric_collapse_3d").main(["--aspect", "0.5", "--dx", "0.05",
+                                                "--until", "0.2", "--match", "mohr_coulomb"])
+    assert r["match"] == "mohr_coulomb"
+    assert "match = mohr_coulomb" in capsys.readouterr().out
 
 
 def test_flume_example(tmp_path, capsys):
