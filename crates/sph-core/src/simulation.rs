@@ -343,21 +343,10 @@ impl<const D: usize> Simulation<D> {
                 }),
         };
         // Two mirrors normal to one axis bound a slice; reflecting by both is a
-        // translation by twice their distance, which the sums leave out (symmetry.rs):
-        // exact while no pair reaches across the slice to a twice-reflected neighbour.
-        let radius = 2.0 * config.smoothing_length * (1.0 + config.skin_fraction);
-        let planes = &config.symmetry_planes;
-        for (k, p) in planes.iter().enumerate() {
-            if let Some(q) = planes[..k].iter().find(|q| q.axis == p.axis) {
-                let gap = (p.position - q.position).abs();
-                if gap < radius {
-                    return Err(SphError::InvalidInput(format!(
-                        "symmetry planes normal to axis {} lie {gap:.4e} m apart: two planes normal to one axis must be at least the neighbour radius 2 h (1 + skin) = {radius:.4e} m apart",
-                        p.axis
-                    )));
-                }
-            }
-        }
+        // translation, which the sums leave out (symmetry.rs): exact while they lie at
+        // least the neighbour radius apart.
+        let neighbour_radius = 2.0 * config.smoothing_length * (1.0 + config.skin_fraction);
+        let images = symmetry::images::<D>(&config.symmetry_planes, neighbour_radius)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -367,7 +356,7 @@ impl<const D: usize> Simulation<D> {
         Ok(Self {
             kernel: WendlandC6::new(D, config.smoothing_length)?,
             support2: (2.0 * config.smoothing_length).powi(2),
-            images: symmetry::images::<D>(&config.symmetry_planes)?,
+            images,
             plane_side: Vec::new(),
             wave_speed: 0.0,
             config,

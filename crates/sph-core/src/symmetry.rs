@@ -64,31 +64,37 @@ impl<const D: usize> Image<D> {
     }
 }
 
-/// Checks the planes (axes below `D`, at most two per axis) and returns every image, in
-/// the order of their masks (image `2^k - 1` reflects by plane `k` alone).
-pub fn images<const D: usize>(planes: &[SymmetryPlane]) -> Result<Vec<Image<D>>> {
+/// Checks the planes (axes below `D`, at most two per axis, two on one axis at least
+/// `min_gap` apart: the neighbour radius, so that no pair reaches across the slice they
+/// bound to a twice-reflected neighbour) and returns every image, in the order of their
+/// masks (image `2^k - 1` reflects by plane `k` alone).
+pub fn images<const D: usize>(planes: &[SymmetryPlane], min_gap: Real) -> Result<Vec<Image<D>>> {
     for (k, p) in planes.iter().enumerate() {
         if p.axis >= D || !p.position.is_finite() {
             return Err(SphError::InvalidInput(format!(
                 "symmetry plane {k}: the axis must be below {D} and the position finite"
             )));
         }
-        match planes[..k].iter().filter(|q| q.axis == p.axis).count() {
-            0 => {}
-            1 if planes[..k]
-                .iter()
-                .all(|q| q.axis != p.axis || q.position != p.position) => {}
-            1 => {
-                return Err(SphError::InvalidInput(format!(
-                    "symmetry plane {k}: two planes normal to axis {} at the same position",
-                    p.axis
-                )))
-            }
-            _ => {
+        let mut same_axis = planes[..k].iter().filter(|q| q.axis == p.axis);
+        if let Some(q) = same_axis.next() {
+            if same_axis.next().is_some() {
                 return Err(SphError::InvalidInput(format!(
                     "symmetry plane {k}: more than two planes normal to axis {}",
                     p.axis
-                )))
+                )));
+            }
+            let gap = (p.position - q.position).abs();
+            if gap == 0.0 {
+                return Err(SphError::InvalidInput(format!(
+                    "symmetry plane {k}: two planes normal to axis {} at the same position",
+                    p.axis
+                )));
+            }
+            if gap < min_gap {
+                return Err(SphError::InvalidInput(format!(
+                    "symmetry planes normal to axis {} lie {gap:.4e} m apart: two planes normal to one axis must be at least the neighbour radius 2 h (1 + skin) = {min_gap:.4e} m apart",
+                    p.axis
+                )));
             }
         }
     }
@@ -130,7 +136,7 @@ mod tests {
                 position: 1.0,
             },
         ];
-        let im = images::<3>(&planes).unwrap();
+        let im = images::<3>(&planes, 0.1).unwrap();
         assert_eq!(im.len(), 3);
         let x = VecD::<3>::new(0.2, 0.9, 0.5);
         assert_eq!(im[2].point(&x), VecD::<3>::new(-0.2, 1.1, 0.5));
@@ -145,12 +151,16 @@ mod tests {
     #[test]
     fn rejects_bad_planes() {
         let plane = |axis, position| SymmetryPlane { axis, position };
-        assert!(images::<2>(&[plane(0, 0.0), plane(0, 0.0)]).is_err());
-        assert!(images::<2>(&[plane(0, 0.0), plane(0, 1.0), plane(0, 2.0)]).is_err());
-        assert!(images::<2>(&[SymmetryPlane {
-            axis: 2,
-            position: 0.0
-        }])
+        assert!(images::<2>(&[plane(0, 0.0), plane(0, 0.0)], 0.0).is_err());
+        assert!(images::<2>(&[plane(0, 0.0), plane(0, 0.05)], 0.1).is_err());
+        assert!(images::<2>(&[plane(0, 0.0), plane(0, 1.0), plane(0, 2.0)], 0.1).is_err());
+        assert!(images::<2>(
+            &[SymmetryPlane {
+                axis: 2,
+                position: 0.0
+            }],
+            0.1
+        )
         .is_err());
     }
 
@@ -170,7 +180,7 @@ mod tests {
                 position: 0.0,
             },
         ];
-        let im = images::<3>(&planes).unwrap();
+        let im = images::<3>(&planes, 0.1).unwrap();
         assert_eq!(im.len(), 7);
         let x = VecD::<3>::new(0.1, 0.45, 0.2);
         // Across y = 0.5 alone, and with x = 0.

@@ -206,19 +206,13 @@ impl DruckerPrager {
         let bulk_modulus = p.youngs_modulus / (3.0 * (1.0 - 2.0 * p.poisson_ratio));
         let shear_modulus = p.youngs_modulus / (2.0 * (1.0 + p.poisson_ratio));
         let mohr_coulomb = (p.dp_match == DruckerPragerMatch::MohrCoulomb).then(|| {
-            let (sin_phi, cos_phi) = radians(p.friction_angle).sin_cos();
-            MohrCoulomb {
-                sin_phi,
-                sin_psi: radians(p.dilation_angle).sin(),
-                strength: 2.0 * p.cohesion * cos_phi,
-                apex: if sin_phi > 0.0 {
-                    p.cohesion * cos_phi / sin_phi
-                } else {
-                    Real::INFINITY
-                },
-                bulk: bulk_modulus,
-                shear: shear_modulus,
-            }
+            MohrCoulomb::new(
+                radians(p.friction_angle),
+                radians(p.dilation_angle),
+                p.cohesion,
+                bulk_modulus,
+                shear_modulus,
+            )
         });
         Ok(Self {
             params,

@@ -21,26 +21,30 @@ use super::drucker_prager::{ReturnBranch, ReturnMapping, YIELD_TOLERANCE};
 use super::hencky;
 use crate::math::Real;
 
-/// The constants of the surface and of the elastic law in principal space.
+/// The constants of the surface and of the elastic law in principal space, with the
+/// three planes of its returns (functions of the material only).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct MohrCoulomb {
     /// `sin(phi)`.
-    pub sin_phi: Real,
-    /// `sin(psi)`.
-    pub sin_psi: Real,
+    sin_phi: Real,
     /// `2 c cos(phi)` (Pa).
-    pub strength: Real,
+    strength: Real,
     /// The apex mean stress `c cot(phi)` (Pa; 0 without cohesion). Infinite for phi = 0.
-    pub apex: Real,
+    apex: Real,
     /// Bulk modulus (Pa).
-    pub bulk: Real,
+    bulk: Real,
     /// Shear modulus (Pa).
-    pub shear: Real,
+    shear: Real,
+    /// The main plane (`s1` with `s3`), and the second planes of the edges: `s2` with
+    /// `s3` (triaxial compression, `s1 = s2`) and `s1` with `s2` (extension, `s2 = s3`).
+    main: Plane,
+    compression: Plane,
+    extension: Plane,
 }
 
 /// A plane of the pyramid in the ordered principal space: the gradients of its yield
 /// function (`m`) and of its potential (`n`), and the elastic image `D n`.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Plane {
     m: [Real; 3],
     dn: [Real; 3],
@@ -51,26 +55,41 @@ fn dot(a: &[Real; 3], b: &[Real; 3]) -> Real {
 }
 
 impl MohrCoulomb {
-    /// `D v` for the isotropic elasticity in principal space:
-    /// `lambda (v1 + v2 + v3) + 2 mu v_A`.
-    fn elastic(&self, v: [Real; 3]) -> [Real; 3] {
-        let lambda = self.bulk - 2.0 * self.shear / 3.0;
-        let tr = v[0] + v[1] + v[2];
-        v.map(|x| lambda * tr + 2.0 * self.shear * x)
-    }
-
-    /// The plane through the larger principal stress `a` and the smaller `b` (indices
-    /// into the ordered stresses): `F = (s_a - s_b) + (s_a + s_b) sin(phi) - 2 c cos(phi)`.
-    fn plane(&self, a: usize, b: usize) -> Plane {
-        let mut m = [0.0; 3];
-        let mut n = [0.0; 3];
-        m[a] = 1.0 + self.sin_phi;
-        m[b] = -(1.0 - self.sin_phi);
-        n[a] = 1.0 + self.sin_psi;
-        n[b] = -(1.0 - self.sin_psi);
-        Plane {
-            m,
-            dn: self.elastic(n),
+    /// The surface of friction angle `phi`, dilation angle `psi` (radians) and cohesion
+    /// `c` (Pa), with the elastic moduli `bulk` and `shear` (Pa).
+    pub fn new(phi: Real, psi: Real, cohesion: Real, bulk: Real, shear: Real) -> Self {
+        let (sin_phi, cos_phi) = phi.sin_cos();
+        let sin_psi = psi.sin();
+        // `D v` for the isotropic elasticity in principal space:
+        // `lambda (v1 + v2 + v3) + 2 mu v_A`.
+        let elastic = |v: [Real; 3]| {
+            let lambda = bulk - 2.0 * shear / 3.0;
+            let tr = v[0] + v[1] + v[2];
+            v.map(|x| lambda * tr + 2.0 * shear * x)
+        };
+        // The plane through the larger principal stress `a` and the smaller `b`:
+        // `F = (s_a - s_b) + (s_a + s_b) sin(phi) - 2 c cos(phi)`.
+        let plane = |a: usize, b: usize| {
+            let (mut m, mut n) = ([0.0; 3], [0.0; 3]);
+            m[a] = 1.0 + sin_phi;
+            m[b] = -(1.0 - sin_phi);
+            n[a] = 1.0 + sin_psi;
+            n[b] = -(1.0 - sin_psi);
+            Plane { m, dn: elastic(n) }
+        };
+        Self {
+            sin_phi,
+            strength: 2.0 * cohesion * cos_phi,
+            apex: if sin_phi > 0.0 {
+                cohesion * cos_phi / sin_phi
+            } else {
+                Real::INFINITY
+            },
+            bulk,
+            shear,
+            main: plane(0, 2),
+            compression: plane(1, 2),
+            extension: plane(0, 1),
         }
     }
 
@@ -119,7 +138,7 @@ impl MohrCoulomb {
     /// The return of an inadmissible ordered trial state `st` (`F = f_tr > 0`):
     /// (ordered stresses, total plastic multiplier, branch).
     fn return_ordered(&self, st: [Real; 3], f_tr: Real) -> ([Real; 3], Real, ReturnBranch) {
-        let main = self.plane(0, 2);
+        let main = self.main;
         let dgamma = f_tr / dot(&main.m, &main.dn);
         let s = sub(st, main.dn, dgamma);
         if s[0] >= s[1] && s[1] >= s[2] {
@@ -129,9 +148,9 @@ impl MohrCoulomb {
         // second plane is that of s2 with s3 (triaxial compression, s1 = s2) or of s1
         // with s2 (triaxial extension, s2 = s3).
         let second = if s[1] > s[0] {
-            self.plane(1, 2)
+            self.compression
         } else {
-            self.plane(0, 1)
+            self.extension
         };
         let f2_tr = dot(&second.m, &st) - self.strength;
         // [m_a . D n_a, m_a . D n_b; m_b . D n_a, m_b . D n_b] [dg_a; dg_b] = [f_a; f_b].
