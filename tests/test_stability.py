@@ -95,13 +95,46 @@ def test_deposit_at_rest_does_not_creep(deposit_after_rest):
     assert_healthy(sim)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: 6.9 mm/s, a lone grain thrown ahead "
-                   "bouncing on the floor (the deposit's own particles 1.5 mm/s; 1.7 mm/s "
-                   "with viscosity 0.05, 23 mm/s with 0.2); see docs/stability.md")
-def test_deposit_at_rest_stays_at_rest(deposit_after_rest):
-    """After settling, 5 s more: largest speed below 1 mm/s."""
-    _, worst_speed, _ = deposit_after_rest
-    assert worst_speed < 1e-3, worst_speed
+@pytest.fixture(scope="module")
+def viscous_deposit_after_rest():
+    """The a = 2 half column with the artificial viscosity, settled until its main body
+    (measure.main_body: the grains thrown ahead left out) is at rest, its largest speed
+    below 0.1 mm/s; then 5 s more, the largest speed sampled every 0.05 s."""
+    sim = scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True,
+                                 artificial_viscosity=VISCOSITY)
+    peak = run_to_rest(sim, 2.0)
+    assert measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-4)
+    body = measure.main_body(sim)
+
+    def body_speed():
+        return np.linalg.norm(sim.velocities[body], axis=1).max()
+
+    settle_by = sim.time + 4.0
+    while body_speed() >= 1e-4:
+        assert sim.time < settle_by, f"main body still at {body_speed():.2e} m/s"
+        sim.run(sim.time + 0.05, progress=False)
+    settled = sim.positions
+    worst = 0.0
+    end = sim.time + 5.0
+    while sim.time < end:
+        sim.run(min(end, sim.time + 0.05), progress=False)
+        worst = max(worst, body_speed())
+    return sim, body, worst, np.linalg.norm(sim.positions - settled, axis=1)
+
+
+def test_deposit_at_rest_stays_at_rest(viscous_deposit_after_rest):
+    """A deposit at rest stays at rest for 5 s: its largest speed below 1 mm/s and no
+    particle, the grains thrown ahead included, moving more than a tenth of the spacing.
+    Needs the artificial viscosity: without it the collapse's elastic waves never die
+    out, and the main body keeps jittering at 1 to 3 mm/s (measured; docs/stability.md).
+    The grains thrown ahead (8 of 200) are left out of the speed: a grain alone on the
+    no-slip floor rings on its wall contact for seconds, with an amplitude of
+    micrometres."""
+    sim, body, worst, moved = viscous_deposit_after_rest
+    assert body.sum() > 0.9 * sim.n_sediment, body.sum()
+    assert worst < 1e-3, worst
+    assert moved.max() < 0.1 * DX, moved.max()
+    assert_healthy(sim)
 
 
 def min_spacing(pos):

@@ -143,6 +143,41 @@ def test_mass_extent_of_a_block_is_the_mass_quantile():
         measure.mass_extent(sim, fraction=1.0)
 
 
+def test_clusters_link_chains_of_close_points():
+    """Points closer than the link length belong to one cluster, transitively: a chain of
+    points 0.9 apart is one cluster at link 1 and falls apart at link 0.8; compared with
+    a brute-force search on random points in 2D and 3D. The main body of a block with
+    two grains thrown ahead is the block."""
+    chain = np.column_stack([0.9 * np.arange(12), np.zeros(12)])
+    assert np.all(measure.clusters(chain, 1.0) == 0)
+    assert np.array_equal(measure.clusters(chain, 0.8), np.arange(12))
+    rng = np.random.default_rng(7)
+    for dim, n, link in ((2, 600, 0.04), (3, 400, 0.1)):
+        pts = rng.random((n, dim))
+        near = np.linalg.norm(pts[:, None] - pts[None], axis=2) < link
+        ref = -np.ones(n, dtype=int)
+        for seed in range(n):
+            if ref[seed] >= 0:
+                continue
+            stack, ref[seed] = [seed], ref.max() + 1
+            while stack:
+                k = stack.pop()
+                for j in np.flatnonzero(near[k] & (ref < 0)):
+                    ref[j] = ref[seed]
+                    stack.append(j)
+        got = measure.clusters(pts, link)
+        assert ref.max() > 10 and np.array_equal(got, ref)
+    dx = 0.02
+    sim = granusph.Simulation(2, particle_spacing=dx)
+    sand = scenes._sand(2016.0, 20.16e6, 0.3, 37.0, 0.0, 0.0, "plane_strain")
+    sim.add_sediment(scenes.block([0.0, 0.0], [0.4, 0.2], dx), sand)
+    sim.add_sediment(np.array([[0.6, 0.01], [0.7, 0.01]]), sand)
+    body = measure.main_body(sim)
+    assert body.sum() == sim.n_sediment - 2 and not body[-2:].any()
+    with pytest.raises(granusph.ParameterError, match="link"):
+        measure.main_body(sim, link=0.5)
+
+
 def test_validate_command_writes_results(tmp_path, monkeypatch):
     """`granusph validate` writes the JSON, the Markdown table and the plots."""
     monkeypatch.setattr(validation, "quick_cases", lambda: [

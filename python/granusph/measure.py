@@ -9,6 +9,8 @@ from .errors import ParameterError
 __all__ = [
     "DEFAULT_DEPOSIT_THRESHOLD",
     "deposit_mask",
+    "clusters",
+    "main_body",
     "runout",
     "radial_runout",
     "final_height",
@@ -42,6 +44,78 @@ def deposit_mask(sim, *, threshold: float = DEFAULT_DEPOSIT_THRESHOLD) -> np.nda
         raise ParameterError(f"invalid parameter `threshold` = {threshold}: must be in (0, 1]")
     ks = np.asarray(sim.kernel_sum())
     return ks >= threshold * np.percentile(ks, 95)
+
+
+def _pairs_within(points: np.ndarray, radius: float):
+    """Index pairs ``(i, j)``, ``i < j``, of points closer than ``radius``: a uniform grid
+    of cells of that size, each point against the points of its own and adjacent cells."""
+    n, dim = points.shape
+    cell = np.floor((points - points.min(axis=0)) / radius).astype(np.int64) + 1
+    extent = cell.max(axis=0) + 2
+    strides = np.cumprod(np.concatenate(([1], extent[:-1])))
+    key = cell @ strides
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    first, second = [], []
+    for offset in np.ndindex(*(3,) * dim):
+        other = key + (np.asarray(offset) - 1) @ strides
+        start = np.searchsorted(sorted_key, other, side="left")
+        count = np.searchsorted(sorted_key, other, side="right") - start
+        total = int(count.sum())
+        if total == 0:
+            continue
+        i = np.repeat(np.arange(n), count)
+        within = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
+        j = order[np.repeat(start, count) + within]
+        near = (i < j) & (np.sum((points[i] - points[j]) ** 2, axis=1) < radius * radius)
+        first.append(i[near])
+        second.append(j[near])
+    if not first:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(first), np.concatenate(second)
+
+
+def clusters(positions, link: float) -> np.ndarray:
+    """Cluster label of each point: points closer than ``link`` (m) belong to one
+    cluster, and so, transitively, do their chains. Labels are ``0 .. n_clusters - 1``,
+    numbered by each cluster's lowest point index."""
+    pos = np.asarray(positions, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] not in (2, 3):
+        raise ParameterError(f"invalid parameter `positions`: shape {pos.shape}, must be (N, 2) or (N, 3)")
+    if not (np.isfinite(link) and link > 0.0):
+        raise ParameterError(f"invalid parameter `link` = {link}: must be a finite length > 0")
+    n = pos.shape[0]
+    label = np.arange(n)
+    if n == 0:
+        return label
+    i, j = _pairs_within(pos, float(link))
+    while True:
+        lowest = np.minimum(label[i], label[j])
+        before = label.copy()
+        np.minimum.at(label, i, lowest)
+        np.minimum.at(label, j, lowest)
+        while True:
+            jumped = label[label]
+            if np.array_equal(jumped, label):
+                break
+            label = jumped
+        if np.array_equal(before, label):
+            break
+    return np.unique(label, return_inverse=True)[1].reshape(n)
+
+
+def main_body(sim, *, link: float = 1.5) -> np.ndarray:
+    """Particles of the deposit's main body: the largest cluster of sediment particles
+    linked by spacings below ``link`` times the particle spacing (default 1.5, beyond a
+    lattice diagonal). The grains and small clumps thrown ahead of the deposit, which
+    physics.md's measures leave out, are the particles outside it. Unlike
+    :func:`deposit_mask` it keeps the free surface and the floor row."""
+    if not (np.isfinite(link) and link >= 1.0):
+        raise ParameterError(f"invalid parameter `link` = {link}: must be >= 1 (particle spacings)")
+    label = clusters(sim.positions, link * sim.particle_spacing)
+    if label.size == 0:
+        return np.zeros(0, dtype=bool)
+    return label == np.bincount(label).argmax()
 
 
 def runout(sim, *, origin: float = 0.0, threshold: float = DEFAULT_DEPOSIT_THRESHOLD,
