@@ -106,6 +106,31 @@ def test_confined_geostatic_column_stays_at_rest():
     assert np.linalg.norm(sim.velocities, axis=1).max() < 1e-3
 
 
+def test_wall_impulses_account_for_the_momentum_change():
+    """A block dropped onto a floor with a side wall, with the artificial viscosity (its
+    wall terms included): the walls' impulses plus gravity's ``M g t`` equal the change of
+    the sediment's momentum to round-off at every sample, through the impact, the
+    rebound and a neighbour rebuild or more; the floor's vertical impulse is of the
+    order of the weight's."""
+    sim = granusph.Simulation(2, particle_spacing=DX, artificial_viscosity=(0.05, 0.0))
+    floor = sim.add_wall(scenes.floor(-0.5, 0.8, DX, 3))
+    side = sim.add_wall(scenes.block([0.32, 0.0], [0.38, 0.5], DX))
+    sim.add_sediment(scenes.block([0.0, 0.1], [0.3, 0.3], DX), sand(), initial_stress="none")
+    mass = sim.masses.sum()
+    g = np.array(sim.gravity)
+    p0 = np.array(sim.momentum())
+    assert np.all(sim.wall_impulses() == 0.0) and sim.wall_impulses().shape == (2, 2)
+    for t in (0.05, 0.15, 0.3, 0.5):
+        sim.run(t, progress=False)
+        change = np.array(sim.momentum()) - p0
+        impulse = sim.wall_impulses()
+        assert np.abs(impulse.sum(axis=0) + mass * g * sim.time - change).max() \
+            < 1e-10 * mass * np.linalg.norm(g) * sim.time
+    assert sim.diagnostics()["neighbor_builds"] > 1
+    assert impulse[floor][1] > 0.5 * mass * np.linalg.norm(g) * sim.time
+    assert impulse[side][0] < 0.0
+
+
 # ---------------------------------------------------------------- kinematics
 
 

@@ -178,13 +178,15 @@ def test_steep_flume_high_speed_impact():
     Needs the artificial viscosity (or half the time step): without it, at cfl 0.2, the
     run is marginal, and whether a particle at the impact reaches det f <= 0 (near step
     22,000) depends on the round-off of the summation order (measured: it failed for two
-    of four orders). The impulse balance counts the walls' viscous forces too."""
+    of four orders). The impulse balance counts the walls' viscous forces too: within 5%
+    with the force sampled every 5 ms, to round-off with the steps' own impulse."""
     r = validation.run_flume(35.0, particle_spacing=DX, duration=1.2, slope=65.0,
                              artificial_viscosity=VISCOSITY)
     assert r["peak_force"] > 0
     assert r["diagnostics"]["escaped"] == 0
     assert r["diagnostics"]["inside_walls"] == 0
     assert r["impulse_error"] < 0.05
+    assert r["impulse_error_exact"] < 1e-9, r["impulse_error_exact"]
 
 
 def test_long_flume_run_without_energy_drift():

@@ -108,11 +108,13 @@ def test_quick_plane_strain_columns_against_lube(aspect, runout_tol, height_tol)
 def test_quick_flume_impact():
     """phi = 35 deg, dx = 0.02 m, 1.5 s: the sand hits the wall (a positive peak force),
     a static wedge forms against it, and the time integral of the wall forces plus
-    gravity equals the sand's momentum change within 5%."""
+    gravity equals the sand's momentum change within 5% with the force sampled every
+    5 ms, and to round-off (1e-9) with the impulse the steps applied."""
     r = validation.run_flume(35.0, particle_spacing=0.02, duration=1.5)
     assert r["peak_force"] > 0 and 0.3 < r["time_of_peak_s"] < 1.5
     assert r["wedge_particles"] >= 20
     assert r["impulse_error"] < 0.05, r["impulse_error"]
+    assert r["impulse_error_exact"] < 1e-9, r["impulse_error_exact"]
     # No sand leaves the domain in 1.5 s. (Wall penetration, where the thin tail of the
     # flow sinks a fraction of dx into the bed, is the stability suite's subject.)
     assert r["diagnostics"]["escaped"] == 0

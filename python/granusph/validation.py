@@ -179,7 +179,10 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     stress of the wall's first layer) and ``force_contact`` (the wall's share of the
     momentum balance, Eq. 25's wall terms), both in N for the flume width. The impulse
     check compares the time integral of all wall forces plus gravity with the sand's
-    momentum change (trapezoidal rule on the samples).
+    momentum change: ``impulse_error`` by the trapezoidal rule on the samples (what a
+    load cell read every ``sample_interval`` would give), ``impulse_error_exact`` with
+    the impulse the steps themselves applied (``Simulation.wall_impulses``), which must
+    close to round-off.
 
     ``peak_force`` is the peak of the contact force averaged over ``peak_window``
     (50 ms, centred; a load cell's bandwidth), ``peak_force_instantaneous`` the peak of
@@ -213,6 +216,7 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     impulse = np.trapezoid(f, t, axis=0) if hasattr(np, "trapezoid") else np.trapz(f, t, axis=0)
     dp = momentum[-1] - p0
     scale = max(np.abs(dp).max(), 1e-12)
+    exact = sim.wall_impulses().sum(axis=0) + mass * gravity * sim.time
     contact_arr = np.array(contact)
     # The contact force is noisy at the particle scale; a load cell sees it through its
     # bandwidth. The peak is that of the 50 ms centred moving average.
@@ -232,6 +236,7 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
                 peak_force_instantaneous=float(contact_arr.max()),
                 peak_force_eq41=float(np.max(eq41)),
                 impulse_error=float(np.abs(impulse - dp).max() / scale),
+                impulse_error_exact=float(np.abs(exact - dp).max() / scale),
                 wedge_particles=wedge, snapshots=shots,
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
@@ -264,8 +269,8 @@ def _markdown(results: List[Dict]) -> str:
     if fl:
         lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | "
                   "peak force, 50 ms (N) | time of peak (s) | raw peak (N) | peak Eq. 41 (N) | "
-                  "impulse error | wedge particles |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "impulse error, sampled | impulse error, steps | wedge particles |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in fl:
             lines.append(
                 f"| {r['friction_angle']:g} | {r['particle_spacing']:g} | {r['particles']} | "
@@ -273,7 +278,7 @@ def _markdown(results: List[Dict]) -> str:
                 f"{r['peak_force']:.1f} | {r['time_of_peak_s']:.3f} | "
                 f"{r['peak_force_instantaneous']:.1f} | "
                 f"{r['peak_force_eq41']:.1f} | {r['impulse_error']:.2%} | "
-                f"{r['wedge_particles']} |")
+                f"{r.get('impulse_error_exact', float('nan')):.1e} | {r['wedge_particles']} |")
     return "\n".join(lines) + "\n"
 
 

@@ -227,6 +227,9 @@ pub struct Simulation<const D: usize> {
     status: Vec<u8>,
     /// Per sediment particle and wall group, the wall force of the last accelerations.
     wall_force: Vec<VecD<D>>,
+    /// Per wall group, the time integral of its force on the sediment over the steps
+    /// taken (see `wall_impulses`).
+    wall_impulse: Vec<VecD<D>>,
 }
 
 const STATUS_OK: u8 = 0;
@@ -382,6 +385,7 @@ impl<const D: usize> Simulation<D> {
             density_next: Vec::new(),
             status: Vec::new(),
             wall_force: Vec::new(),
+            wall_impulse: Vec::new(),
         })
     }
 
@@ -1582,6 +1586,13 @@ impl<const D: usize> Simulation<D> {
     fn step_once(&mut self) -> Result<()> {
         let dt = self.dt;
         let t = self.time;
+        // The wall forces of the last accelerations are those that drive this step's
+        // velocity update: their impulse over the step.
+        let forces = self.wall_forces();
+        self.wall_impulse.resize(forces.len(), VecD::<D>::zeros());
+        for (impulse, f) in self.wall_impulse.iter_mut().zip(&forces) {
+            *impulse += f * dt;
+        }
         let group_du = self.wall_displacements(t, dt);
         // The accelerations built in this step drive the next one, from t + dt: the wall
         // acceleration and the gravity ramp are taken there.
@@ -1680,6 +1691,17 @@ impl<const D: usize> Simulation<D> {
                 *o += f;
             }
         }
+        out
+    }
+
+    /// The impulse (N s; N s/m in plane strain) that each wall group has given the
+    /// sediment over the steps taken: `sum_n dt F_n` of the forces of `wall_forces` that
+    /// drove each step's velocity update, summed exactly as the step applies them. With
+    /// gravity's `M g t` it is the whole change of the sediment's momentum, to round-off,
+    /// in a scene without symmetry planes (a mirror's images exert forces of their own).
+    pub fn wall_impulses(&self) -> Vec<VecD<D>> {
+        let mut out = self.wall_impulse.clone();
+        out.resize(self.motions.len(), VecD::<D>::zeros());
         out
     }
 

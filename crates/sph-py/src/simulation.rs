@@ -397,6 +397,13 @@ impl PySimulation {
     fn wall_forces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         with_sim!(&self.inner, s => write_points(py, &s.wall_forces()))
     }
+    /// Impulse (dim,) that each wall group has given the sediment over the steps taken
+    /// (N s; N s/m in 2D), shape (groups, dim): the time integral of `wall_forces` as the
+    /// steps applied them. With gravity's `M g t` it is the sediment's whole momentum
+    /// change, to round-off, in a scene without symmetry planes.
+    fn wall_impulses<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        with_sim!(&self.inner, s => write_points(py, &s.wall_impulses()))
+    }
     /// Kinetic energy of the sediment (J; J/m in 2D).
     fn kinetic_energy(&self) -> f64 {
         with_sim!(&self.inner, s => s.kinetic_energy())
