@@ -145,6 +145,35 @@ def test_mass_extent_of_a_block_is_the_mass_quantile():
         measure.mass_extent(sim, fraction=1.0)
 
 
+def test_position_noise_gives_reproducible_perturbed_starts():
+    """``position_noise`` moves each sediment particle by at most that fraction of dx per
+    axis, the same way for the same seed and differently for another; 0 is the lattice
+    itself. Out of its range it is an error that names it. A run from a perturbed start
+    is as deterministic as any other."""
+    dx = 0.02
+    lattice = scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True).positions
+    a = scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True,
+                               position_noise=0.05, seed=3)
+    b = scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True,
+                               position_noise=0.05, seed=3)
+    c = scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True,
+                               position_noise=0.05, seed=4)
+    offset = np.abs(a.positions - lattice)
+    assert 0.04 * dx < offset.max() <= 0.05 * dx
+    assert np.array_equal(a.positions, b.positions) and not np.array_equal(a.positions, c.positions)
+    assert np.array_equal(scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True,
+                                                 position_noise=0.0, seed=9).positions, lattice)
+    for sim in (a, b):
+        sim.run(0.1, progress=False)
+    assert np.array_equal(a.positions, b.positions)
+    for scene in (scenes.axisymmetric_collapse, scenes.flume_impact):
+        ref = scene(particle_spacing=0.04).positions
+        moved = scene(particle_spacing=0.04, position_noise=0.1, seed=1).positions - ref
+        assert 0.09 * 0.04 < np.abs(moved).max() <= 0.1 * 0.04
+    with pytest.raises(granusph.ParameterError, match="position_noise"):
+        scenes.column_collapse(position_noise=0.2)
+
+
 def test_clusters_link_chains_of_close_points():
     """Points closer than the link length belong to one cluster, transitively: a chain of
     points 0.9 apart is one cluster at link 1 and falls apart at link 0.8; compared with

@@ -67,6 +67,18 @@ def cylinder(center: Sequence[float], radius: float, height: float, dx: float,
     return pts[keep]
 
 
+def _jittered(points: np.ndarray, dx: float, position_noise: float, seed: int) -> np.ndarray:
+    """``points`` each moved by a uniform random offset of at most ``position_noise * dx``
+    per axis (seeded, so the same arguments give the same points)."""
+    if not (np.isfinite(position_noise) and 0.0 <= position_noise <= 0.1):
+        raise ParameterError(f"invalid parameter `position_noise` = {position_noise}: must be "
+                             "in [0, 0.1] (a fraction of the particle spacing)")
+    if position_noise == 0.0:
+        return points
+    rng = np.random.default_rng(seed)
+    return points + position_noise * dx * rng.uniform(-1.0, 1.0, points.shape)
+
+
 def wall_layers(smoothing_length: float, dx: float) -> int:
     """Layers of wall particles that fill the kernel support: ``ceil(2h / dx)``."""
     return int(math.ceil(2.0 * smoothing_length / dx - 1e-9))
@@ -143,8 +155,8 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
                     poisson_ratio: float = 0.3, dilation_angle: float = 0.0,
                     cohesion: float = 0.0, match: str = "plane_strain",
                     initial_stress: str = "geostatic", half: bool = False,
-                    floor_length: Optional[float] = None,
-                    **simulation_options) -> Simulation:
+                    floor_length: Optional[float] = None, position_noise: float = 0.0,
+                    seed: int = 0, **simulation_options) -> Simulation:
     """The seed's §4.1 plane-strain column collapse (Lube et al. 2005), ready to run.
 
     A symmetric column of full width ``2 d0`` and height ``aspect * d0`` centred on
@@ -159,6 +171,13 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     ----------
     floor_length : float, optional
         Half-length of the floor (m); default 1.5 times Lube's runout plus 4 dx.
+    position_noise : float, optional
+        Moves each sediment particle's initial position by a uniform random offset of at
+        most this fraction of the particle spacing per axis (default 0; at most 0.1),
+        drawn with ``seed`` (default 0, so a run stays reproducible). A collapse is
+        sensitive to its start down to round-off: offsets of 1e-9 dx scatter the runout
+        by a few percent (docs/stability.md), so an ensemble over seeds gives the spread
+        of a result.
     **simulation_options
         Passed to :class:`Simulation` (``threads``, ``cfl``, ``smoothing_length``, ...).
 
@@ -180,7 +199,7 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
         simulation_options.setdefault("symmetry_planes", [(0, 0.0)])
     sim = Simulation(2, particle_spacing=dx, **simulation_options)
     h0 = aspect * d0
-    sand = block([0.0 if half else -d0, 0.0], [d0, h0], dx)
+    sand = _jittered(block([0.0 if half else -d0, 0.0], [d0, h0], dx), dx, position_noise, seed)
     if floor_length is None:
         floor_length = 1.5 * float(lube_2005_runout(aspect)) * d0 + 4 * dx
     length = math.ceil(floor_length / dx) * dx
@@ -191,6 +210,7 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     sim.scene = dict(case="column_collapse", dim=2, aspect=aspect, d0=d0, h0=h0,
                      friction_angle=friction_angle, match=match, particle_spacing=dx,
                      initial_stress=initial_stress, floor_half_length=length, half=half,
+                     position_noise=position_noise, seed=seed,
                      origin=0.0, runout_side="right" if half else "mean",
                      material=material)
     return sim
@@ -202,15 +222,15 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
                           poisson_ratio: float = 0.3, dilation_angle: float = 0.0,
                           cohesion: float = 0.0, match: str = "compression_cone",
                           initial_stress: str = "geostatic", quarter: bool = True,
-                          floor_radius: Optional[float] = None,
-                          **simulation_options) -> Simulation:
+                          floor_radius: Optional[float] = None, position_noise: float = 0.0,
+                          seed: int = 0, **simulation_options) -> Simulation:
     """The seed's §4.2 axisymmetric collapse of a sand cylinder (Lube et al. 2004).
 
     A cylinder of radius ``r0`` and height ``aspect * r0`` on a no-slip floor at
     ``z = 0``, axis at ``x = y = 0``. With ``quarter=True`` (default) only ``x, y > 0``
     is modelled between two mirror planes. Defaults as the seed (cases.md §2):
     ``dx = 0.01 m``, ``h = 1.5 dx``, the elastic constants of §4.1, compression-cone
-    Drucker–Prager match.
+    Drucker–Prager match. ``position_noise`` and ``seed`` as in :func:`column_collapse`.
     """
     _positive("aspect", aspect, "dimensionless")
     _positive("r0", r0)
@@ -225,6 +245,7 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     pts = cylinder((0.0, 0.0), r0, h0, dx)
     if quarter:
         pts = pts[(pts[:, 0] > 0) & (pts[:, 1] > 0)]
+    pts = _jittered(pts, dx, position_noise, seed)
     if floor_radius is None:
         floor_radius = 1.4 * float(lube_2004_runout(aspect)) * r0 + 4 * dx
     extent = math.ceil(floor_radius / dx) * dx
@@ -236,6 +257,7 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     sim.scene = dict(case="axisymmetric_collapse", dim=3, aspect=aspect, r0=r0, h0=h0,
                      friction_angle=friction_angle, match=match, particle_spacing=dx,
                      initial_stress=initial_stress, quarter=quarter, origin=(0.0, 0.0),
+                     position_noise=position_noise, seed=seed,
                      material=material)
     return sim
 
@@ -247,6 +269,7 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
                  youngs_modulus: float = 21.6e6, poisson_ratio: float = 0.3,
                  dilation_angle: float = 0.0, cohesion: float = 0.0,
                  match: str = "plane_strain", initial_stress: str = "geostatic",
+                 position_noise: float = 0.0, seed: int = 0,
                  **simulation_options) -> Simulation:
     """The seed's §4.3 case: dry sand down an inclined flume onto a rigid wall
     (Moriguchi et al. 2009), in plane strain.
@@ -263,6 +286,7 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
     ``sim.scene["sensor"]`` marks the wall particles of the impact wall's first layer
     (in contact with the sand) and ``sim.scene["sensor_normal"]`` its normal, for
     :func:`granusph.measure.impact_force` with the flume ``width`` (0.3 m).
+    ``position_noise`` and ``seed`` as in :func:`column_collapse`.
     """
     for name, value in [("particle_spacing", particle_spacing), ("flume_length", flume_length),
                         ("block_length", block_length), ("block_height", block_height),
@@ -286,8 +310,9 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
     sim.add_wall(bed)
     sim.add_wall(back)
     impact_group = sim.add_wall(wall)
-    sim.add_sediment(block([0.0, 0.0], [block_length, block_height], dx), material,
-                     initial_stress=initial_stress)
+    sand = _jittered(block([0.0, 0.0], [block_length, block_height], dx), dx, position_noise,
+                     seed)
+    sim.add_sediment(sand, material, initial_stress=initial_stress)
     groups = sim.wall_groups
     wpos = sim.wall_positions
     sensor = (groups == impact_group) & (np.abs(wpos[:, 0] - (L + 0.5 * dx)) < 0.25 * dx)
@@ -295,5 +320,6 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
                      particle_spacing=dx, flume_length=L, block_length=block_length,
                      block_height=block_height, wall_height=wall_height, width=width,
                      match=match, initial_stress=initial_stress, impact_group=impact_group,
+                     position_noise=position_noise, seed=seed,
                      sensor=sensor, sensor_normal=np.array([-1.0, 0.0]), material=material)
     return sim
