@@ -234,6 +234,37 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
         assert (tmp_path / name).stat().st_size > 5000
 
 
+def test_validate_ensemble_reports_means_and_spreads(tmp_path, monkeypatch):
+    """`granusph validate --ensemble 3` runs each column three times from starts perturbed
+    by 1e-9 dx and reports the mean and the one-run standard deviation of each of them,
+    equal to those of three separate runs with the same seeds; the errors are those of
+    the means; the flume runs once."""
+    column = dict(kind="column_2d", aspect=2.0, particle_spacing=0.04, until=0.6)
+    monkeypatch.setattr(validation, "quick_cases", lambda: [
+        column, dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.1)])
+    from granusph import cli
+
+    assert cli.main(["validate", "--ensemble", "3", "--output", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    r = data[0]
+    assert r["ensemble"] == 3 and "ensemble" not in data[1]
+    spec = {k: v for k, v in column.items() if k != "kind"}
+    alone = [validation.run_column_2d(position_noise=validation.ENSEMBLE_NOISE, seed=k, **spec)
+             for k in (1, 2, 3)]
+    for field in validation.ENSEMBLE_FIELDS:
+        values = [a[field] for a in alone]
+        assert r[f"{field}_members"] == values
+        assert r[field] == pytest.approx(np.mean(values), rel=1e-12)
+        assert r[f"{field}_sd"] == pytest.approx(np.std(values, ddof=1), rel=1e-12)
+    assert r["runout_sd"] > 0
+    assert r["runout_error"] == pytest.approx(validation.score_runout_2d(2.0, r["runout"]))
+    assert f"{r['runout']:.3f} ± {r['runout_sd']:.3f}" in (tmp_path / "results.md").read_text()
+    with pytest.raises(SystemExit):
+        cli.main(["validate", "--ensemble", "0"])
+    with pytest.raises(granusph.ParameterError, match="members"):
+        validation.run_ensemble("column_2d", 1, aspect=2.0)
+
+
 def test_full_suite_runs_table_2_with_the_compression_cone_and_mohr_coulomb():
     cases = [c for c in validation.full_cases() if c["kind"] == "column_3d"]
     for match in (None, "mohr_coulomb"):

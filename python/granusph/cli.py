@@ -14,7 +14,7 @@ def _validate(args) -> int:
     cases = validation.full_cases() if args.full else validation.quick_cases()
     print(f"granusph validate: {'full' if args.full else 'quick'} suite, {len(cases)} runs, "
           f"output in {args.output}")
-    validation.run_suite(cases, args.output, threads=args.threads)
+    validation.run_suite(cases, args.output, threads=args.threads, ensemble=args.ensemble)
     return 0
 
 
@@ -36,6 +36,9 @@ def main(argv=None) -> int:
                       help="every case at the paper's resolution and the resolution studies")
     v.add_argument("--output", default="granusph-validation", help="output folder")
     v.add_argument("--threads", type=int, default=None)
+    v.add_argument("--ensemble", type=int, default=1, metavar="N",
+                   help="run each column case N times from starts perturbed by 1e-9 dx "
+                   "and report means with their one-run standard deviations (default 1)")
     v.set_defaults(func=_validate)
     b = sub.add_parser("bench", help="throughput table (particle-steps/s against size) and "
                        "speed-against-error table (the 2D a = 2 column at several spacings)")
@@ -45,6 +48,8 @@ def main(argv=None) -> int:
     b.add_argument("--output", default="granusph-bench.json", help="JSON output file")
     b.set_defaults(func=_bench)
     args = parser.parse_args(argv)
+    if args.command == "validate" and args.ensemble < 1:
+        parser.error(f"argument --ensemble: {args.ensemble} is not an ensemble size, must be >= 1")
     return args.func(args)
 
 

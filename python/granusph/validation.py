@@ -18,6 +18,7 @@ from typing import Dict, Iterable, List, Optional
 import numpy as np
 
 from . import measure, scenes
+from .errors import ParameterError
 
 __all__ = [
     "TABLE_1",
@@ -169,6 +170,55 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 
+#: Largest offset of the initial positions, as a fraction of the particle spacing, of the
+#: members of an ensemble (:func:`run_ensemble`): far below any physical scale, it only
+#: decorrelates the runs, which are sensitive to their start down to round-off
+#: (docs/stability.md).
+ENSEMBLE_NOISE = 1e-9
+
+#: The column results an ensemble reports as a mean with a one-run standard deviation.
+ENSEMBLE_FIELDS = ("runout", "height", "mass_extent_90", "mass_extent_99")
+
+
+def run_ensemble(kind: str, members: int, **spec) -> Dict:
+    """One column case (``kind`` ``"column_2d"`` or ``"column_3d"``, ``spec`` the runner's
+    keywords) run ``members`` times from starts perturbed by :data:`ENSEMBLE_NOISE`
+    (seeds 1 to ``members``), and pooled: each of :data:`ENSEMBLE_FIELDS` becomes the
+    members' mean, with ``<field>_sd`` the standard deviation of one run (ddof 1) and
+    ``<field>_members`` the values; the errors are those of the means; steps and
+    particle-steps/s are the members' means and the wall time their sum."""
+    runners = dict(column_2d=run_column_2d, column_3d=run_column_3d)
+    if kind not in runners:
+        raise ParameterError(f"invalid parameter `kind` = {kind!r}: an ensemble runs "
+                             "column_2d or column_3d")
+    if not (isinstance(members, int) and members >= 2):
+        raise ParameterError(f"invalid parameter `members` = {members!r}: must be an "
+                             "integer >= 2")
+    if "position_noise" in spec or "seed" in spec:
+        raise ParameterError("`position_noise` and `seed` are set by the ensemble")
+    runs = [runners[kind](position_noise=ENSEMBLE_NOISE, seed=k, **spec)
+            for k in range(1, members + 1)]
+    out = dict(runs[0])
+    for field in ENSEMBLE_FIELDS:
+        values = np.array([r[field] for r in runs])
+        out[field] = float(values.mean())
+        out[f"{field}_sd"] = float(values.std(ddof=1))
+        out[f"{field}_members"] = values.tolist()
+    aspect, law_r, law_h = out["aspect"], out["runout_law"], out["height_law"]
+    if kind == "column_2d":
+        out["runout_error"] = score_runout_2d(aspect, out["runout"])
+        out["mass_extent_99_error"] = score_runout_2d(aspect, out["mass_extent_99"])
+    else:
+        out["runout_error"] = abs(out["runout"] - law_r) / law_r
+        out["mass_extent_99_error"] = abs(out["mass_extent_99"] - law_r) / law_r
+    out["height_error"] = abs(out["height"] - law_h) / law_h
+    out["steps"] = int(round(np.mean([r["steps"] for r in runs])))
+    out["particle_steps_per_s"] = float(np.mean([r["particle_steps_per_s"] for r in runs]))
+    out["wall_time_s"] = float(sum(r["wall_time_s"] for r in runs))
+    out.pop("positions", None)
+    out.update(ensemble=members, position_noise=ENSEMBLE_NOISE)
+    return out
+
 def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
               duration: float = 3.0, sample_interval: float = 0.005,
               peak_window: float = 0.05, threads: Optional[int] = None,
@@ -247,6 +297,12 @@ def _flow(r: Dict) -> str:
     return "-" if b is None or phi is None else f"{b:.2f}, {phi:.1f}"
 
 
+def _sd(r: Dict, field: str) -> str:
+    """" ± sd" of an ensemble's field for the table (empty for a single run)."""
+    sd = r.get(f"{field}_sd")
+    return "" if sd is None else f" ± {sd:.3f}"
+
+
 def _markdown(results: List[Dict]) -> str:
     lines = []
     cols = [r for r in results if r["case"] in ("column_2d", "column_3d")]
@@ -260,8 +316,10 @@ def _markdown(results: List[Dict]) -> str:
                 f"| {r['case']} | {r['aspect']:g} | {r['friction_angle']:g} | {r['match']} | "
                 f"{r['particle_spacing']:g} | {r['particles']} | {r['steps']} | "
                 f"{r['wall_time_s']:.1f} | {r['threads']} | {r['particle_steps_per_s']:.2e} | "
-                f"{r['runout']:.3f} | {r['runout_law']:.3f} | {r['runout_error']:.1%} | "
-                f"{r['height']:.3f} | {r['height_law']:.3f} | {r['height_error']:.1%} | "
+                f"{r['runout']:.3f}{_sd(r, 'runout')} | {r['runout_law']:.3f} | "
+                f"{r['runout_error']:.1%} | "
+                f"{r['height']:.3f}{_sd(r, 'height')} | {r['height_law']:.3f} | "
+                f"{r['height_error']:.1%} | "
                 f"{r.get('mass_extent_90', float('nan')):.3f} / "
                 f"{r.get('mass_extent_99', float('nan')):.3f} | "
                 f"{_flow(r)} |")
@@ -510,9 +568,14 @@ def full_cases() -> List[Dict]:
 
 
 def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
-              echo=print) -> List[Dict]:
+              ensemble: int = 1, echo=print) -> List[Dict]:
     """Runs ``cases`` (dicts with ``kind`` and the runner's keywords) and writes
-    ``results.json``, ``results.md`` and the plots into ``output``."""
+    ``results.json``, ``results.md`` and the plots into ``output``. With ``ensemble``
+    N >= 2 each column case is an ensemble of N perturbed runs (:func:`run_ensemble`)
+    and reports means with their one-run standard deviations; the flume runs once."""
+    if not (isinstance(ensemble, int) and ensemble >= 1):
+        raise ParameterError(f"invalid parameter `ensemble` = {ensemble!r}: must be an "
+                             "integer >= 1")
     out = pathlib.Path(output)
     out.mkdir(parents=True, exist_ok=True)
     runners = dict(column_2d=run_column_2d, column_3d=run_column_3d, flume=run_flume)
@@ -521,7 +584,10 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
         spec = dict(spec)
         kind = spec.pop("kind")
         study = spec.pop("study", None)
-        result = runners[kind](threads=threads, **spec)
+        if ensemble > 1 and kind != "flume":
+            result = run_ensemble(kind, ensemble, threads=threads, **spec)
+        else:
+            result = runners[kind](threads=threads, **spec)
         if study:
             result["study"] = study
         results.append(result)
@@ -530,8 +596,10 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
                  f"peak {result['peak_force']:.1f} N at {result['time_of_peak_s']:.3f} s, "
                  f"impulse error {result['impulse_error']:.2%}, {result['wall_time_s']:.1f} s")
         else:
+            spread = (f" +- {result['runout_sd']:.3f} ({ensemble} runs)"
+                      if "runout_sd" in result else "")
             echo(f"{kind} a={result['aspect']:g} phi={result['friction_angle']:g} "
-                 f"dx={result['particle_spacing']:g}: runout {result['runout']:.3f} "
+                 f"dx={result['particle_spacing']:g}: runout {result['runout']:.3f}{spread} "
                  f"(law {result['runout_law']:.3f}, {result['runout_error']:.1%}), height "
                  f"{result['height']:.3f} (law {result['height_law']:.3f}, "
                  f"{result['height_error']:.1%}), {result['wall_time_s']:.1f} s")
