@@ -186,7 +186,9 @@ def run_ensemble(kind: str, members: int, **spec) -> Dict:
     (seeds 1 to ``members``), and pooled: each of :data:`ENSEMBLE_FIELDS` becomes the
     members' mean, with ``<field>_sd`` the standard deviation of one run (ddof 1) and
     ``<field>_members`` the values; the errors are those of the means; steps and
-    particle-steps/s are the members' means and the wall time their sum."""
+    particle-steps/s are the members' means and the wall time their sum; the other
+    fields (the flow's friction, the diagnostics, kept positions) are the first
+    member's."""
     runners = dict(column_2d=run_column_2d, column_3d=run_column_3d)
     if kind not in runners:
         raise ParameterError(f"invalid parameter `kind` = {kind!r}: an ensemble runs "
@@ -215,9 +217,9 @@ def run_ensemble(kind: str, members: int, **spec) -> Dict:
     out["steps"] = int(round(np.mean([r["steps"] for r in runs])))
     out["particle_steps_per_s"] = float(np.mean([r["particle_steps_per_s"] for r in runs]))
     out["wall_time_s"] = float(sum(r["wall_time_s"] for r in runs))
-    out.pop("positions", None)
     out.update(ensemble=members, position_noise=ENSEMBLE_NOISE)
     return out
+
 
 def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
               duration: float = 3.0, sample_interval: float = 0.005,
@@ -298,7 +300,7 @@ def _flow(r: Dict) -> str:
 
 
 def _sd(r: Dict, field: str) -> str:
-    """" ± sd" of an ensemble's field for the table (empty for a single run)."""
+    """The ' ± sd' of an ensemble's field for the table (empty for a single run)."""
     sd = r.get(f"{field}_sd")
     return "" if sd is None else f" ± {sd:.3f}"
 
