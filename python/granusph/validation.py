@@ -28,7 +28,10 @@ __all__ = [
     "run_column_2d",
     "run_column_3d",
     "run_flume",
+    "run_ensemble",
     "run_suite",
+    "ENSEMBLE_NOISE",
+    "ENSEMBLE_FIELDS",
 ]
 
 G = 9.81
