@@ -106,6 +106,24 @@ def _run_to_rest(sim, until: float, *, fraction: float = 1e-4, min_time: float =
     return time.perf_counter() - start, ended
 
 
+def _scores(case: str, aspect: float, runout: float, height: float, ext99: float) -> Dict:
+    """The laws of a column case (``column_2d``: Lube 2005, with the transition band;
+    ``column_3d``: Lube 2004) and the relative errors of a runout, a height and a 99%
+    mass extent against them."""
+    if case == "column_2d":
+        law_r, law_h = float(scenes.lube_2005_runout(aspect)), float(scenes.lube_2005_height(aspect))
+
+        def reach(x):
+            return score_runout_2d(aspect, x)
+    else:
+        law_r, law_h = float(scenes.lube_2004_runout(aspect)), float(scenes.lube_2004_height(aspect))
+
+        def reach(x):
+            return abs(x - law_r) / law_r
+    return dict(runout_law=law_r, runout_error=reach(runout), height_law=law_h,
+                height_error=abs(height - law_h) / law_h, mass_extent_99_error=reach(ext99))
+
+
 def _cost(sim, wall: float) -> Dict:
     return dict(particles=int(sim.n_sediment), walls=int(sim.n_walls), steps=int(sim.step_count),
                 wall_time_s=wall, threads=int(sim.threads), dt_s=float(sim.dt),
@@ -129,16 +147,12 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
     # The deposit's reach by mass quantiles, which converge where the runout does so
     # slowly (docs/validation.md, section 1c).
     ext90, ext99 = (measure.mass_extent(sim, fraction=f) / d0 for f in (0.9, 0.99))
-    law_h = float(scenes.lube_2005_height(aspect))
     out = dict(case="column_2d", aspect=aspect, friction_angle=friction_angle, match=match,
                particle_spacing=particle_spacing, d0=d0, half=half, ended=ended,
-               time_s=float(sim.time), runout=runout,
-               runout_law=float(scenes.lube_2005_runout(aspect)),
-               runout_error=score_runout_2d(aspect, runout), height=height, height_law=law_h,
-               height_error=abs(height - law_h) / law_h,
+               time_s=float(sim.time), runout=runout, height=height,
                deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                mass_extent_90=ext90, mass_extent_99=ext99,
-               mass_extent_99_error=score_runout_2d(aspect, ext99), **flow.summary(),
+               **_scores("column_2d", aspect, runout, height, ext99), **flow.summary(),
                diagnostics=sim.diagnostics(), **_cost(sim, wall))
     if keep_positions:
         out["positions"] = sim.positions.tolist()
@@ -160,16 +174,12 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
     runout = measure.radial_runout(sim) / r0
     height = measure.final_height(sim) / r0
     ext90, ext99 = (measure.mass_extent(sim, fraction=f) / r0 for f in (0.9, 0.99))
-    law_r = float(scenes.lube_2004_runout(aspect))
-    law_h = float(scenes.lube_2004_height(aspect))
     return dict(case="column_3d", aspect=aspect, friction_angle=friction_angle, match=match,
                 particle_spacing=particle_spacing, r0=r0, quarter=quarter, ended=ended,
-                time_s=float(sim.time), runout=runout, runout_law=law_r,
-                runout_error=abs(runout - law_r) / law_r, height=height, height_law=law_h,
-                height_error=abs(height - law_h) / law_h,
+                time_s=float(sim.time), runout=runout, height=height,
                 deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                 mass_extent_90=ext90, mass_extent_99=ext99,
-                mass_extent_99_error=abs(ext99 - law_r) / law_r, **flow.summary(),
+                **_scores("column_3d", aspect, runout, height, ext99), **flow.summary(),
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 
@@ -209,14 +219,8 @@ def run_ensemble(kind: str, members: int, **spec) -> Dict:
         out[field] = float(values.mean())
         out[f"{field}_sd"] = float(values.std(ddof=1))
         out[f"{field}_members"] = values.tolist()
-    aspect, law_r, law_h = out["aspect"], out["runout_law"], out["height_law"]
-    if kind == "column_2d":
-        out["runout_error"] = score_runout_2d(aspect, out["runout"])
-        out["mass_extent_99_error"] = score_runout_2d(aspect, out["mass_extent_99"])
-    else:
-        out["runout_error"] = abs(out["runout"] - law_r) / law_r
-        out["mass_extent_99_error"] = abs(out["mass_extent_99"] - law_r) / law_r
-    out["height_error"] = abs(out["height"] - law_h) / law_h
+    out.update(_scores(kind, out["aspect"], out["runout"], out["height"],
+                       out["mass_extent_99"]))
     out["steps"] = int(round(np.mean([r["steps"] for r in runs])))
     out["particle_steps_per_s"] = float(np.mean([r["particle_steps_per_s"] for r in runs]))
     out["wall_time_s"] = float(sum(r["wall_time_s"] for r in runs))
