@@ -1588,11 +1588,10 @@ impl<const D: usize> Simulation<D> {
         let t = self.time;
         // The wall forces of the last accelerations are those that drive this step's
         // velocity update: their impulse over the step.
-        let forces = self.wall_forces();
-        self.wall_impulse.resize(forces.len(), VecD::<D>::zeros());
-        for (impulse, f) in self.wall_impulse.iter_mut().zip(&forces) {
-            *impulse += f * dt;
-        }
+        let mut impulse = std::mem::take(&mut self.wall_impulse);
+        impulse.resize(self.motions.len(), VecD::<D>::zeros());
+        self.add_wall_forces(&mut impulse, dt);
+        self.wall_impulse = impulse;
         let group_du = self.wall_displacements(t, dt);
         // The accelerations built in this step drive the next one, from t + dt: the wall
         // acceleration and the gravity ramp are taken there.
@@ -1680,18 +1679,23 @@ impl<const D: usize> Simulation<D> {
     /// densities the step used, plus the walls' artificial-viscosity terms when that
     /// option is on. Its negative is the reaction the wall carries.
     pub fn wall_forces(&self) -> Vec<VecD<D>> {
+        let mut out = vec![VecD::<D>::zeros(); self.motions.len()];
+        self.add_wall_forces(&mut out, 1.0);
+        out
+    }
+
+    /// Adds `scale` times each wall group's force of the last accelerations to `out`
+    /// (one entry a group), summed in particle order: independent of the thread count.
+    fn add_wall_forces(&self, out: &mut [VecD<D>], scale: Real) {
         let groups = self.motions.len();
-        let mut out = vec![VecD::<D>::zeros(); groups];
         if groups == 0 {
-            return out;
+            return;
         }
-        // Summed in particle order: independent of the thread count.
         for forces in self.wall_force.chunks(groups) {
             for (o, f) in out.iter_mut().zip(forces) {
-                *o += f;
+                *o += f * scale;
             }
         }
-        out
     }
 
     /// The impulse (N s; N s/m in plane strain) that each wall group has given the
