@@ -175,7 +175,7 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
         Moves each sediment particle's initial position by a uniform random offset of at
         most this fraction of the particle spacing per axis (default 0; at most 0.1),
         drawn with ``seed`` (default 0, so a run stays reproducible). A collapse is
-        sensitive to its start down to round-off: offsets of 1e-9 dx scatter the runout
+        sensitive to the regularity of its start: offsets of 1e-9 dx scatter the runout
         by a few percent (docs/stability.md), so an ensemble over seeds gives the spread
         of a result.
     **simulation_options

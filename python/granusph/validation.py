@@ -185,7 +185,7 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
 
 #: Largest offset of the initial positions, as a fraction of the particle spacing, of the
 #: members of an ensemble (:func:`run_ensemble`): far below any physical scale, it only
-#: decorrelates the runs, which are sensitive to their start down to round-off
+#: breaks the regularity of the lattice start, to which a collapse is sensitive
 #: (docs/stability.md).
 ENSEMBLE_NOISE = 1e-9
 
