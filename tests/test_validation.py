@@ -148,10 +148,12 @@ def test_mass_extent_of_a_block_is_the_mass_quantile():
 def test_position_noise_gives_reproducible_perturbed_starts():
     """``position_noise`` moves each sediment particle by at most that fraction of dx per
     axis, the same way for the same seed and differently for another; 0 is the lattice
-    itself. Out of its range it is an error that names it. A run from a perturbed start
-    is as deterministic as any other."""
+    itself. The initial geostatic stress stays that of the lattice. Out of its range it is
+    an error that names it. A run from a perturbed start is as deterministic as any
+    other."""
     dx = 0.02
-    lattice = scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True).positions
+    reference = scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True)
+    lattice = reference.positions
     a = scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True,
                                position_noise=0.05, seed=3)
     b = scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True,
@@ -160,6 +162,9 @@ def test_position_noise_gives_reproducible_perturbed_starts():
                                position_noise=0.05, seed=4)
     offset = np.abs(a.positions - lattice)
     assert 0.04 * dx < offset.max() <= 0.05 * dx
+    # The geostatic stress is the lattice's: computed on the offset points, it would put
+    # particles into the neighbouring vertical column and change their depth by dx or more.
+    assert np.array_equal(a.cauchy_stress, reference.cauchy_stress)
     assert np.array_equal(a.positions, b.positions) and not np.array_equal(a.positions, c.positions)
     assert np.array_equal(scenes.column_collapse(aspect=1.0, particle_spacing=dx, half=True,
                                                  position_noise=0.0, seed=9).positions, lattice)
@@ -236,7 +241,7 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
 
 def test_validate_ensemble_reports_means_and_spreads(tmp_path, monkeypatch):
     """`granusph validate --ensemble 3` runs each column three times from starts perturbed
-    by 1e-9 dx and reports the mean and the one-run standard deviation of each of them,
+    by up to 1% of dx and reports the mean and the one-run standard deviation of each of them,
     equal to those of three separate runs with the same seeds; the errors are those of
     the means; the flume runs once."""
     column = dict(kind="column_2d", aspect=2.0, particle_spacing=0.04, until=0.6)

@@ -37,8 +37,9 @@ def main(argv=None) -> int:
     v.add_argument("--output", default="granusph-validation", help="output folder")
     v.add_argument("--threads", type=int, default=None)
     v.add_argument("--ensemble", type=int, default=1, metavar="N",
-                   help="run each column case N times from starts perturbed by 1e-9 dx "
-                   "and report means with their one-run standard deviations (default 1)")
+                   help="run each column case N times from starts perturbed by up to 1%% of "
+                   "the spacing and report means with their one-run standard deviations "
+                   "(default 1)")
     v.set_defaults(func=_validate)
     b = sub.add_parser("bench", help="throughput table (particle-steps/s against size) and "
                        "speed-against-error table (the 2D a = 2 column at several spacings)")

@@ -67,16 +67,32 @@ def cylinder(center: Sequence[float], radius: float, height: float, dx: float,
     return pts[keep]
 
 
-def _jittered(points: np.ndarray, dx: float, position_noise: float, seed: int) -> np.ndarray:
-    """``points`` each moved by a uniform random offset of at most ``position_noise * dx``
-    per axis (seeded, so the same arguments give the same points)."""
+def _check_noise(position_noise: float) -> None:
     if not (np.isfinite(position_noise) and 0.0 <= position_noise <= 0.1):
         raise ParameterError(f"invalid parameter `position_noise` = {position_noise}: must be "
                              "in [0, 0.1] (a fraction of the particle spacing)")
+
+
+def _add_sand(sim: Simulation, lattice: np.ndarray, material, initial_stress,
+              position_noise: float, seed: int) -> None:
+    """Adds the sediment on ``lattice``, each particle moved by a uniform random offset of
+    at most ``position_noise`` dx per axis (seeded, so the same arguments give the same
+    scene). A geostatic stress is that of the unperturbed lattice: computed on the offset
+    points, the offsets would move particles between the vertical columns it is taken
+    over (their centres sit on the boundaries of its column bins) and change their depth
+    by a spacing or more."""
+    _check_noise(position_noise)
     if position_noise == 0.0:
-        return points
-    rng = np.random.default_rng(seed)
-    return points + position_noise * dx * rng.uniform(-1.0, 1.0, points.shape)
+        sim.add_sediment(lattice, material, initial_stress=initial_stress)
+        return
+    if isinstance(initial_stress, str) and initial_stress == "geostatic":
+        reference = Simulation(sim.dim, particle_spacing=sim.particle_spacing,
+                               gravity=tuple(sim.gravity))
+        reference.add_sediment(lattice, material, initial_stress="geostatic")
+        initial_stress = reference.cauchy_stress
+    offsets = np.random.default_rng(seed).uniform(-1.0, 1.0, lattice.shape)
+    sim.add_sediment(lattice + position_noise * sim.particle_spacing * offsets, material,
+                     initial_stress=initial_stress)
 
 
 def wall_layers(smoothing_length: float, dx: float) -> int:
@@ -174,10 +190,11 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     position_noise : float, optional
         Moves each sediment particle's initial position by a uniform random offset of at
         most this fraction of the particle spacing per axis (default 0; at most 0.1),
-        drawn with ``seed`` (default 0, so a run stays reproducible). A collapse is
-        sensitive to the regularity of its start: offsets of 1e-9 dx scatter the runout
-        by a few percent (docs/stability.md), so an ensemble over seeds gives the spread
-        of a result.
+        drawn with ``seed`` (default 0, so a run stays reproducible); a geostatic
+        stress is that of the unperturbed lattice. A collapse's runout is sensitive to
+        the regularity of its start: offsets of 1e-3 dx and more scatter it by a few
+        percent, 1e-9 dx does not move it (docs/stability.md), so an ensemble over seeds
+        gives the spread of a result.
     **simulation_options
         Passed to :class:`Simulation` (``threads``, ``cfl``, ``smoothing_length``, ...).
 
@@ -199,14 +216,15 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
         simulation_options.setdefault("symmetry_planes", [(0, 0.0)])
     sim = Simulation(2, particle_spacing=dx, **simulation_options)
     h0 = aspect * d0
-    sand = _jittered(block([0.0 if half else -d0, 0.0], [d0, h0], dx), dx, position_noise, seed)
+    _check_noise(position_noise)
+    sand = block([0.0 if half else -d0, 0.0], [d0, h0], dx)
     if floor_length is None:
         floor_length = 1.5 * float(lube_2005_runout(aspect)) * d0 + 4 * dx
     length = math.ceil(floor_length / dx) * dx
     layers = wall_layers(sim.smoothing_length, dx)
     start = -layers * dx if half else -length
     sim.add_wall(floor(start, length, dx, layers))
-    sim.add_sediment(sand, material, initial_stress=initial_stress)
+    _add_sand(sim, sand, material, initial_stress, position_noise, seed)
     sim.scene = dict(case="column_collapse", dim=2, aspect=aspect, d0=d0, h0=h0,
                      friction_angle=friction_angle, match=match, particle_spacing=dx,
                      initial_stress=initial_stress, floor_half_length=length, half=half,
@@ -245,7 +263,7 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     pts = cylinder((0.0, 0.0), r0, h0, dx)
     if quarter:
         pts = pts[(pts[:, 0] > 0) & (pts[:, 1] > 0)]
-    pts = _jittered(pts, dx, position_noise, seed)
+    _check_noise(position_noise)
     if floor_radius is None:
         floor_radius = 1.4 * float(lube_2004_runout(aspect)) * r0 + 4 * dx
     extent = math.ceil(floor_radius / dx) * dx
@@ -253,7 +271,7 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     lo = -layers * dx if quarter else -extent
     plate = block([lo, lo, -layers * dx], [extent, extent, 0.0], dx)
     sim.add_wall(plate)
-    sim.add_sediment(pts, material, initial_stress=initial_stress)
+    _add_sand(sim, pts, material, initial_stress, position_noise, seed)
     sim.scene = dict(case="axisymmetric_collapse", dim=3, aspect=aspect, r0=r0, h0=h0,
                      friction_angle=friction_angle, match=match, particle_spacing=dx,
                      initial_stress=initial_stress, quarter=quarter, origin=(0.0, 0.0),
@@ -294,6 +312,7 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
         _positive(name, value)
     if not (0.0 <= slope < 90.0):
         raise ParameterError(f"invalid parameter `slope` = {slope}: must be in [0, 90) degrees")
+    _check_noise(position_noise)
     dx = particle_spacing
     theta = math.radians(slope)
     g = 9.81
@@ -310,9 +329,8 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
     sim.add_wall(bed)
     sim.add_wall(back)
     impact_group = sim.add_wall(wall)
-    sand = _jittered(block([0.0, 0.0], [block_length, block_height], dx), dx, position_noise,
-                     seed)
-    sim.add_sediment(sand, material, initial_stress=initial_stress)
+    _add_sand(sim, block([0.0, 0.0], [block_length, block_height], dx), material,
+              initial_stress, position_noise, seed)
     groups = sim.wall_groups
     wpos = sim.wall_positions
     sensor = (groups == impact_group) & (np.abs(wpos[:, 0] - (L + 0.5 * dx)) < 0.25 * dx)

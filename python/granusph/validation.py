@@ -184,10 +184,11 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
 
 
 #: Largest offset of the initial positions, as a fraction of the particle spacing, of the
-#: members of an ensemble (:func:`run_ensemble`): far below any physical scale, it only
-#: breaks the regularity of the lattice start, to which a collapse is sensitive
+#: members of an ensemble (:func:`run_ensemble`): a packing imperfect by 1% of the
+#: spacing. It breaks the regularity of the lattice start, to which a collapse's runout
+#: is sensitive: 1e-3 dx and more scatter it by a few percent, 1e-9 dx does not move it
 #: (docs/stability.md).
-ENSEMBLE_NOISE = 1e-9
+ENSEMBLE_NOISE = 0.01
 
 #: The column results an ensemble reports as a mean with a one-run standard deviation.
 ENSEMBLE_FIELDS = ("runout", "height", "mass_extent_90", "mass_extent_99")
