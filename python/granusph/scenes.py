@@ -81,8 +81,8 @@ def _add_sand(sim: Simulation, lattice: np.ndarray, material, initial_stress,
     points, the offsets would move particles between the vertical columns it is taken
     over (their centres sit on the boundaries of its column bins) and change their depth
     by a spacing or more. (Its returns onto the cone then happen on the lattice, so the
-    scene's ``geostatic_returned`` count reads 0.)"""
-    _check_noise(position_noise)
+    scene's ``geostatic_returned`` count reads 0.) The callers check ``position_noise``
+    before they build anything."""
     if position_noise == 0.0:
         sim.add_sediment(lattice, material, initial_stress=initial_stress)
         return
