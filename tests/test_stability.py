@@ -81,14 +81,20 @@ def deposit_after_rest():
     every 0.25 s) and each particle's displacement over the 5 s."""
     sim = scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True)
     run_to_rest(sim, 2.0)
-    settled = sim.positions
-    worst_speed = 0.0
-    end = sim.time + 5.0
-    while sim.time < end:
-        sim.run(min(end, sim.time + 0.25), progress=False)
-        worst_speed = max(worst_speed, np.linalg.norm(sim.velocities, axis=1).max())
-    moved = np.linalg.norm(sim.positions - settled, axis=1)
+    worst_speed, moved = watch_at_rest(sim, every=0.25)
     return sim, worst_speed, moved
+
+
+def watch_at_rest(sim, *, every, particles=slice(None), seconds=5.0):
+    """Runs ``seconds`` more, sampling every ``every`` s: the largest speed of
+    ``particles`` seen, and each particle's displacement over the whole time."""
+    settled = sim.positions
+    worst = 0.0
+    end = sim.time + seconds
+    while sim.time < end:
+        sim.run(min(end, sim.time + every), progress=False)
+        worst = max(worst, np.linalg.norm(sim.velocities[particles], axis=1).max())
+    return worst, np.linalg.norm(sim.positions - settled, axis=1)
 
 
 def test_deposit_at_rest_does_not_creep(deposit_after_rest):
@@ -116,13 +122,8 @@ def viscous_deposit_after_rest():
     while body_speed() >= 1e-4:
         assert sim.time < settle_by, f"main body still at {body_speed():.2e} m/s"
         sim.run(sim.time + 0.05, progress=False)
-    settled = sim.positions
-    worst = 0.0
-    end = sim.time + 5.0
-    while sim.time < end:
-        sim.run(min(end, sim.time + 0.05), progress=False)
-        worst = max(worst, body_speed())
-    return sim, body, worst, np.linalg.norm(sim.positions - settled, axis=1)
+    worst, moved = watch_at_rest(sim, every=0.05, particles=body)
+    return sim, body, worst, moved
 
 
 def test_deposit_at_rest_stays_at_rest(viscous_deposit_after_rest):
