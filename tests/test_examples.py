@@ -63,3 +63,14 @@ def test_flume_example(tmp_path, capsys):
     assert re.search(r"peak force \(50 ms\) = [0-9.]+ N", out)
     assert f"{r['impulse_error']:.2%}" in out
     assert (tmp_path / "flume" / "flume_force.png").exists()
+
+
+def test_time_step_ensemble_example(capsys):
+    r = load("time_step_ensemble").main(["--members", "2", "--dx", "0.04", "--until", "0.4",
+                                         "--processes", "1"])
+    out = capsys.readouterr().out
+    a, b = (run["runout"] for run in r["runs"])
+    change = r["change"]["runout"]
+    assert f"| runout (d0) | {a:.4f} |" in out and f"| {b:.4f} |" in out
+    assert f"{100 * change['relative']:+.2f}% | {100 * change['standard_error']:.2f}% |" in out
+    assert "2 members a time step" in out

@@ -239,6 +239,32 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
         assert (tmp_path / name).stat().st_size > 5000
 
 
+def test_time_step_ensemble_compares_the_means_of_two_time_steps():
+    """The ensemble comparison of two time steps: the members are the seeded runs at
+    each CFL number, the same whether run in worker processes or in this one, and the
+    change and its standard errors are those of the members' means."""
+    spec = dict(aspect=2.0, particle_spacing=0.04, until=0.6, threads=1)
+    r = validation.time_step_ensemble(2, processes=2, **spec)
+    assert r["members"] == 2 and r["cfls"] == [0.2, 0.1]
+    serial = [validation.run_ensemble("column_2d", 2, cfl=c, **spec) for c in (0.2, 0.1)]
+    assert r["runs"][0]["steps"] > 0
+    assert r["runs"][1]["steps"] > 1.9 * r["runs"][0]["steps"]
+    for field in validation.ENSEMBLE_FIELDS:
+        a, b = (np.array(s[f"{field}_members"]) for s in serial)
+        assert [run[f"{field}_members"] for run in r["runs"]] == [a.tolist(), b.tolist()]
+        got = r["change"][field]
+        assert got["relative"] == pytest.approx(b.mean() / a.mean() - 1.0, rel=1e-12)
+        assert got["standard_error"] == pytest.approx(
+            np.sqrt((np.var(a, ddof=1) + np.var(b, ddof=1)) / 2) / a.mean(), rel=1e-12)
+        assert got["paired_standard_error"] == pytest.approx(
+            np.std(b - a, ddof=1) / np.sqrt(2) / a.mean(), rel=1e-12)
+    assert r["change"]["runout"]["standard_error"] > 0
+    with pytest.raises(granusph.ParameterError, match="cfls"):
+        validation.time_step_ensemble(2, cfls=(0.2, 0.2))
+    with pytest.raises(granusph.ParameterError, match="processes"):
+        validation.run_ensemble("column_2d", 2, processes=0, aspect=2.0)
+
+
 def test_validate_ensemble_reports_means_and_spreads(tmp_path, monkeypatch):
     """`granusph validate --ensemble 3` runs each column three times from starts perturbed
     by up to 1% of dx and reports the mean and the one-run standard deviation of each of them,

@@ -29,6 +29,7 @@ __all__ = [
     "run_column_3d",
     "run_flume",
     "run_ensemble",
+    "time_step_ensemble",
     "run_suite",
     "ENSEMBLE_NOISE",
     "ENSEMBLE_FIELDS",
@@ -194,7 +195,20 @@ ENSEMBLE_NOISE = 0.01
 ENSEMBLE_FIELDS = ("runout", "height", "mass_extent_90", "mass_extent_99")
 
 
-def run_ensemble(kind: str, members: int, **spec) -> Dict:
+def _ensemble_member(kind: str, seed: int, spec: Dict) -> Dict:
+    """One member of an ensemble: the column runner of ``kind`` from the start perturbed
+    with ``seed`` (module level, so that a process pool can run it)."""
+    runners = dict(column_2d=run_column_2d, column_3d=run_column_3d)
+    return runners[kind](position_noise=ENSEMBLE_NOISE, seed=seed, **spec)
+
+
+def _check_processes(processes) -> None:
+    if not (isinstance(processes, int) and not isinstance(processes, bool) and processes >= 1):
+        raise ParameterError(f"invalid parameter `processes` = {processes!r}: must be an "
+                             "integer >= 1")
+
+
+def run_ensemble(kind: str, members: int, *, processes: int = 1, **spec) -> Dict:
     """One column case (``kind`` ``"column_2d"`` or ``"column_3d"``, ``spec`` the runner's
     keywords) run ``members`` times from starts perturbed by :data:`ENSEMBLE_NOISE`
     (seeds 1 to ``members``), and pooled: each of :data:`ENSEMBLE_FIELDS` becomes the
@@ -202,18 +216,33 @@ def run_ensemble(kind: str, members: int, **spec) -> Dict:
     ``<field>_members`` the values; the errors are those of the means; steps and
     particle-steps/s are the members' means and the wall time their sum; the other
     fields (the flow's friction, the diagnostics, kept positions) are the first
-    member's."""
-    runners = dict(column_2d=run_column_2d, column_3d=run_column_3d)
-    if kind not in runners:
+    member's.
+
+    ``processes`` > 1 runs the members in that many worker processes (each started
+    afresh), in any order; the results do not depend on it. On a small scene, members
+    side by side on one thread each use the cores better than one member on all of
+    them: pass ``threads=1`` in ``spec`` then."""
+    if kind not in ("column_2d", "column_3d"):
         raise ParameterError(f"invalid parameter `kind` = {kind!r}: an ensemble runs "
                              "column_2d or column_3d")
     if not (isinstance(members, int) and members >= 2):
         raise ParameterError(f"invalid parameter `members` = {members!r}: must be an "
                              "integer >= 2")
+    _check_processes(processes)
     if "position_noise" in spec or "seed" in spec:
         raise ParameterError("`position_noise` and `seed` are set by the ensemble")
-    runs = [runners[kind](position_noise=ENSEMBLE_NOISE, seed=k, **spec)
-            for k in range(1, members + 1)]
+    seeds = range(1, members + 1)
+    if processes == 1:
+        runs = [_ensemble_member(kind, k, spec) for k in seeds]
+    else:
+        import concurrent.futures
+        import multiprocessing
+
+        # Spawned, not forked: a fork would copy this process's thread pools mid-state.
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(processes, mp_context=context) as pool:
+            runs = list(pool.map(_ensemble_member, [kind] * members, seeds,
+                                 [spec] * members))
     out = dict(runs[0])
     for field in ENSEMBLE_FIELDS:
         values = np.array([r[field] for r in runs])
@@ -227,6 +256,41 @@ def run_ensemble(kind: str, members: int, **spec) -> Dict:
     out["wall_time_s"] = float(sum(r["wall_time_s"] for r in runs))
     out.update(ensemble=members, position_noise=ENSEMBLE_NOISE)
     return out
+
+
+def time_step_ensemble(members: int, *, aspect: float = 2.0, particle_spacing: float = 0.02,
+                       cfls=(0.2, 0.1), until: float = 2.0, processes: int = 1,
+                       **options) -> Dict:
+    """Whether a 2D column's deposit depends on the time step, tested on ensemble means.
+
+    One run's runout is one draw from a spread of a few percent: moving the lattice
+    start by 1% of the spacing scatters it (docs/stability.md). So the same case
+    (the half column, phi = 37 deg, to rest or ``until`` s) runs as an ensemble of
+    ``members`` (:func:`run_ensemble`, the same seeds) at each CFL number of ``cfls``
+    (two: the time step and a smaller one), and the means are compared.
+
+    Returns ``members``, ``cfls``, ``runs`` (the two pooled results) and ``change``: for
+    each of :data:`ENSEMBLE_FIELDS`, ``relative`` (the second mean over the first, minus
+    1), ``standard_error`` (of that change, from the two ensembles' spreads, treating
+    them as independent) and ``paired_standard_error`` (from the members' differences,
+    seed by seed; smaller where a seed's runs at the two time steps stay alike).
+    """
+    cfls = tuple(cfls)
+    if len(cfls) != 2 or cfls[0] == cfls[1]:
+        raise ParameterError(f"invalid parameter `cfls` = {cfls!r}: must be two different "
+                             "CFL numbers")
+    spec = dict(aspect=aspect, particle_spacing=particle_spacing, until=until, **options)
+    runs = [run_ensemble("column_2d", members, processes=processes, cfl=c, **spec)
+            for c in cfls]
+    change = {}
+    for field in ENSEMBLE_FIELDS:
+        a, b = (np.array(r[f"{field}_members"]) for r in runs)
+        mean = a.mean()
+        change[field] = dict(
+            relative=float(b.mean() / mean - 1.0),
+            standard_error=float(np.sqrt((a.var(ddof=1) + b.var(ddof=1)) / members) / mean),
+            paired_standard_error=float((b - a).std(ddof=1) / np.sqrt(members) / mean))
+    return dict(members=members, cfls=list(cfls), runs=runs, change=change)
 
 
 def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
