@@ -1056,10 +1056,15 @@ impl<const D: usize> Simulation<D> {
         mut visit: impl FnMut(usize, VecD<D>),
     ) {
         let xi = self.sediment.position[i];
+        // Every index of the list is below list.targets(): the loops below read `to`
+        // (and the visitors their per-neighbour data, checked likewise) unchecked.
+        assert!(to.len() >= list.targets());
         if Self::CACHE_GRADIENTS {
             let (index, factor) = pairs.with_factors(list, i);
             for (&j, f) in index.iter().zip(factor) {
-                visit(j as usize, (xi - to[j as usize]) * *f);
+                // SAFETY: j < list.targets() <= to.len() (asserted above).
+                let xj = unsafe { gather(to, j as usize) };
+                visit(j as usize, (xi - xj) * *f);
             }
         } else {
             // The factors into a stack scratch a chunk at a time (eight pairs at a time
@@ -1069,7 +1074,9 @@ impl<const D: usize> Simulation<D> {
             for chunk in pairs.of(list, i).chunks(FACTOR_SCRATCH) {
                 let factor = self.gradient_factors(chunk, &xi, to, &mut scratch);
                 for (&j, f) in chunk.iter().zip(factor) {
-                    visit(j as usize, (xi - to[j as usize]) * *f);
+                    // SAFETY: j < list.targets() <= to.len() (asserted above).
+                    let xj = unsafe { gather(to, j as usize) };
+                    visit(j as usize, (xi - xj) * *f);
                 }
             }
         }
@@ -1109,6 +1116,20 @@ impl<const D: usize> Simulation<D> {
         }
         // SAFETY: all chunk.len() elements were written.
         unsafe { std::slice::from_raw_parts(out.as_ptr() as *const Real, out.len()) }
+    }
+
+    /// Checks that the per-particle data a pair loop reads by neighbour index without
+    /// bounds checks covers every index of the sediment-sediment list (`sediment`) and
+    /// of the sediment-wall list (`walls`): one check a particle instead of several a
+    /// pair.
+    #[inline]
+    fn check_gather_lengths(&self, sediment: &[usize], walls: &[usize]) {
+        let n = self.neighbors.sediment_sediment.targets();
+        let w = self.neighbors.sediment_wall.targets();
+        assert!(
+            sediment.iter().all(|&len| len >= n) && walls.iter().all(|&len| len >= w),
+            "per-particle data shorter than the neighbour lists"
+        );
     }
 
     /// Calls `visit(image, j, grad_i W_ij')` for the image neighbours `j'` of sediment
@@ -1238,14 +1259,22 @@ impl<const D: usize> Simulation<D> {
         let wall_volume = self.config.particle_spacing.powi(D as i32);
         let pi = sed.piola_stress[i];
         let mut sum = VecD::<D>::zeros();
+        self.check_gather_lengths(
+            &[sed.piola_stress.len(), volume.len()],
+            &[wall_p.len(), self.walls.group.len()],
+        );
         self.for_each_sediment_pair(i, |j, gw| {
-            sum += (pi + sed.piola_stress[j]) * (gw * volume[j]);
+            // SAFETY: j < the list's targets (checked against these lengths above).
+            let (pj, vj) = unsafe { (gather(&sed.piola_stress, j), gather(volume, j)) };
+            sum += (pi + pj) * (gw * vj);
         });
         wall_force.fill(VecD::<D>::zeros());
         self.for_each_wall_pair(i, |w, gw| {
-            let term = (pi + wall_p[w]) * (gw * wall_volume);
+            // SAFETY: w < the list's targets (checked against these lengths above).
+            let (pw, group) = unsafe { (gather(wall_p, w), gather(&self.walls.group, w)) };
+            let term = (pi + pw) * (gw * wall_volume);
             sum += term;
-            wall_force[self.walls.group[w] as usize] += term;
+            wall_force[group as usize] += term;
         });
         let to_force = sed.mass[i] / sed.density[i];
         for f in wall_force.iter_mut() {
@@ -1378,16 +1407,24 @@ impl<const D: usize> Simulation<D> {
         let dui = du[i];
         let mut grad = MatD::<D>::zeros();
         let mut moment = MatD::<D>::zeros();
+        self.check_gather_lengths(
+            &[volume.len(), du.len()],
+            &[walls.mirrored_displacement.len()],
+        );
         self.for_each_sediment_pair(i, |j, gw| {
-            let gw = gw * volume[j];
-            grad += (du[j] - dui) * gw.transpose();
+            // SAFETY: j < the list's targets (checked against these lengths above).
+            let (vj, duj) = unsafe { (gather(volume, j), gather(du, j)) };
+            let gw = gw * vj;
+            grad += (duj - dui) * gw.transpose();
             if CORRECT {
                 moment += (sed.position[j] - xi) * gw.transpose();
             }
         });
         self.for_each_wall_pair(i, |w, gw| {
             let gw = gw * wall_volume;
-            grad += (walls.mirrored_displacement[w] - dui) * gw.transpose();
+            // SAFETY: w < the list's targets (checked against these lengths above).
+            let duw = unsafe { gather(&walls.mirrored_displacement, w) };
+            grad += (duw - dui) * gw.transpose();
             if CORRECT {
                 moment += (walls.position[w] - xi) * gw.transpose();
             }
@@ -1972,6 +2009,18 @@ fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<
         )));
     }
     Ok(())
+}
+
+/// `data[j]` without a bounds check, for the pair loops (one check a particle, not one
+/// a pair: see `Simulation::check_gather_lengths`).
+///
+/// # Safety
+/// `j` must be below `data.len()`.
+#[inline(always)]
+unsafe fn gather<T: Copy>(data: &[T], j: usize) -> T {
+    debug_assert!(j < data.len());
+    // SAFETY: guaranteed by the caller.
+    unsafe { *data.get_unchecked(j) }
 }
 
 #[cfg(test)]
