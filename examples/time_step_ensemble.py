@@ -5,7 +5,7 @@ spacing gives another runout. So the a = 2 half column (phi = 37 deg, dx = 0.02 
 as an ensemble of seeded starts at CFL 0.2 and again at 0.1 (half the time step), and
 the means are compared: the change of each measure with its standard error.
 
-200 members (800 runs' worth of steps, the half time step costing two) take about 40
+200 members a time step (the half time step costing twice the steps) took about 45
 minutes on two cores, one member per core.
 
 Run: python3 examples/time_step_ensemble.py [--members 200] [--dx 0.02] [--processes N]

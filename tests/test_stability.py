@@ -238,9 +238,9 @@ def deposits_at_two_time_steps():
 @pytest.mark.xfail(strict=True, reason="measured: halving dt moves the runout by 2.9% "
                    "(a = 2, dx = 0.02 m: 0.494 -> 0.508 m; a = 4, dx = 0.01 m: 5.80 -> "
                    "5.96 d0), the mass within which 90% lies by 0.04%; one run's runout "
-                   "scatters by about 3% (sd) when its start moves by 0.01 dx, and "
-                   "ensemble means move by under 1% but within standard errors above "
-                   "1%; see docs/stability.md")
+                   "scatters by 4.4% (sd) when its start moves by 0.01 dx, and the mean "
+                   "of 200 such runs a time step moves by -0.09 +- 0.44% "
+                   "(examples/time_step_ensemble.py); see docs/stability.md")
 def test_halving_the_time_step_changes_the_runout_by_under_1_percent(deposits_at_two_time_steps):
     got = [measure.runout(sim) for sim in deposits_at_two_time_steps]
     assert got[1] == pytest.approx(got[0], rel=0.01)

@@ -268,14 +268,16 @@ def test_time_step_ensemble_compares_the_means_of_two_time_steps():
 def test_validate_ensemble_reports_means_and_spreads(tmp_path, monkeypatch):
     """`granusph validate --ensemble 3` runs each column three times from starts perturbed
     by up to 1% of dx and reports the mean and the one-run standard deviation of each of them,
-    equal to those of three separate runs with the same seeds; the errors are those of
-    the means; the flume runs once."""
+    equal to those of three separate runs with the same seeds (also with the members in
+    two worker processes, as here); the errors are those of the means; the flume runs
+    once."""
     column = dict(kind="column_2d", aspect=2.0, particle_spacing=0.04, until=0.6)
     monkeypatch.setattr(validation, "quick_cases", lambda: [
         column, dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.1)])
     from granusph import cli
 
-    assert cli.main(["validate", "--ensemble", "3", "--output", str(tmp_path)]) == 0
+    assert cli.main(["validate", "--ensemble", "3", "--processes", "2",
+                     "--output", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "results.json").read_text())
     r = data[0]
     assert r["ensemble"] == 3 and "ensemble" not in data[1]
@@ -292,6 +294,8 @@ def test_validate_ensemble_reports_means_and_spreads(tmp_path, monkeypatch):
     assert f"{r['runout']:.3f} ± {r['runout_sd']:.3f}" in (tmp_path / "results.md").read_text()
     with pytest.raises(SystemExit):
         cli.main(["validate", "--ensemble", "0"])
+    with pytest.raises(SystemExit):
+        cli.main(["validate", "--ensemble", "2", "--processes", "0"])
     with pytest.raises(granusph.ParameterError, match="members"):
         validation.run_ensemble("column_2d", 1, aspect=2.0)
 

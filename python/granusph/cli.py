@@ -14,7 +14,8 @@ def _validate(args) -> int:
     cases = validation.full_cases() if args.full else validation.quick_cases()
     print(f"granusph validate: {'full' if args.full else 'quick'} suite, {len(cases)} runs, "
           f"output in {args.output}")
-    validation.run_suite(cases, args.output, threads=args.threads, ensemble=args.ensemble)
+    validation.run_suite(cases, args.output, threads=args.threads, ensemble=args.ensemble,
+                         processes=args.processes)
     return 0
 
 
@@ -40,6 +41,10 @@ def main(argv=None) -> int:
                    help="run each column case N times from starts perturbed by up to 1%% of "
                    "the spacing and report means with their one-run standard deviations "
                    "(default 1)")
+    v.add_argument("--processes", type=int, default=1, metavar="P",
+                   help="run an ensemble's members in P worker processes side by side "
+                   "(results unchanged; with --threads 1, P = the number of cores uses "
+                   "them best on small scenes; default 1)")
     v.set_defaults(func=_validate)
     b = sub.add_parser("bench", help="throughput table (particle-steps/s against size) and "
                        "speed-against-error table (the 2D a = 2 column at several spacings)")
@@ -51,6 +56,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.command == "validate" and args.ensemble < 1:
         parser.error(f"argument --ensemble: {args.ensemble} is not an ensemble size, must be >= 1")
+    if args.command == "validate" and args.processes < 1:
+        parser.error(f"argument --processes: {args.processes} is not a process count, must be >= 1")
     return args.func(args)
 
 

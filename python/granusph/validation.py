@@ -642,14 +642,16 @@ def full_cases() -> List[Dict]:
 
 
 def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
-              ensemble: int = 1, echo=print) -> List[Dict]:
+              ensemble: int = 1, processes: int = 1, echo=print) -> List[Dict]:
     """Runs ``cases`` (dicts with ``kind`` and the runner's keywords) and writes
     ``results.json``, ``results.md`` and the plots into ``output``. With ``ensemble``
-    N >= 2 each column case is an ensemble of N perturbed runs (:func:`run_ensemble`)
-    and reports means with their one-run standard deviations; the flume runs once."""
+    N >= 2 each column case is an ensemble of N perturbed runs (:func:`run_ensemble`,
+    its members in ``processes`` worker processes) and reports means with their one-run
+    standard deviations; the flume runs once."""
     if not (isinstance(ensemble, int) and ensemble >= 1):
         raise ParameterError(f"invalid parameter `ensemble` = {ensemble!r}: must be an "
                              "integer >= 1")
+    _check_processes(processes)
     out = pathlib.Path(output)
     out.mkdir(parents=True, exist_ok=True)
     runners = dict(column_2d=run_column_2d, column_3d=run_column_3d, flume=run_flume)
@@ -659,7 +661,8 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
         kind = spec.pop("kind")
         study = spec.pop("study", None)
         if ensemble > 1 and kind != "flume":
-            result = run_ensemble(kind, ensemble, threads=threads, **spec)
+            result = run_ensemble(kind, ensemble, processes=processes, threads=threads,
+                                  **spec)
         else:
             result = runners[kind](threads=threads, **spec)
         if study:
