@@ -259,8 +259,9 @@ def test_time_step_ensemble_compares_the_means_of_two_time_steps():
         assert got["paired_standard_error"] == pytest.approx(
             np.std(b - a, ddof=1) / np.sqrt(2) / a.mean(), rel=1e-12)
     assert r["change"]["runout"]["standard_error"] > 0
-    with pytest.raises(granusph.ParameterError, match="cfls"):
-        validation.time_step_ensemble(2, cfls=(0.2, 0.2))
+    for cfls in [(0.2, 0.2), (0.2, 0.7), (0.0, 0.1), (0.2,)]:
+        with pytest.raises(granusph.ParameterError, match="cfls"):
+            validation.time_step_ensemble(2, cfls=cfls)
     with pytest.raises(granusph.ParameterError, match="processes"):
         validation.run_ensemble("column_2d", 2, processes=0, aspect=2.0)
 
