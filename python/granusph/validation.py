@@ -196,11 +196,14 @@ ENSEMBLE_NOISE = 0.01
 ENSEMBLE_FIELDS = ("runout", "height", "mass_extent_90", "mass_extent_99")
 
 
+#: The runners an ensemble can repeat, by case kind.
+_COLUMN_RUNNERS = dict(column_2d=run_column_2d, column_3d=run_column_3d)
+
+
 def _ensemble_member(kind: str, seed: int, spec: Dict) -> Dict:
     """One member of an ensemble: the column runner of ``kind`` from the start perturbed
     with ``seed`` (module level, so that a process pool can run it)."""
-    runners = dict(column_2d=run_column_2d, column_3d=run_column_3d)
-    return runners[kind](position_noise=ENSEMBLE_NOISE, seed=seed, **spec)
+    return _COLUMN_RUNNERS[kind](position_noise=ENSEMBLE_NOISE, seed=seed, **spec)
 
 
 def _check_processes(processes) -> None:
@@ -223,7 +226,7 @@ def run_ensemble(kind: str, members: int, *, processes: int = 1, **spec) -> Dict
     afresh), in any order; the results do not depend on it. On a small scene, members
     side by side on one thread each use the cores better than one member on all of
     them: pass ``threads=1`` in ``spec`` then."""
-    if kind not in ("column_2d", "column_3d"):
+    if kind not in _COLUMN_RUNNERS:
         raise ParameterError(f"invalid parameter `kind` = {kind!r}: an ensemble runs "
                              "column_2d or column_3d")
     if not (isinstance(members, int) and members >= 2):
@@ -661,7 +664,7 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
     _check_processes(processes)
     out = pathlib.Path(output)
     out.mkdir(parents=True, exist_ok=True)
-    runners = dict(column_2d=run_column_2d, column_3d=run_column_3d, flume=run_flume)
+    runners = dict(_COLUMN_RUNNERS, flume=run_flume)
     results = []
     for spec in cases:
         spec = dict(spec)
