@@ -1,7 +1,7 @@
 //! Particle storage as a struct of arrays, generic over the dimension.
 
 use crate::material::ReturnBranch;
-use crate::math::{Mat3, MatD, Real, VecD};
+use crate::math::{MatD, Real, SymTensor, VecD};
 
 /// Sediment particles: they carry the material. Every field has one entry per particle,
 /// in the simulation's storage order (see `Simulation::insertion_indices`).
@@ -19,10 +19,10 @@ pub struct Sediment<const D: usize> {
     pub reference_density: Vec<Real>,
     /// Current density `rho` (kg/m^3).
     pub density: Vec<Real>,
-    /// Elastic left Cauchy–Green tensor `be`.
-    pub elastic_left_cauchy_green: Vec<Mat3>,
-    /// Kirchhoff stress `tau` (Pa).
-    pub kirchhoff_stress: Vec<Mat3>,
+    /// Elastic left Cauchy–Green tensor `be` (symmetric).
+    pub elastic_left_cauchy_green: Vec<SymTensor>,
+    /// Kirchhoff stress `tau` (Pa; symmetric).
+    pub kirchhoff_stress: Vec<SymTensor>,
     /// First Piola–Kirchhoff stress with respect to the start of the step (in-plane
     /// block in 2D) (Pa).
     pub piola_stress: Vec<MatD<D>>,

@@ -12,7 +12,7 @@ use crate::boundary::WallMotion;
 use crate::error::{check, Result, SphError};
 use crate::kernel::{Kernel, WendlandC6};
 use crate::material::{planar, DruckerPrager, ReturnBranch};
-use crate::math::{Mat3, MatD, Real, Vec3, VecD};
+use crate::math::{Mat3, MatD, Real, SymTensor, Vec3, VecD};
 use crate::neighbors::{ActivePairs, SceneNeighbors};
 use crate::particles::{Sediment, Walls};
 use crate::symmetry::{self, Image, SymmetryPlane};
@@ -252,8 +252,8 @@ const CORRECTION_MIN_SINGULAR_VALUE: Real = 0.25;
 
 /// The per-particle outputs of a stress pass, taken out of the simulation while it runs.
 struct StressBuffers<const D: usize> {
-    be: Vec<Mat3>,
-    tau: Vec<Mat3>,
+    be: Vec<SymTensor>,
+    tau: Vec<SymTensor>,
     branch: Vec<ReturnBranch>,
     rho_next: Vec<Real>,
     piola: Vec<MatD<D>>,
@@ -534,8 +534,8 @@ impl<const D: usize> Simulation<D> {
             s.mass.push(mass);
             s.reference_density.push(rho0);
             s.density.push(rho0);
-            s.elastic_left_cauchy_green.push(be);
-            s.kirchhoff_stress.push(tau);
+            s.elastic_left_cauchy_green.push(SymTensor::from_upper(&be));
+            s.kirchhoff_stress.push(SymTensor::from_upper(&tau));
             s.piola_stress.push(in_plane(&tau));
             s.material.push(mat_index);
             s.branch.push(ReturnBranch::Elastic);
@@ -718,7 +718,9 @@ impl<const D: usize> Simulation<D> {
                 .par_iter_mut()
                 .zip(s.kirchhoff_stress.par_iter())
                 .zip(s.density.par_iter().zip(s.reference_density.par_iter()))
-                .for_each(|((p, tau), (rho, rho0))| *p = in_plane(&(tau * (rho / rho0))));
+                .for_each(|((p, tau), (rho, rho0))| {
+                    *p = in_plane(&(tau.to_mat3() * (rho / rho0)))
+                });
             self.wall_shepard_and_displacement(&vec![VecD::<D>::zeros(); self.motions.len()]);
             let wall_acc = self.wall_accelerations(0.0);
             self.wall_stress(&wall_acc, 0.0);
@@ -741,18 +743,15 @@ impl<const D: usize> Simulation<D> {
         let mut crossed = 0;
         for (k, (plane, side)) in planes.iter().zip(&self.plane_side).enumerate() {
             let image = &self.images[(1usize << k) - 1];
-            let mut sign3 = Vec3::repeat(1.0);
-            sign3[plane.axis] = -1.0;
-            let s3 = sign3 * sign3.transpose();
             for i in 0..s.len() {
                 if (s.position[i][plane.axis] - plane.position) * side < 0.0 {
                     s.position[i] = image.point(&s.position[i]);
                     s.velocity[i] = image.vector(&s.velocity[i]);
                     s.acceleration[i] = image.vector(&s.acceleration[i]);
                     s.piola_stress[i] = image.tensor(&s.piola_stress[i]);
-                    s.kirchhoff_stress[i] = s.kirchhoff_stress[i].component_mul(&s3);
+                    s.kirchhoff_stress[i] = s.kirchhoff_stress[i].reflected(plane.axis);
                     s.elastic_left_cauchy_green[i] =
-                        s.elastic_left_cauchy_green[i].component_mul(&s3);
+                        s.elastic_left_cauchy_green[i].reflected(plane.axis);
                     crossed += 1;
                 }
             }
@@ -1526,10 +1525,10 @@ impl<const D: usize> Simulation<D> {
                 let s = &self.sediment;
                 let f = self.deformation_gradient_of(i);
                 let mat = &self.materials[s.material[i] as usize];
-                match mat.update(&f, be, D == 2) {
+                match mat.update(&f, &be.to_mat3(), D == 2) {
                     Ok(u) => {
-                        *be = u.elastic_left_cauchy_green;
-                        *tau = u.kirchhoff_stress;
+                        *be = SymTensor::from_upper(&u.elastic_left_cauchy_green);
+                        *tau = SymTensor::from_upper(&u.kirchhoff_stress);
                         *branch = u.branch;
                         // P = det(f) sigma f^-T = (rho_n / rho_0) tau f^-T.
                         let scale = s.density[i] / s.reference_density[i];
@@ -1568,7 +1567,7 @@ impl<const D: usize> Simulation<D> {
                 let mut input = planar::PlanarInput::default();
                 for (l, b) in be.iter().enumerate() {
                     let i = base + l;
-                    input.set_state(l, &self.deformation_gradient_of(i), b);
+                    input.set_state_symmetric(l, &self.deformation_gradient_of(i), b);
                     input.density_ratio[l] = s.density[i] / s.reference_density[i];
                     input.set_material(l, &self.materials[s.material[i] as usize]);
                 }
@@ -1578,8 +1577,8 @@ impl<const D: usize> Simulation<D> {
                 for l in 0..be.len() {
                     let i = base + l;
                     if res.valid[l] {
-                        be[l] = res.elastic_left_cauchy_green(l);
-                        tau[l] = res.kirchhoff_stress(l);
+                        be[l] = res.elastic_left_cauchy_green_symmetric(l);
+                        tau[l] = res.kirchhoff_stress_symmetric(l);
                         branch[l] = res.return_branch(l);
                         p[l] = MatD::<D>::from_fn(|r, c| res.piola[2 * r + c][l]);
                         rho[l] = s.density[i] / res.det[l];
@@ -1757,7 +1756,7 @@ impl<const D: usize> Simulation<D> {
                     .into_par_iter()
                     .map(|i| {
                         let mat = &self.materials[s.material[i] as usize];
-                        let be = &s.elastic_left_cauchy_green[i];
+                        let be = &s.elastic_left_cauchy_green[i].to_mat3();
                         let spec = if plane_strain {
                             crate::material::eigen::plane_strain(be)
                         } else {
@@ -1835,7 +1834,7 @@ impl<const D: usize> Simulation<D> {
             .iter()
             .map(|&k| {
                 let i = k as usize;
-                s.kirchhoff_stress[i] * (s.density[i] / s.reference_density[i])
+                s.kirchhoff_stress[i].to_mat3() * (s.density[i] / s.reference_density[i])
             })
             .collect()
     }
@@ -2105,7 +2104,7 @@ mod tests {
         s.position
             .iter()
             .flat_map(|x| x.iter().copied())
-            .chain(s.kirchhoff_stress.iter().flat_map(|t| t.iter().copied()))
+            .chain(s.kirchhoff_stress.iter().flat_map(|t| t.0))
             .chain(s.velocity.iter().flat_map(|v| v.iter().copied()))
             .chain(s.density.iter().copied())
             .map(f64::to_bits)

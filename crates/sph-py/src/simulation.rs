@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sph_core::boundary::WallMotion;
 use sph_core::material::ReturnBranch;
-use sph_core::math::{MatD, VecD};
+use sph_core::math::{Mat3, MatD, VecD};
 use sph_core::simulation::{Config, InitialStress, Simulation};
 use sph_core::symmetry::SymmetryPlane;
 use sph_core::{Result, SphError};
@@ -356,7 +356,14 @@ impl PySimulation {
     /// Kirchhoff stress (N, 3, 3) (Pa), a copy.
     #[getter]
     fn kirchhoff_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
-        with_sim!(&self.inner, s => write_tensors(py, &s.in_insertion_order(&s.sediment.kirchhoff_stress)))
+        with_sim!(&self.inner, s => {
+            let tau: Vec<Mat3> = s
+                .in_insertion_order(&s.sediment.kirchhoff_stress)
+                .iter()
+                .map(|t| t.to_mat3())
+                .collect();
+            write_tensors(py, &tau)
+        })
     }
     /// Whether each particle's last update ended on the yield surface (cone or apex).
     #[getter]

@@ -16,7 +16,7 @@
 
 use super::drucker_prager::ReturnBranch;
 use super::DruckerPrager;
-use crate::math::{Mat3, Real};
+use crate::math::{Mat3, Real, SymTensor};
 
 /// Particles per call.
 pub const LANES: usize = 8;
@@ -80,6 +80,20 @@ impl PlanarInput {
             self.f[k][lane] = x;
         }
         for (k, x) in be.into_iter().enumerate() {
+            self.be[k][lane] = x;
+        }
+    }
+
+    /// Sets the state of `lane` as [`Self::set_state`] does, `be_n` given by its
+    /// symmetric entries (the particles' storage).
+    #[inline]
+    pub fn set_state_symmetric(&mut self, lane: usize, f: &Mat3, be: &SymTensor) {
+        let f = [f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)], f[(2, 2)]];
+        let [b11, b22, b33, _, _, b12] = be.0;
+        for (k, x) in f.into_iter().enumerate() {
+            self.f[k][lane] = x;
+        }
+        for (k, x) in [b11, b12, b22, b33].into_iter().enumerate() {
             self.be[k][lane] = x;
         }
     }
@@ -153,6 +167,20 @@ impl PlanarOutput {
     #[inline]
     pub fn elastic_left_cauchy_green(&self, lane: usize) -> Mat3 {
         planar_tensor(&self.be, lane)
+    }
+
+    /// The Kirchhoff stress `tau_{n+1}` of `lane` (Pa), by its symmetric entries.
+    #[inline]
+    pub fn kirchhoff_stress_symmetric(&self, lane: usize) -> SymTensor {
+        let [t11, t12, t22, t33] = self.tau.map(|v| v[lane]);
+        SymTensor::planar(t11, t12, t22, t33)
+    }
+
+    /// `be_{n+1}` of `lane`, by its symmetric entries.
+    #[inline]
+    pub fn elastic_left_cauchy_green_symmetric(&self, lane: usize) -> SymTensor {
+        let [b11, b12, b22, b33] = self.be.map(|v| v[lane]);
+        SymTensor::planar(b11, b12, b22, b33)
     }
 
     /// The branch of `lane` as a [`ReturnBranch`].
