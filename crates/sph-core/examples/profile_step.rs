@@ -6,11 +6,14 @@
 //! `shuffled` adds the particles in a random order instead of the lattice's,
 //! `unordered` turns off the cell-order storage, `warm=N` runs N steps of the collapse
 //! before the timing instead of 10, so that the sand is flowing: the elastic states
-//! are then no longer aligned with the lattice axes, as they are at rest).
+//! are then no longer aligned with the lattice axes, as they are at rest;
+//! `pass=geometry`, `pass=stress` or `pass=momentum` times that pass alone, run STEPS
+//! times on the state after the warm-up, instead of whole steps).
 
 #[path = "../benches/support/mod.rs"]
 mod support;
 
+use sph_core::simulation::Pass;
 use std::time::Instant;
 use support::collapse;
 
@@ -21,18 +24,27 @@ fn run<const D: usize>(
     shuffle: bool,
     reorder: bool,
     warm: u64,
+    pass: Option<Pass>,
 ) {
     let mut sim = collapse::<D>(n, threads, shuffle, reorder);
     sim.step(warm).unwrap();
     let start = Instant::now();
-    sim.step(steps).unwrap();
+    match pass {
+        Some(p) => {
+            for _ in 0..steps {
+                sim.run_pass(p).unwrap();
+            }
+        }
+        None => sim.step(steps).unwrap(),
+    }
     let secs = start.elapsed().as_secs_f64();
     let p_steps = sim.sediment.len() as f64 * steps as f64;
     println!(
-        "{D}D, {} particles{}{}, {steps} steps, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
+        "{D}D, {} particles{}{}, {steps} {}, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
         sim.sediment.len(),
         if shuffle { " (shuffled)" } else { "" },
         if reorder { "" } else { " (unordered)" },
+        pass.map_or("steps".to_string(), |p| format!("{p:?} passes")),
         sim.threads(),
         secs,
         p_steps / secs,
@@ -54,9 +66,18 @@ fn main() {
         .split(',')
         .find_map(|f| f.strip_prefix("warm="))
         .map_or(10, |w| w.parse().expect("warm=N: a number of steps"));
+    let pass = flags
+        .split(',')
+        .find_map(|f| f.strip_prefix("pass="))
+        .map(|p| match p {
+            "geometry" => Pass::Geometry,
+            "stress" => Pass::DeformationAndStress,
+            "momentum" => Pass::Momentum,
+            other => panic!("pass= must be geometry, stress or momentum, got `{other}`"),
+        });
     match dim {
-        2 => run::<2>(n, steps, threads, shuffle, reorder, warm),
-        3 => run::<3>(n, steps, threads, shuffle, reorder, warm),
+        2 => run::<2>(n, steps, threads, shuffle, reorder, warm, pass),
+        3 => run::<3>(n, steps, threads, shuffle, reorder, warm, pass),
         _ => panic!("dimension must be 2 or 3"),
     }
 }
