@@ -304,10 +304,12 @@ def test_results_do_not_depend_on_the_thread_count():
 
 
 def test_results_do_not_depend_on_the_simd_path():
-    """The AVX-512 pair geometry (the 2D partition of the neighbour lists, the 3D
-    kernel-gradient factors; taken where the processor has AVX-512F) and the scalar one
-    give the same 2D and 3D collapses bit for bit; `GRANUSPH_SIMD=0` selects the scalar
-    one for a process. On a processor without AVX-512 both runs are scalar."""
+    """The AVX-512 paths (the 2D partition of the neighbour lists, the 3D
+    kernel-gradient factors, the plane-strain material update; taken where the processor
+    has AVX-512F), the AVX2 copy of the material update and the scalar paths give the
+    same 2D and 3D collapses bit for bit; `GRANUSPH_SIMD=0` selects the scalar paths
+    for a process, `GRANUSPH_SIMD=avx2` at most the AVX2 ones. Where the processor lacks
+    an instruction set, the runs that would use it take the next one down."""
     import os
     import subprocess
     import sys
@@ -324,12 +326,12 @@ def test_results_do_not_depend_on_the_simd_path():
         "print(h.hexdigest())\n"
     )
     digests = []
-    for simd in ("0", "1"):
+    for simd in ("0", "avx2", "1"):
         env = dict(os.environ, GRANUSPH_SIMD=simd)
         out = subprocess.run([sys.executable, "-c", script], env=env, check=True,
                              capture_output=True, text=True)
         digests.append(out.stdout.strip())
-    assert digests[0] == digests[1] and len(digests[0]) == 64
+    assert digests[0] == digests[1] == digests[2] and len(digests[0]) == 64
 
 
 def test_cell_order_storage_is_invisible_in_the_arrays():

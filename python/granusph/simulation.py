@@ -76,9 +76,11 @@ class Simulation(_core.Simulation):
     Notes
     -----
     Arrays returned by the properties are copies in insertion order. Stresses are
-    tension-positive (Pa). ``GRANUSPH_SIMD=0`` in the environment turns off the AVX-512
-    paths, otherwise taken where the processor has AVX-512F (read once per process);
-    results are the same bit for bit either way, the switch is for comparisons.
+    tension-positive (Pa). ``GRANUSPH_SIMD=0`` in the environment turns off the vector
+    paths (AVX-512, taken where the processor has AVX-512F, and the AVX2 copy of the
+    plane-strain material update, taken where it has AVX2 only); ``GRANUSPH_SIMD=avx2``
+    uses at most the AVX2 one (read once per process). Results are the same bit for bit
+    at every setting; the switch is for comparisons.
     """
 
     def add_sediment(self, positions, material, *, initial_stress="geostatic") -> int:

@@ -2,15 +2,16 @@
 //! evolving state (the two give the same results bit for bit), so that the machine's
 //! drifts cancel; prints the medians.
 //!
-//! `cargo run --release --example ab_simd -- DIM PARTICLES REPEATS [THREADS] [WHAT]`
-//! with WHAT `step` (the default: five steps a call) or `geometry` (the start-of-step
-//! partition alone). The scene is profile_step's: a column (2D) or cylinder (3D)
+//! `cargo run --release --example ab_simd -- DIM PARTICLES REPEATS [THREADS] [WHAT]
+//! [A:B]` with WHAT `step` (the default: five steps a call) or `geometry` (the
+//! start-of-step partition alone), and A:B the two levels compared (`baseline`, `avx2`
+//! or `avx512`; default `baseline:avx512`). The scene is profile_step's: a column (2D) or cylinder (3D)
 //! collapsing on a floor, after 200 steps.
 
 #[path = "../benches/support/mod.rs"]
 mod support;
 
-use sph_core::neighbors::set_simd_enabled;
+use sph_core::neighbors::{set_simd_cap, SimdLevel};
 use sph_core::simulation::Pass;
 use std::time::Instant;
 use support::collapse;
@@ -20,14 +21,29 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-fn run<const D: usize>(n: usize, repeats: usize, threads: Option<usize>, what: &str) {
+fn level(name: &str) -> SimdLevel {
+    match name {
+        "baseline" => SimdLevel::Baseline,
+        "avx2" => SimdLevel::Avx2,
+        "avx512" => SimdLevel::Avx512,
+        other => panic!("a level is baseline, avx2 or avx512, got `{other}`"),
+    }
+}
+
+fn run<const D: usize>(
+    n: usize,
+    repeats: usize,
+    threads: Option<usize>,
+    what: &str,
+    levels: (&str, &str),
+) {
     let mut sim = collapse::<D>(n, threads, false, true);
     sim.step(200).unwrap();
     let (mut off, mut on) = (Vec::new(), Vec::new());
     let steps = if what == "step" { 5 } else { 1 };
     for _ in 0..repeats {
-        for (enabled, times) in [(false, &mut off), (true, &mut on)] {
-            set_simd_enabled(enabled);
+        for (cap, times) in [(levels.0, &mut off), (levels.1, &mut on)] {
+            set_simd_cap(level(cap));
             let t = Instant::now();
             match what {
                 "step" => sim.step(steps).unwrap(),
@@ -38,12 +54,15 @@ fn run<const D: usize>(n: usize, repeats: usize, threads: Option<usize>, what: &
         }
     }
     let per = |t: f64| 1e9 * t / (sim.sediment.len() as f64 * steps as f64);
+    set_simd_cap(SimdLevel::Avx512);
     let (a, b) = (median(&mut off), median(&mut on));
     println!(
-        "{D}D {what}, {} particles, {} threads, median of {repeats}: scalar {:.1} ns/particle, AVX-512 {:.1} ns/particle, ratio {:.2}",
+        "{D}D {what}, {} particles, {} threads, median of {repeats}: {} {:.1} ns/particle, {} {:.1} ns/particle, ratio {:.2}",
         sim.sediment.len(),
         sim.threads(),
+        levels.0,
         per(a),
+        levels.1,
         per(b),
         a / b
     );
@@ -58,9 +77,13 @@ fn main() {
     let repeats: usize = args.get(2).map_or(100, |a| a.parse().expect("repeats"));
     let threads: Option<usize> = args.get(3).map(|a| a.parse().expect("threads"));
     let what = args.get(4).map_or("step", |a| a.as_str());
+    let pair = args.get(5).map_or("baseline:avx512", |a| a.as_str());
+    let levels = pair
+        .split_once(':')
+        .expect("levels: A:B, for example baseline:avx2");
     match dim {
-        2 => run::<2>(n, repeats, threads, what),
-        3 => run::<3>(n, repeats, threads, what),
+        2 => run::<2>(n, repeats, threads, what, levels),
+        3 => run::<3>(n, repeats, threads, what, levels),
         _ => panic!("dimension must be 2 or 3"),
     }
 }

@@ -2113,9 +2113,11 @@ mod tests {
 
     #[test]
     fn bit_identical_with_and_without_the_simd_paths() {
+        use crate::neighbors::SimdLevel;
         let mut runs = Vec::new();
-        for enabled in [false, true] {
-            crate::neighbors::set_simd_enabled(enabled);
+        let levels = [SimdLevel::Baseline, SimdLevel::Avx2, SimdLevel::Avx512];
+        for level in levels {
+            crate::neighbors::set_simd_cap(level);
             let mut sim = column(2);
             sim.step(400).unwrap();
             let mut sim3 = block_3d(2);
@@ -2124,14 +2126,16 @@ mod tests {
             runs.push((state_bits(&sim), state_bits(&sim3)));
         }
         crate::neighbors::set_simd_enabled(true);
-        assert!(
-            runs[0].0 == runs[1].0,
-            "the AVX-512 and scalar paths differ in 2D"
-        );
-        assert!(
-            runs[0].1 == runs[1].1,
-            "the AVX-512 and scalar paths differ in 3D"
-        );
+        for (level, run) in levels.iter().zip(&runs).skip(1) {
+            assert!(
+                run.0 == runs[0].0,
+                "the {level:?} and baseline paths differ in 2D"
+            );
+            assert!(
+                run.1 == runs[0].1,
+                "the {level:?} and baseline paths differ in 3D"
+            );
+        }
     }
 
     #[test]

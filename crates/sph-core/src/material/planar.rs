@@ -201,17 +201,32 @@ const YIELD_TOLERANCE: Real = 1e-12;
 /// The plane-strain update of every lane of `input` into `out`.
 pub fn update(input: &PlanarInput, out: &mut PlanarOutput) {
     #[cfg(target_arch = "x86_64")]
-    if crate::neighbors::simd::available() {
-        // SAFETY: `available` checked that the processor has AVX-512F.
-        unsafe { update_avx512(input, out) };
-        return;
+    {
+        use crate::neighbors::SimdLevel;
+        match crate::neighbors::simd_level() {
+            // SAFETY: `simd_level` checked that the processor has AVX-512F.
+            SimdLevel::Avx512 => return unsafe { update_avx512(input, out) },
+            // SAFETY: `simd_level` checked that the processor has AVX2.
+            SimdLevel::Avx2 => return unsafe { update_avx2(input, out) },
+            SimdLevel::Baseline => {}
+        }
     }
     update_lanes(input, out);
 }
 
+/// [`update_lanes`] compiled for AVX-512F (eight lanes an instruction).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn update_avx512(input: &PlanarInput, out: &mut PlanarOutput) {
+    update_lanes(input, out);
+}
+
+/// [`update_lanes`] compiled for AVX2 (four lanes an instruction), for processors
+/// without AVX-512. Not FMA: a fused multiply-add would round differently from the
+/// other copies.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn update_avx2(input: &PlanarInput, out: &mut PlanarOutput) {
     update_lanes(input, out);
 }
 
@@ -567,14 +582,26 @@ mod tests {
     #[test]
     fn vector_and_scalar_paths_agree_bit_for_bit() {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        for (name, feature) in [
+            ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
+            ("avx2", std::arch::is_x86_feature_detected!("avx2")),
+        ] {
+            if !feature {
+                continue;
+            }
             let mut branches = [0usize; 3];
             for seed in 0..500 {
                 let (input, _) = random_input(seed);
                 let (mut a, mut b) = (PlanarOutput::default(), PlanarOutput::default());
                 update_lanes(&input, &mut a);
-                // SAFETY: the processor has AVX-512F (checked above).
-                unsafe { update_avx512(&input, &mut b) };
+                // SAFETY: the processor has the feature (checked above).
+                unsafe {
+                    if name == "avx512f" {
+                        update_avx512(&input, &mut b)
+                    } else {
+                        update_avx2(&input, &mut b)
+                    }
+                };
                 assert_eq!(a.valid, b.valid);
                 assert_eq!(a.branch, b.branch);
                 for l in (0..LANES).filter(|&l| a.valid[l]) {
@@ -587,7 +614,7 @@ mod tests {
                         v.extend([o.det[l], o.plastic_multiplier[l]].map(Real::to_bits));
                         v
                     };
-                    assert_eq!(bits(&a), bits(&b), "seed {seed}, lane {l}");
+                    assert_eq!(bits(&a), bits(&b), "{name}: seed {seed}, lane {l}");
                 }
                 assert!(!a.valid[5] && !a.valid[6] && !a.valid[7]);
             }

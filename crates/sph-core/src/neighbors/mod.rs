@@ -8,7 +8,7 @@
 
 mod active;
 pub(crate) mod simd;
-pub use simd::set_simd_enabled;
+pub use simd::{set_simd_cap, set_simd_enabled, simd_level, SimdLevel};
 mod grid;
 
 pub use active::ActivePairs;

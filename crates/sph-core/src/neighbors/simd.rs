@@ -11,42 +11,87 @@
 //! gather instructions made a first version slower than the scalar loop. The wheel is
 //! built for baseline x86-64; these functions are compiled for AVX-512 separately and
 //! taken only where the processor has it. `GRANUSPH_SIMD=0` turns them off (for
-//! comparisons; results do not change).
+//! comparisons; results do not change). [`simd_level`] also selects the AVX2 copy of
+//! the plane-strain material update on processors without AVX-512.
 
 use crate::kernel::{Kernel, WendlandC6};
 use crate::math::{Real, VecD};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicU8, Ordering};
 
-/// Whether the AVX-512 paths are taken (the pair geometry here and the plane-strain
-/// material update of `material::planar`): the processor supports AVX-512F,
-/// `GRANUSPH_SIMD` is not `0` and [`set_simd_enabled`] has not turned them off.
-pub(crate) fn available() -> bool {
-    use std::sync::OnceLock;
-    static DETECTED: OnceLock<bool> = OnceLock::new();
-    let detected = *DETECTED.get_or_init(|| {
-        let wanted = std::env::var("GRANUSPH_SIMD").map_or(true, |v| v.trim() != "0");
-        wanted && detected()
-    });
-    detected && ENABLED.load(Ordering::Relaxed)
+/// The widest vector instructions that the run-time dispatched paths use. Every level
+/// gives the same results bit for bit: the copies compiled for each perform the same
+/// IEEE operations in the same order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SimdLevel {
+    /// Baseline x86-64 (SSE2) or another architecture's baseline.
+    Baseline = 0,
+    /// AVX2: the plane-strain material update four lanes an instruction.
+    Avx2 = 1,
+    /// AVX-512F: the 2D partition, the 3D kernel-gradient factors and the plane-strain
+    /// material update, eight lanes an instruction.
+    Avx512 = 2,
 }
 
-static ENABLED: AtomicBool = AtomicBool::new(true);
+/// The level the paths use: the processor's, capped by `GRANUSPH_SIMD` (`0`: baseline,
+/// `avx2`: at most AVX2; read once per process) and by [`set_simd_cap`].
+pub fn simd_level() -> SimdLevel {
+    use std::sync::OnceLock;
+    static DETECTED: OnceLock<SimdLevel> = OnceLock::new();
+    let detected = *DETECTED.get_or_init(|| {
+        let cap = match std::env::var("GRANUSPH_SIMD") {
+            Ok(v) if v.trim() == "0" => SimdLevel::Baseline,
+            Ok(v) if v.trim().eq_ignore_ascii_case("avx2") => SimdLevel::Avx2,
+            _ => SimdLevel::Avx512,
+        };
+        detected().min(cap)
+    });
+    let cap = match CAP.load(Ordering::Relaxed) {
+        0 => SimdLevel::Baseline,
+        1 => SimdLevel::Avx2,
+        _ => SimdLevel::Avx512,
+    };
+    detected.min(cap)
+}
 
-/// Turns the AVX-512 paths on (the default, where the processor has AVX-512F) or off,
-/// for the whole process; results are the same either way. For benchmarks that compare
-/// the two within one run.
+/// Whether the AVX-512 paths are taken ([`simd_level`] is [`SimdLevel::Avx512`]).
+#[inline]
+pub(crate) fn available() -> bool {
+    simd_level() == SimdLevel::Avx512
+}
+
+static CAP: AtomicU8 = AtomicU8::new(SimdLevel::Avx512 as u8);
+
+/// Caps the level of the run-time dispatched paths for the whole process (the default
+/// cap is [`SimdLevel::Avx512`], that is none); results are the same at every level.
+/// For benchmarks that compare the levels within one run.
+pub fn set_simd_cap(cap: SimdLevel) {
+    CAP.store(cap as u8, Ordering::Relaxed);
+}
+
+/// Turns the vector paths on (the default: the processor's widest, see [`simd_level`])
+/// or off, for the whole process; results are the same either way.
 pub fn set_simd_enabled(enabled: bool) {
-    ENABLED.store(enabled, Ordering::Relaxed);
+    set_simd_cap(if enabled {
+        SimdLevel::Avx512
+    } else {
+        SimdLevel::Baseline
+    });
 }
 
 #[cfg(target_arch = "x86_64")]
-fn detected() -> bool {
-    std::arch::is_x86_feature_detected!("avx512f")
+fn detected() -> SimdLevel {
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        SimdLevel::Avx512
+    } else if std::arch::is_x86_feature_detected!("avx2") {
+        SimdLevel::Avx2
+    } else {
+        SimdLevel::Baseline
+    }
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-fn detected() -> bool {
-    false
+fn detected() -> SimdLevel {
+    SimdLevel::Baseline
 }
 
 /// The kernel's constants for the pair geometry.
