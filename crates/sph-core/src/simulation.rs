@@ -1111,10 +1111,14 @@ impl<const D: usize> Simulation<D> {
             }
         }
         for (f, &j) in out.iter_mut().zip(chunk) {
-            f.write(self.kernel.gradient_factor((xi - to[j as usize]).norm()));
+            f.write((xi - to[j as usize]).norm_squared());
         }
         // SAFETY: all chunk.len() elements were written.
-        unsafe { std::slice::from_raw_parts(out.as_ptr() as *const Real, out.len()) }
+        let factors =
+            unsafe { std::slice::from_raw_parts_mut(out.as_mut_ptr() as *mut Real, out.len()) };
+        // The pairs lie inside the support (the partition put them there).
+        crate::neighbors::simd::factors_from_squared_distances(factors, &self.kernel);
+        factors
     }
 
     /// Checks that the per-particle data a pair loop reads by neighbour index without

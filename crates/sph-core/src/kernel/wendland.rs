@@ -56,11 +56,18 @@ impl WendlandC6 {
         self.gradient_scale
     }
 
-    /// [`Kernel::gradient_factor`] for `r` known to lie inside the support (`r < H`),
-    /// without the test: the same value there.
+    /// [`Kernel::gradient_factor`] for `r` known to lie inside the support, without the
+    /// test: the same value for `r < H`. `r` may equal `H`, since the square root of a
+    /// squared distance below `H²` can round to `H`: there `q` is within an ulp of 1 and
+    /// the factor, proportional to `(1 - q)^7`, is zero or below 1e-100 of its scale,
+    /// where the tested version returns exactly zero.
     #[inline]
     pub fn gradient_factor_inside(&self, r: Real) -> Real {
-        debug_assert!(r < self.support);
+        debug_assert!(
+            r <= self.support,
+            "r = {r:e} beyond the support {:e}",
+            self.support
+        );
         let q = r * self.inv_support;
         let u = 1.0 - q;
         let u2 = u * u;

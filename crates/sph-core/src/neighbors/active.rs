@@ -216,7 +216,9 @@ fn partition_scalar<const D: usize>(
             unsafe {
                 *slots.get_unchecked_mut(k) = j;
                 if cache {
-                    *factors.get_unchecked_mut(k) = kernel.gradient_factor_inside(r2.sqrt());
+                    // The in-support r² wait in the factors' slots (as in the AVX-512
+                    // partition); the factors follow in one vectorised loop.
+                    *factors.get_unchecked_mut(k) = r2;
                 }
             }
             k += 1;
@@ -226,6 +228,9 @@ fn partition_scalar<const D: usize>(
         } else {
             spill.push(j);
         }
+    }
+    if cache {
+        super::simd::factors_from_squared_distances(&mut factors[..k], kernel);
     }
     (k, outside)
 }

@@ -94,6 +94,37 @@ fn detected() -> SimdLevel {
     SimdLevel::Baseline
 }
 
+/// Replaces each in-support squared distance `r²` of `values` by the kernel-gradient
+/// factor `F(sqrt(r²))` ([`WendlandC6::gradient_factor_inside`]): a loop without
+/// branches that the compiler vectorises, in an AVX2 copy where the processor has AVX2
+/// (four pairs an instruction) and the baseline copy otherwise (two). Lane-wise IEEE
+/// operations: the same values bit for bit as one pair at a time, and as the AVX-512
+/// paths.
+#[inline]
+pub(crate) fn factors_from_squared_distances(values: &mut [Real], kernel: &WendlandC6) {
+    #[cfg(target_arch = "x86_64")]
+    if simd_level() >= SimdLevel::Avx2 {
+        // SAFETY: `simd_level` checked that the processor has AVX2.
+        unsafe { factors_avx2(values, kernel) };
+        return;
+    }
+    factors_lanes(values, kernel);
+}
+
+#[inline(always)]
+fn factors_lanes(values: &mut [Real], kernel: &WendlandC6) {
+    for v in values.iter_mut() {
+        *v = kernel.gradient_factor_inside(v.sqrt());
+    }
+}
+
+/// [`factors_lanes`] compiled for AVX2 (not FMA, which would round differently).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn factors_avx2(values: &mut [Real], kernel: &WendlandC6) {
+    factors_lanes(values, kernel);
+}
+
 /// The kernel's constants for the pair geometry.
 #[derive(Clone, Copy)]
 pub(crate) struct Support {
