@@ -84,7 +84,6 @@ impl<const D: usize> ActivePairs<D> {
     ) {
         let support = Support::of(kernel);
         self.reserve(list, cache_gradients);
-        // Every index is below list.targets(): the SIMD path reads `to` unchecked.
         assert!(
             to.len() >= list.targets(),
             "`to` has {} points, the list indexes {}",
@@ -95,9 +94,6 @@ impl<const D: usize> ActivePairs<D> {
         let index = DisjointWriter::new(indices);
         let factor = DisjointWriter::new(&mut self.factor);
         let kernel = *kernel;
-        // In 3D, where no factors are stored, the AVX-512 partition was slower than the
-        // scalar one (0.83x, `examples/ab_simd.rs`): 2D only.
-        let simd = D == 2 && super::simd::available();
         self.end.par_iter_mut().enumerate().for_each(|(i, end)| {
             let range = offsets[i]..offsets[i + 1];
             // SAFETY: particle i's own range of the list (and of the factors, when cached),
@@ -113,29 +109,9 @@ impl<const D: usize> ActivePairs<D> {
             // Left uninitialised: zeroing it costs about a seventh of the partition.
             let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
             let mut spill = Vec::new();
-            let (k, outside) = if simd && slots.len() + 8 <= STASH {
-                #[cfg(target_arch = "x86_64")]
-                // SAFETY: AVX-512F was detected; D is 2 or 3; the list's indices are below
-                // list.targets() <= to.len() (asserted above); the stash holds
-                // STASH >= slots.len() + 8 elements; `factors` is empty or as long as
-                // `slots`.
-                unsafe {
-                    super::simd::partition::<D>(
-                        slots,
-                        factors,
-                        &from[i],
-                        to,
-                        support,
-                        stash.as_mut_ptr() as *mut u32,
-                    )
-                }
-                #[cfg(not(target_arch = "x86_64"))]
-                unreachable!("SIMD partition outside x86-64")
-            } else {
-                partition_scalar(
-                    slots, factors, &from[i], to, support.h2, &kernel, &mut stash, &mut spill,
-                )
-            };
+            let (k, outside) = partition(
+                slots, factors, &from[i], to, support.h2, &kernel, &mut stash, &mut spill,
+            );
             *end = (range.start + k) as u32;
             // SAFETY: the first `outside` stash slots were written by the partition.
             let stashed = stash[..outside].iter().map(|j| unsafe { j.assume_init() });
@@ -187,13 +163,14 @@ impl<const D: usize> ActivePairs<D> {
     }
 }
 
-/// The scalar partition of one particle's list (see [`super::simd::partition`]): the
-/// in-support neighbours to the front of `slots` in order, their factors into
-/// `factors` when it is not empty, the outside ones into `stash` and, past its
-/// capacity, `spill`. Returns (in-support count, stashed count).
+/// The partition of one particle's list: the in-support neighbours to the front of
+/// `slots` in order, their factors into `factors` when it is not empty (their squared
+/// distances first, then the factors in one vectorised loop,
+/// [`super::simd::factors_from_squared_distances`]), the outside ones into `stash`
+/// and, past its capacity, `spill`. Returns (in-support count, stashed count).
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn partition_scalar<const D: usize>(
+fn partition<const D: usize>(
     slots: &mut [u32],
     factors: &mut [Real],
     xi: &VecD<D>,
@@ -216,8 +193,8 @@ fn partition_scalar<const D: usize>(
             unsafe {
                 *slots.get_unchecked_mut(k) = j;
                 if cache {
-                    // The in-support r² wait in the factors' slots (as in the AVX-512
-                    // partition); the factors follow in one vectorised loop.
+                    // The in-support r² wait in the factors' slots; the factors
+                    // follow in one vectorised loop.
                     *factors.get_unchecked_mut(k) = r2;
                 }
             }
@@ -288,23 +265,22 @@ mod tests {
     }
 
     #[test]
-    fn simd_partition_matches_the_scalar_one_bit_for_bit() {
-        if !super::super::simd::available() {
-            eprintln!("AVX-512F not available: the scalar partition is the only one");
-            return;
-        }
-        simd_matches_scalar::<2>();
-        simd_matches_scalar::<3>();
+    fn every_factor_path_gives_the_same_bits() {
+        factor_paths_agree::<2>();
+        factor_paths_agree::<3>();
     }
 
-    /// The AVX-512 partition and gradient factors against the scalar loops, in D.
-    fn simd_matches_scalar<const D: usize>() {
+    /// The partition's stored factors (2D), the factors of the 3D passes (AVX-512 where
+    /// available, else the vectorised loop), the AVX2 and baseline copies of that loop
+    /// and the kernel's own function, bit for bit, in D.
+    fn factor_paths_agree<const D: usize>() {
+        use crate::neighbors::simd;
         let kernel = WendlandC6::new(D, 0.015).unwrap();
         let h = kernel.support_radius();
         let support = Support::of(&kernel);
         // Points scattered over a box of a few supports; lists of every length from 0
-        // to 60 (full chunks, partial ones, none), in a scrambled order, with points at
-        // exactly the support radius.
+        // to 60 (full chunks of eight, partial ones, none), in a scrambled order, with
+        // points at exactly the support radius and at the particle itself.
         let mut state = 0x2545_F491_4F6C_DD1Du64;
         let mut next = move || {
             state ^= state << 13;
@@ -321,83 +297,61 @@ mod tests {
         to.push(on_edge);
         to.push(xi);
         for len in 0..=60usize {
-            for cache in [false, true] {
-                let mut list: Vec<u32> = (0..len)
-                    .map(|_| (next() * to.len() as f64) as u32 % to.len() as u32)
-                    .collect();
-                if len > 3 {
-                    list[1] = 200;
-                    list[2] = 201;
-                }
-                let mut a = list.clone();
-                let mut b = list.clone();
-                let mut fa = if cache { vec![0.0; len] } else { Vec::new() };
-                let mut fb = fa.clone();
-                let mut stash_a = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
-                let mut spill = Vec::new();
-                let (ka, oa) = partition_scalar(
-                    &mut a,
-                    &mut fa,
-                    &xi,
-                    &to,
-                    support.h2,
-                    &kernel,
-                    &mut stash_a,
-                    &mut spill,
-                );
-                let mut stash_b = vec![0u32; len + 8];
-                // SAFETY: AVX-512F is available; the indices are below to.len(); the
-                // stash holds len + 8 elements; fb is empty or as long as b.
-                let (kb, ob) = unsafe {
-                    super::super::simd::partition::<D>(
-                        &mut b,
-                        &mut fb,
-                        &xi,
-                        &to,
-                        support,
-                        stash_b.as_mut_ptr(),
-                    )
-                };
-                assert_eq!((ka, oa), (kb, ob), "len {len}");
-                assert_eq!(a[..ka], b[..kb], "len {len}");
-                assert!(spill.is_empty());
-                let stashed: Vec<u32> = stash_a[..oa]
-                    .iter()
-                    .map(|j| unsafe { j.assume_init() })
-                    .collect();
-                assert_eq!(stashed[..], stash_b[..ob], "len {len}");
-                if cache {
-                    let (ba, bb): (Vec<u64>, Vec<u64>) = (
-                        fa[..ka].iter().map(|f| f.to_bits()).collect(),
-                        fb[..kb].iter().map(|f| f.to_bits()).collect(),
-                    );
-                    assert_eq!(ba, bb, "len {len}");
-                }
-                let expected = list
-                    .iter()
-                    .filter(|&&j| (xi - to[j as usize]).norm_squared() < support.h2)
-                    .count();
-                assert_eq!(ka, expected);
-                // The factors of the in-support pairs alone, as the 3D passes form them.
-                let mut fc = vec![0.0; ka];
-                // SAFETY: as above; fc holds ka elements.
-                unsafe {
-                    super::super::simd::gradient_factors::<D>(
-                        &a[..ka],
-                        &xi,
-                        &to,
-                        support,
-                        fc.as_mut_ptr(),
-                    )
-                };
-                for (&j, f) in a[..ka].iter().zip(&fc) {
+            let mut list: Vec<u32> = (0..len)
+                .map(|_| (next() * to.len() as f64) as u32 % to.len() as u32)
+                .collect();
+            if len > 3 {
+                list[1] = 200;
+                list[2] = 201;
+            }
+            let mut a = list.clone();
+            let mut fa = vec![0.0; len];
+            let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
+            let mut spill = Vec::new();
+            let (k, outside) = partition(
+                &mut a, &mut fa, &xi, &to, support.h2, &kernel, &mut stash, &mut spill,
+            );
+            let inside = |j: &u32| (xi - to[*j as usize]).norm_squared() < support.h2;
+            let expected: Vec<u32> = list.iter().copied().filter(inside).collect();
+            assert_eq!(a[..k], expected[..], "len {len}");
+            let stashed: Vec<u32> = stash[..outside]
+                .iter()
+                .map(|j| unsafe { j.assume_init() })
+                .collect();
+            let rest: Vec<u32> = list.iter().copied().filter(|j| !inside(j)).collect();
+            assert_eq!(stashed, rest, "len {len}");
+            assert!(spill.is_empty());
+            let want: Vec<u64> = a[..k]
+                .iter()
+                .map(|&j| {
                     let r = (xi - to[j as usize]).norm();
-                    assert_eq!(
-                        f.to_bits(),
-                        kernel.gradient_factor(r).to_bits(),
-                        "len {len}"
-                    );
-                }
+                    kernel.gradient_factor_inside(r).to_bits()
+                })
+                .collect();
+            let bits = |f: &[Real]| f.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+            assert_eq!(bits(&fa[..k]), want, "partition, len {len}");
+            // Both copies of the factor loop, on the squared distances.
+            let r2: Vec<Real> = a[..k]
+                .iter()
+                .map(|&j| (xi - to[j as usize]).norm_squared())
+                .collect();
+            let mut lanes = r2.clone();
+            simd::factors_lanes(&mut lanes, &kernel);
+            assert_eq!(bits(&lanes), want, "baseline loop, len {len}");
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                let mut wide = r2.clone();
+                // SAFETY: the processor has AVX2 (checked above).
+                unsafe { simd::factors_avx2(&mut wide, &kernel) };
+                assert_eq!(bits(&wide), want, "AVX2 loop, len {len}");
+            }
+            // The factors of the 3D passes' AVX-512 path.
+            if simd::available() {
+                let mut fc = vec![0.0; k];
+                // SAFETY: AVX-512F is available; the indices are below to.len(); fc
+                // holds k elements.
+                unsafe { simd::gradient_factors::<D>(&a[..k], &xi, &to, support, fc.as_mut_ptr()) };
+                assert_eq!(bits(&fc), want, "AVX-512 factors, len {len}");
             }
         }
     }

@@ -1,18 +1,20 @@
-//! Pair geometry eight pairs at a time with AVX-512, chosen at run time: the in-support
-//! partition of one particle's neighbour list (see [`super::active`]) and the
-//! kernel-gradient factors of its in-support pairs (the 3D passes, which do not store
-//! them).
+//! Vector paths chosen at run time, and the level that selects them ([`simd_level`]).
 //!
-//! Same results bit for bit as the scalar loops: the distances, the comparison with the
-//! support and the kernel-gradient factor are the same IEEE operations in the same
-//! order (no fused multiply-adds), and the compress instructions keep the order of the
-//! pairs on both sides of the partition. Positions are read with one 16-byte (2D) or
-//! masked 24-byte (3D) load a neighbour and transposed by permutes: the processor's
-//! gather instructions made a first version slower than the scalar loop. The wheel is
-//! built for baseline x86-64; these functions are compiled for AVX-512 separately and
-//! taken only where the processor has it. `GRANUSPH_SIMD=0` turns them off (for
-//! comparisons; results do not change). [`simd_level`] also selects the AVX2 copy of
-//! the plane-strain material update on processors without AVX-512.
+//! - The kernel-gradient factors of a particle's in-support pairs for the 3D passes
+//!   (which do not store them), eight pairs at a time with AVX-512: positions read with
+//!   one masked 24-byte load a neighbour and transposed by permutes (the processor's
+//!   gather instructions made a first version slower than the scalar loop).
+//! - [`factors_from_squared_distances`]: the same factors from squared distances in a
+//!   branch-free loop the compiler vectorises, in an AVX2 copy and the baseline one
+//!   (the 2D partition's stored factors, and the 3D passes without AVX-512).
+//! - The plane-strain material update (`material::planar`) has its own AVX-512 and AVX2
+//!   copies, selected by the same level.
+//!
+//! Same results bit for bit at every level: the distances and the factors are the same
+//! IEEE operations in the same order (no fused multiply-adds). The wheel is built for
+//! baseline x86-64; the vector copies are compiled separately and taken only where the
+//! processor has the instructions. `GRANUSPH_SIMD=0` turns them off, `GRANUSPH_SIMD=avx2`
+//! caps them at AVX2 (for comparisons; results do not change).
 
 use crate::kernel::{Kernel, WendlandC6};
 use crate::math::{Real, VecD};
@@ -25,10 +27,11 @@ use std::sync::atomic::{AtomicU8, Ordering};
 pub enum SimdLevel {
     /// Baseline x86-64 (SSE2) or another architecture's baseline.
     Baseline = 0,
-    /// AVX2: the plane-strain material update four lanes an instruction.
+    /// AVX2: the kernel-gradient factor loop and the plane-strain material update, four
+    /// lanes an instruction.
     Avx2 = 1,
-    /// AVX-512F: the 2D partition, the 3D kernel-gradient factors and the plane-strain
-    /// material update, eight lanes an instruction.
+    /// AVX-512F: the 3D kernel-gradient factors and the plane-strain material update,
+    /// eight lanes an instruction.
     Avx512 = 2,
 }
 
@@ -112,7 +115,7 @@ pub(crate) fn factors_from_squared_distances(values: &mut [Real], kernel: &Wendl
 }
 
 #[inline(always)]
-fn factors_lanes(values: &mut [Real], kernel: &WendlandC6) {
+pub(crate) fn factors_lanes(values: &mut [Real], kernel: &WendlandC6) {
     for v in values.iter_mut() {
         *v = kernel.gradient_factor_inside(v.sqrt());
     }
@@ -121,7 +124,7 @@ fn factors_lanes(values: &mut [Real], kernel: &WendlandC6) {
 /// [`factors_lanes`] compiled for AVX2 (not FMA, which would round differently).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn factors_avx2(values: &mut [Real], kernel: &WendlandC6) {
+pub(crate) unsafe fn factors_avx2(values: &mut [Real], kernel: &WendlandC6) {
     factors_lanes(values, kernel);
 }
 
@@ -255,108 +258,6 @@ fn first(m: usize) -> u8 {
     } else {
         (1u8 << m) - 1
     }
-}
-
-/// Partitions `slots` (neighbour indices into `to`) of the particle at `xi`: the
-/// in-support neighbours move to the front in order, and with a non-empty `factors`
-/// (as long as `slots`) their kernel-gradient factors are written alongside; the
-/// outside ones go to `stash` in order. Returns (in-support count, outside count).
-///
-/// # Safety
-/// AVX-512F must be available ([`available`]); D is 2 or 3; every index in `slots`
-/// must be below `to.len()`; `stash` must hold at least `slots.len() + 8` elements;
-/// `factors` must be empty or as long as `slots`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-pub(crate) unsafe fn partition<const D: usize>(
-    slots: &mut [u32],
-    factors: &mut [Real],
-    xi: &VecD<D>,
-    to: &[VecD<D>],
-    support: Support,
-    stash: *mut u32,
-) -> (usize, usize) {
-    const { assert!(std::mem::size_of::<VecD<D>>() == D * std::mem::size_of::<Real>()) };
-    const { assert!(D == 2 || D == 3) };
-    let n = slots.len();
-    let cache = !factors.is_empty();
-    let base = to.as_ptr() as *const f64;
-    let h2 = _mm512_set1_pd(support.h2);
-    let centre: [__m512d; D] = std::array::from_fn(|d| _mm512_set1_pd(xi[d]));
-    let (mut k, mut outside) = (0usize, 0usize);
-    let mut c = 0;
-    while c < n {
-        let m = (n - c).min(8);
-        let full = m == 8;
-        let valid: __mmask8 = first(m);
-        let j = lanes(slots, c, m);
-        // SAFETY (all below): AVX-512F is available (the caller); the neighbours' positions
-        // lie inside `to`; stores stay inside the slices (see each).
-        let dx = unsafe { separations::<D>(&centre, base, j) };
-        let r2 = squared_norm(&dx);
-        let inside: __mmask8 = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(valid, r2, h2);
-        let out: __mmask8 = valid & !inside;
-        let wide =
-            _mm512_castsi256_si512(unsafe { _mm256_loadu_si256(j.as_ptr() as *const __m256i) });
-        let (n_in, n_out) = (inside.count_ones() as usize, out.count_ones() as usize);
-        // The in-support indices go to slots k.., k <= c: only slots already read. A
-        // full chunk is compressed in a register and stored whole (the lanes past the
-        // in-support ones land on slots [k + n_in, k + 8) within the chunk, rewritten
-        // later); the last, partial chunk is stored under its mask.
-        unsafe {
-            if full {
-                let packed =
-                    _mm512_castsi512_si256(_mm512_maskz_compress_epi32(inside as __mmask16, wide));
-                _mm256_storeu_si256(slots.as_mut_ptr().add(k) as *mut __m256i, packed);
-                let rest =
-                    _mm512_castsi512_si256(_mm512_maskz_compress_epi32(out as __mmask16, wide));
-                _mm256_storeu_si256(stash.add(outside) as *mut __m256i, rest);
-            } else {
-                _mm512_mask_compressstoreu_epi32(
-                    slots.as_mut_ptr().add(k) as *mut i32,
-                    inside as __mmask16,
-                    wide,
-                );
-                _mm512_mask_compressstoreu_epi32(
-                    stash.add(outside) as *mut i32,
-                    out as __mmask16,
-                    wide,
-                );
-            }
-        }
-        if cache {
-            // The in-support r² wait in the factors' slots k..; the factors are computed
-            // below over exactly the in-support pairs (a third fewer square roots).
-            unsafe {
-                if full {
-                    let packed = _mm512_maskz_compress_pd(inside, r2);
-                    _mm512_storeu_pd(factors.as_mut_ptr().add(k), packed);
-                } else {
-                    _mm512_mask_compressstoreu_pd(factors.as_mut_ptr().add(k), inside, r2)
-                }
-            };
-        }
-        k += n_in;
-        outside += n_out;
-        c += 8;
-    }
-    if cache {
-        let mut c = 0;
-        while c < k {
-            let valid = first(k - c);
-            // SAFETY: the slots c..c + m of `factors`, c + m <= k <= factors.len().
-            unsafe {
-                let r2 = _mm512_maskz_loadu_pd(valid, factors.as_ptr().add(c));
-                _mm512_mask_storeu_pd(
-                    factors.as_mut_ptr().add(c),
-                    valid,
-                    gradient_factor(r2, support),
-                );
-            }
-            c += 8;
-        }
-    }
-    (k, outside)
 }
 
 /// The kernel-gradient factors `F(|x_i - x_j|)` of the neighbours `index` (all inside
