@@ -77,10 +77,10 @@ class Simulation(_core.Simulation):
     -----
     Arrays returned by the properties are copies in insertion order. Stresses are
     tension-positive (Pa). ``GRANUSPH_SIMD=0`` in the environment turns off the vector
-    paths (AVX-512, taken where the processor has AVX-512F, and the AVX2 copy of the
-    plane-strain material update, taken where it has AVX2 only); ``GRANUSPH_SIMD=avx2``
-    uses at most the AVX2 one (read once per process). Results are the same bit for bit
-    at every setting; the switch is for comparisons.
+    paths chosen at run time (AVX-512 where the processor has AVX-512F, AVX2 where it
+    has AVX2); ``GRANUSPH_SIMD=avx2`` uses at most the AVX2 ones (read once per
+    process). Results are the same bit for bit at every setting; the switch is for
+    comparisons.
     """
 
     def add_sediment(self, positions, material, *, initial_stress="geostatic") -> int:
