@@ -36,7 +36,8 @@ pub enum SimdLevel {
 }
 
 /// The level the paths use: the processor's, capped by `GRANUSPH_SIMD` (`0`: baseline,
-/// `avx2`: at most AVX2; read once per process) and by [`set_simd_cap`].
+/// `avx2`: at most AVX2, any other value: no cap; read once per process) and by
+/// [`set_simd_cap`].
 pub fn simd_level() -> SimdLevel {
     use std::sync::OnceLock;
     static DETECTED: OnceLock<SimdLevel> = OnceLock::new();
@@ -83,9 +84,12 @@ pub fn set_simd_enabled(enabled: bool) {
 
 #[cfg(target_arch = "x86_64")]
 fn detected() -> SimdLevel {
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    // Each level includes the ones below it (the AVX-512 level runs the AVX2 factor
+    // loop too).
+    let avx2 = std::arch::is_x86_feature_detected!("avx2");
+    if avx2 && std::arch::is_x86_feature_detected!("avx512f") {
         SimdLevel::Avx512
-    } else if std::arch::is_x86_feature_detected!("avx2") {
+    } else if avx2 {
         SimdLevel::Avx2
     } else {
         SimdLevel::Baseline
