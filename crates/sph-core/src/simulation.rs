@@ -1083,8 +1083,9 @@ impl<const D: usize> Simulation<D> {
 
     /// The kernel-gradient factors `F(|x_i - x_j|)` of the neighbours `chunk` (at most
     /// [`FACTOR_SCRATCH`], all inside the support) of the particle at `xi`, written
-    /// into the front of `scratch`: eight at a time with AVX-512 where available, the
-    /// same values bit for bit as the scalar loop.
+    /// into the front of `scratch`: the squared distances, then the vectorised factor
+    /// loop over them. Every index of `chunk` must be below `to.len()` (asserted by the
+    /// caller, [`Self::for_each_active_pair`]).
     #[inline]
     fn gradient_factors<'s>(
         &self,
@@ -1094,24 +1095,9 @@ impl<const D: usize> Simulation<D> {
         scratch: &'s mut [std::mem::MaybeUninit<Real>; FACTOR_SCRATCH],
     ) -> &'s [Real] {
         let out = &mut scratch[..chunk.len()];
-        #[cfg(target_arch = "x86_64")]
-        if crate::neighbors::simd::available() {
-            // SAFETY: AVX-512F is available; the indices point into `to` (the list was
-            // built on these points); `out` holds chunk.len() elements.
-            unsafe {
-                crate::neighbors::simd::gradient_factors::<D>(
-                    chunk,
-                    xi,
-                    to,
-                    crate::neighbors::simd::Support::of(&self.kernel),
-                    out.as_mut_ptr() as *mut Real,
-                );
-                // SAFETY: all chunk.len() elements were written.
-                return std::slice::from_raw_parts(out.as_ptr() as *const Real, out.len());
-            }
-        }
         for (f, &j) in out.iter_mut().zip(chunk) {
-            f.write((xi - to[j as usize]).norm_squared());
+            // SAFETY: j < to.len() (the caller's assertion).
+            f.write((xi - unsafe { gather(to, j as usize) }).norm_squared());
         }
         // SAFETY: all chunk.len() elements were written.
         let factors =

@@ -270,8 +270,7 @@ mod tests {
         factor_paths_agree::<3>();
     }
 
-    /// The partition's stored factors (2D), the factors of the 3D passes (AVX-512 where
-    /// available, else the vectorised loop), the AVX2 and baseline copies of that loop
+    /// The partition's stored factors, the baseline and AVX2 copies of the factor loop
     /// and the kernel's own function, bit for bit, in D.
     fn factor_paths_agree<const D: usize>() {
         use crate::neighbors::simd;
@@ -344,14 +343,6 @@ mod tests {
                 // SAFETY: the processor has AVX2 (checked above).
                 unsafe { simd::factors_avx2(&mut wide, &kernel) };
                 assert_eq!(bits(&wide), want, "AVX2 loop, len {len}");
-            }
-            // The factors of the 3D passes' AVX-512 path.
-            if simd::available() {
-                let mut fc = vec![0.0; k];
-                // SAFETY: AVX-512F is available; the indices are below to.len(); fc
-                // holds k elements.
-                unsafe { simd::gradient_factors::<D>(&a[..k], &xi, &to, support, fc.as_mut_ptr()) };
-                assert_eq!(bits(&fc), want, "AVX-512 factors, len {len}");
             }
         }
     }
