@@ -64,12 +64,6 @@ impl SymTensor {
         self.0[0] + self.0[1] + self.0[2]
     }
 
-    /// The tensor times `s`.
-    #[inline]
-    pub fn scaled(&self, s: Real) -> Self {
-        Self(self.0.map(|x| x * s))
-    }
-
     /// The tensor reflected across the plane normal to `axis` (0, 1 or 2): the entries
     /// with exactly one index on that axis change sign.
     #[inline]

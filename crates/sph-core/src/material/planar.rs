@@ -69,19 +69,9 @@ impl PlanarInput {
     /// are read).
     #[inline]
     pub fn set_state(&mut self, lane: usize, f: &Mat3, be: &Mat3) {
-        let f = [f[(0, 0)], f[(0, 1)], f[(1, 0)], f[(1, 1)], f[(2, 2)]];
-        let be = [
-            be[(0, 0)],
-            0.5 * (be[(0, 1)] + be[(1, 0)]),
-            be[(1, 1)],
-            be[(2, 2)],
-        ];
-        for (k, x) in f.into_iter().enumerate() {
-            self.f[k][lane] = x;
-        }
-        for (k, x) in be.into_iter().enumerate() {
-            self.be[k][lane] = x;
-        }
+        let b12 = 0.5 * (be[(0, 1)] + be[(1, 0)]);
+        let be = SymTensor::planar(be[(0, 0)], b12, be[(1, 1)], be[(2, 2)]);
+        self.set_state_symmetric(lane, f, &be);
     }
 
     /// Sets the state of `lane` as [`Self::set_state`] does, `be_n` given by its
@@ -151,9 +141,15 @@ impl Default for PlanarOutput {
 /// The symmetric tensor with in-plane block `[[x11, x12], [x12, x22]]` and `zz` entry
 /// `x33` from the `lane` of four lane arrays.
 #[inline]
-fn planar_tensor(x: &[Lanes; 4], lane: usize) -> Mat3 {
+fn planar_symmetric(x: &[Lanes; 4], lane: usize) -> SymTensor {
     let [x11, x12, x22, x33] = x.map(|v| v[lane]);
-    Mat3::new(x11, x12, 0.0, x12, x22, 0.0, 0.0, 0.0, x33)
+    SymTensor::planar(x11, x12, x22, x33)
+}
+
+/// [`planar_symmetric`] as a 3x3 matrix.
+#[inline]
+fn planar_tensor(x: &[Lanes; 4], lane: usize) -> Mat3 {
+    planar_symmetric(x, lane).to_mat3()
 }
 
 impl PlanarOutput {
@@ -172,15 +168,13 @@ impl PlanarOutput {
     /// The Kirchhoff stress `tau_{n+1}` of `lane` (Pa), by its symmetric entries.
     #[inline]
     pub fn kirchhoff_stress_symmetric(&self, lane: usize) -> SymTensor {
-        let [t11, t12, t22, t33] = self.tau.map(|v| v[lane]);
-        SymTensor::planar(t11, t12, t22, t33)
+        planar_symmetric(&self.tau, lane)
     }
 
     /// `be_{n+1}` of `lane`, by its symmetric entries.
     #[inline]
     pub fn elastic_left_cauchy_green_symmetric(&self, lane: usize) -> SymTensor {
-        let [b11, b12, b22, b33] = self.be.map(|v| v[lane]);
-        SymTensor::planar(b11, b12, b22, b33)
+        planar_symmetric(&self.be, lane)
     }
 
     /// The branch of `lane` as a [`ReturnBranch`].
@@ -582,9 +576,17 @@ mod tests {
     #[test]
     fn vector_and_scalar_paths_agree_bit_for_bit() {
         #[cfg(target_arch = "x86_64")]
-        for (name, feature) in [
-            ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
-            ("avx2", std::arch::is_x86_feature_detected!("avx2")),
+        for (name, feature, copy) in [
+            (
+                "avx512f",
+                std::arch::is_x86_feature_detected!("avx512f"),
+                update_avx512 as unsafe fn(&PlanarInput, &mut PlanarOutput),
+            ),
+            (
+                "avx2",
+                std::arch::is_x86_feature_detected!("avx2"),
+                update_avx2,
+            ),
         ] {
             if !feature {
                 continue;
@@ -595,13 +597,7 @@ mod tests {
                 let (mut a, mut b) = (PlanarOutput::default(), PlanarOutput::default());
                 update_lanes(&input, &mut a);
                 // SAFETY: the processor has the feature (checked above).
-                unsafe {
-                    if name == "avx512f" {
-                        update_avx512(&input, &mut b)
-                    } else {
-                        update_avx2(&input, &mut b)
-                    }
-                };
+                unsafe { copy(&input, &mut b) };
                 assert_eq!(a.valid, b.valid);
                 assert_eq!(a.branch, b.branch);
                 for l in (0..LANES).filter(|&l| a.valid[l]) {
