@@ -1066,9 +1066,9 @@ impl<const D: usize> Simulation<D> {
                 visit(j as usize, (xi - xj) * *f);
             }
         } else {
-            // The factors into a stack scratch a chunk at a time (eight pairs at a time
-            // with AVX-512, bit-identical to the scalar loop), then one visit loop: a
-            // single call site, so that the visitor is inlined into it.
+            // The factors into a stack scratch a chunk at a time (the vectorised factor
+            // loop), then one visit loop: a single call site, so that the visitor is
+            // inlined into it.
             let mut scratch = [std::mem::MaybeUninit::<Real>::uninit(); FACTOR_SCRATCH];
             for chunk in pairs.of(list, i).chunks(FACTOR_SCRATCH) {
                 let factor = self.gradient_factors(chunk, &xi, to, &mut scratch);

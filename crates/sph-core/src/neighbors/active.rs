@@ -12,9 +12,8 @@
 //! function of the particle's own list and positions only, so the order of every sum is
 //! the same for any thread count.
 
-use super::simd::Support;
 use super::NeighborList;
-use crate::kernel::WendlandC6;
+use crate::kernel::{Kernel, WendlandC6};
 use crate::math::{Real, VecD};
 use rayon::prelude::*;
 
@@ -82,7 +81,8 @@ impl<const D: usize> ActivePairs<D> {
         kernel: &WendlandC6,
         cache_gradients: bool,
     ) {
-        let support = Support::of(kernel);
+        let h = kernel.support_radius();
+        let h2 = h * h;
         self.reserve(list, cache_gradients);
         assert!(
             to.len() >= list.targets(),
@@ -110,7 +110,7 @@ impl<const D: usize> ActivePairs<D> {
             let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
             let mut spill = Vec::new();
             let (k, outside) = partition(
-                slots, factors, &from[i], to, support.h2, &kernel, &mut stash, &mut spill,
+                slots, factors, &from[i], to, h2, &kernel, &mut stash, &mut spill,
             );
             *end = (range.start + k) as u32;
             // SAFETY: the first `outside` stash slots were written by the partition.
@@ -276,7 +276,7 @@ mod tests {
         use crate::neighbors::simd;
         let kernel = WendlandC6::new(D, 0.015).unwrap();
         let h = kernel.support_radius();
-        let support = Support::of(&kernel);
+        let h2 = h * h;
         // Points scattered over a box of a few supports; lists of every length from 0
         // to 60 (full chunks of eight, partial ones, none), in a scrambled order, with
         // points at exactly the support radius and at the particle itself.
@@ -308,9 +308,9 @@ mod tests {
             let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
             let mut spill = Vec::new();
             let (k, outside) = partition(
-                &mut a, &mut fa, &xi, &to, support.h2, &kernel, &mut stash, &mut spill,
+                &mut a, &mut fa, &xi, &to, h2, &kernel, &mut stash, &mut spill,
             );
-            let inside = |j: &u32| (xi - to[*j as usize]).norm_squared() < support.h2;
+            let inside = |j: &u32| (xi - to[*j as usize]).norm_squared() < h2;
             let expected: Vec<u32> = list.iter().copied().filter(inside).collect();
             assert_eq!(a[..k], expected[..], "len {len}");
             let stashed: Vec<u32> = stash[..outside]

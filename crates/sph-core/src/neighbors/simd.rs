@@ -15,7 +15,7 @@
 //! `GRANUSPH_SIMD=0` turns them off, `GRANUSPH_SIMD=avx2` caps them at AVX2 (for
 //! comparisons; results do not change).
 
-use crate::kernel::{Kernel, WendlandC6};
+use crate::kernel::WendlandC6;
 use crate::math::Real;
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -123,19 +123,4 @@ pub(crate) fn factors_lanes(values: &mut [Real], kernel: &WendlandC6) {
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn factors_avx2(values: &mut [Real], kernel: &WendlandC6) {
     factors_lanes(values, kernel);
-}
-
-/// The kernel's constants for the partition.
-#[derive(Clone, Copy)]
-pub(crate) struct Support {
-    /// `H^2` (m²): pairs strictly closer are inside.
-    pub h2: Real,
-}
-
-impl Support {
-    /// The constants of `kernel`.
-    pub(crate) fn of(kernel: &WendlandC6) -> Self {
-        let h = kernel.support_radius();
-        Self { h2: h * h }
-    }
 }
