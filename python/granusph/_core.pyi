@@ -7,6 +7,7 @@ from numpy.typing import NDArray
 
 __version__: str
 MAX_SAFE_CFL: float
+MAX_CFL: float
 
 class DruckerPrager:
     def __new__(cls, *, density: float, youngs_modulus: float, poisson_ratio: float,

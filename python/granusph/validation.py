@@ -18,7 +18,7 @@ from typing import Dict, Iterable, List, Optional
 import numpy as np
 
 from . import measure, scenes
-from ._core import MAX_SAFE_CFL
+from ._core import MAX_CFL, MAX_SAFE_CFL
 from .errors import ParameterError
 
 __all__ = [
@@ -283,7 +283,7 @@ def time_step_ensemble(members: int, *, aspect: float = 2.0, particle_spacing: f
     # Checked here for both, so that a bad second one does not stop the study after the
     # first ensemble has run (the simulation refuses a CFL number above MAX_SAFE_CFL
     # without `allow_large_dt` only when it steps).
-    limit = 3.0 if options.get("allow_large_dt") else MAX_SAFE_CFL
+    limit = MAX_CFL if options.get("allow_large_dt") else MAX_SAFE_CFL
     if (len(cfls) != 2 or cfls[0] == cfls[1]
             or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
                        and 0.0 < c <= limit for c in cfls)):

@@ -38,6 +38,9 @@ pub enum InitialStress {
 /// at alpha = 1.2 and went unstable within 25 steps at 1.5; `docs/stability.md`).
 pub const MAX_SAFE_CFL: Real = 0.6;
 
+/// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
+pub const MAX_CFL: Real = 3.0;
+
 /// Settings of a simulation (SI units).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config<const D: usize> {
@@ -118,7 +121,8 @@ impl<const D: usize> Config<D> {
         check(
             "cfl",
             self.cfl,
-            self.cfl > 0.0 && self.cfl <= 3.0,
+            self.cfl > 0.0 && self.cfl <= MAX_CFL,
+            // MAX_CFL and MAX_SAFE_CFL, spelled out for the message.
             "in (0, 3] (above 0.6 only with allow_large_dt)",
         )?;
         for g in self.gravity.iter() {
@@ -2248,5 +2252,20 @@ mod tests {
         ok.add_sediment(&lattice(3, 3, 0.02, 0.0), sand(), InitialStress::None)
             .unwrap();
         assert!(ok.step(1).is_ok());
+    }
+
+    #[test]
+    fn cfl_bound_and_its_message_follow_the_constants() {
+        let mut config = Config::<2>::new(0.02);
+        config.cfl = MAX_CFL;
+        assert!(Simulation::<2>::new(config.clone(), Some(1)).is_ok());
+        config.cfl = MAX_CFL * (1.0 + 1e-12);
+        let err = Simulation::<2>::new(config, Some(1))
+            .err()
+            .expect("cfl above MAX_CFL");
+        let msg = err.to_string();
+        assert!(msg.contains("cfl"), "{msg}");
+        assert!(msg.contains(&format!("(0, {MAX_CFL}]")), "{msg}");
+        assert!(msg.contains(&format!("above {MAX_SAFE_CFL}")), "{msg}");
     }
 }

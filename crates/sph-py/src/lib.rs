@@ -15,6 +15,7 @@ use pyo3::prelude::*;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("MAX_SAFE_CFL", sph_core::simulation::MAX_SAFE_CFL)?;
+    m.add("MAX_CFL", sph_core::simulation::MAX_CFL)?;
     m.add_class::<material::PyDruckerPrager>()?;
     m.add_class::<simulation::PySimulation>()?;
     Ok(())
