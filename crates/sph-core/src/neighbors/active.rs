@@ -183,6 +183,37 @@ fn partition<const D: usize>(
     let cache = !factors.is_empty();
     let xi = *xi;
     let (mut k, mut outside) = (0, 0);
+    if D == 2 && slots.len() <= STASH {
+        // Branch-free in 2D: every neighbour is written both to the front (slot k) and
+        // to the stash, and only the counts depend on the test (measured: the 2D
+        // partition 1.08x faster than with the branch). In 3D the branch is the faster
+        // (the branch-free loop measured 0.79x there): its longer lists, built from a
+        // 5 x 5 x 5 block of cells, put the outside pairs in runs the processor predicts.
+        // The stash holds the whole list, so its writes need no bound.
+        for slot in 0..slots.len() {
+            // SAFETY: slot < slots.len(); j < to.len() (the caller's assertion on the
+            // list's targets); k <= slot and outside <= slot < slots.len() <= STASH; when
+            // cached, factors.len() == slots.len(). Slot k has been read already.
+            unsafe {
+                let j = *slots.get_unchecked(slot);
+                let r2 = (xi - *to.get_unchecked(j as usize)).norm_squared();
+                let inside = r2 < h2;
+                *slots.get_unchecked_mut(k) = j;
+                if cache {
+                    // The in-support r² wait in the factors' slots; the factors
+                    // follow in one vectorised loop.
+                    *factors.get_unchecked_mut(k) = r2;
+                }
+                stash.get_unchecked_mut(outside).write(j);
+                k += inside as usize;
+                outside += !inside as usize;
+            }
+        }
+        if cache {
+            super::simd::factors_from_squared_distances(&mut factors[..k], kernel);
+        }
+        return (k, outside);
+    }
     for slot in 0..slots.len() {
         let j = slots[slot];
         let xij = xi - to[j as usize];
@@ -295,7 +326,9 @@ mod tests {
         on_edge[0] += h;
         to.push(on_edge);
         to.push(xi);
-        for len in 0..=60usize {
+        // Every short length (the branch-free partition), and lists longer than the
+        // stash (the partition that spills).
+        for len in (0..=60usize).chain([STASH, STASH + 1, 3 * STASH]) {
             let mut list: Vec<u32> = (0..len)
                 .map(|_| (next() * to.len() as f64) as u32 % to.len() as u32)
                 .collect();
@@ -316,10 +349,11 @@ mod tests {
             let stashed: Vec<u32> = stash[..outside]
                 .iter()
                 .map(|j| unsafe { j.assume_init() })
+                .chain(spill.iter().copied())
                 .collect();
             let rest: Vec<u32> = list.iter().copied().filter(|j| !inside(j)).collect();
             assert_eq!(stashed, rest, "len {len}");
-            assert!(spill.is_empty());
+            assert_eq!(spill.is_empty(), rest.len() <= STASH, "len {len}");
             let want: Vec<u64> = a[..k]
                 .iter()
                 .map(|&j| {
