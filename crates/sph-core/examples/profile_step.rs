@@ -7,6 +7,7 @@
 //! `unordered` turns off the cell-order storage, `warm=N` runs N steps of the collapse
 //! before the timing instead of 10, so that the sand is flowing: the elastic states
 //! are then no longer aligned with the lattice axes, as they are at rest;
+//! `pass=neighbors` (the neighbour rebuild with the start-of-step geometry),
 //! `pass=geometry`, `pass=stress` or `pass=momentum` times that pass alone, run STEPS
 //! times on the state after the warm-up, instead of whole steps).
 
@@ -70,10 +71,11 @@ fn main() {
         .split(',')
         .find_map(|f| f.strip_prefix("pass="))
         .map(|p| match p {
+            "neighbors" => Pass::Neighbors,
             "geometry" => Pass::Geometry,
             "stress" => Pass::DeformationAndStress,
             "momentum" => Pass::Momentum,
-            other => panic!("pass= must be geometry, stress or momentum, got `{other}`"),
+            other => panic!("pass= must be neighbors, geometry, stress or momentum, got `{other}`"),
         });
     match dim {
         2 => run::<2>(n, steps, threads, shuffle, reorder, warm, pass),

@@ -220,6 +220,9 @@ pub struct Simulation<const D: usize> {
     threads: usize,
     // Scratch of the step, kept to avoid allocation.
     displacement: Vec<VecD<D>>,
+    /// Scratch of the neighbour rebuild: the sediment particles near the planes, for
+    /// sediment and for wall queries.
+    image_scratch: (Vec<u32>, Vec<u32>),
     /// Sediment volumes `m / rho` at the start of the step.
     volume: Vec<Real>,
     /// The sediment–sediment and sediment–wall pairs inside the support at the start of
@@ -383,6 +386,7 @@ impl<const D: usize> Simulation<D> {
             pool: Arc::new(pool),
             threads,
             displacement: Vec::new(),
+            image_scratch: Default::default(),
             volume: Vec::new(),
             sediment_pairs: ActivePairs::default(),
             wall_pairs: ActivePairs::default(),
@@ -818,21 +822,25 @@ impl<const D: usize> Simulation<D> {
                     .map(move |x| ((p.position - x[p.axis]) * side).max(0.0))
             })
             .fold(0.0, Real::max);
+        // Scratch kept between rebuilds (large buffers freed and taken again at each
+        // rebuild come back as fresh pages).
+        let (for_sediment, for_walls) = &mut self.image_scratch;
         for image in &self.images {
             let pos = &self.sediment.position;
-            let image_points: Vec<VecD<D>> = pos.par_iter().map(|x| image.point(x)).collect();
-            let near = |r: Real| -> Vec<u32> {
-                (0..pos.len() as u32)
-                    .filter(|&j| image.near(&pos[j as usize], planes, r))
-                    .collect()
+            let near = |out: &mut Vec<u32>, r: Real| {
+                out.clear();
+                out.extend(
+                    (0..pos.len() as u32).filter(|&j| image.near(&pos[j as usize], planes, r)),
+                );
             };
-            let (for_sediment, for_walls) = (near(radius), near(radius + wall_depth));
+            near(for_sediment, radius);
+            near(for_walls, radius + wall_depth);
             self.neighbors.add_image(
-                &self.sediment.position,
+                pos,
                 &self.walls.position,
-                &image_points,
-                &for_sediment,
-                &for_walls,
+                |x| image.point(x),
+                for_sediment,
+                for_walls,
                 self.domain,
             );
         }
@@ -863,11 +871,13 @@ impl<const D: usize> Simulation<D> {
     /// of a particle, and the particles of neighbouring cells, lie close in memory.
     fn reorder_by_cell(&mut self) {
         let radius = self.kernel.support_radius() * (1.0 + self.config.skin_fraction);
-        let order = crate::neighbors::cell_order(&self.sediment.position, radius, self.domain);
+        let order = self
+            .neighbors
+            .cell_order(&self.sediment.position, radius, self.domain);
         if order.iter().enumerate().all(|(k, &i)| k == i as usize) {
             return;
         }
-        let cycles = Cycles::of(&order);
+        let cycles = Cycles::of(order);
         let s = &mut self.sediment;
         cycles.apply(&mut s.position);
         cycles.apply(&mut s.velocity);

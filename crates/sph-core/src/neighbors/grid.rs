@@ -23,6 +23,21 @@ pub struct CellGrid<const D: usize> {
     sorted_points: Vec<VecD<D>>,
 }
 
+impl<const D: usize> Default for CellGrid<D> {
+    /// An empty grid (no points; one cell).
+    fn default() -> Self {
+        Self {
+            origin: VecD::<D>::zeros(),
+            inv_cell: 1.0,
+            reach: 1,
+            dims: [1; D],
+            cell_start: Vec::new(),
+            sorted: Vec::new(),
+            sorted_points: Vec::new(),
+        }
+    }
+}
+
 /// Most cells along one axis, and in all; a larger domain gets larger cells (still
 /// exact, only slower), so that a vast domain box cannot exhaust memory.
 const MAX_CELLS_PER_AXIS: usize = 1 << 14;
@@ -44,6 +59,39 @@ impl<const D: usize> CellGrid<D> {
         reach: usize,
         domain: (VecD<D>, VecD<D>),
     ) -> Self {
+        let mut grid = Self::default();
+        grid.rebuild(points, radius, reach, domain);
+        grid
+    }
+
+    /// [`Self::with_reach`] into this grid's buffers, which it keeps: a grid rebuilt at
+    /// every neighbour rebuild allocates nothing once they are large enough. (Buffers of
+    /// a few MiB allocated and freed at each rebuild came back from the kernel as fresh
+    /// pages every time: a 3D scene of 25,000 particles over a wide floor took thousands
+    /// of page faults a step.)
+    pub fn rebuild(
+        &mut self,
+        points: &[VecD<D>],
+        radius: Real,
+        reach: usize,
+        domain: (VecD<D>, VecD<D>),
+    ) {
+        self.rebuild_order(points, radius, reach, domain);
+        self.sorted_points.clear();
+        self.sorted_points
+            .extend(self.sorted.iter().map(|&i| points[i as usize]));
+    }
+
+    /// [`Self::rebuild`] without the copy of the points in cell order: enough for
+    /// [`Self::order`], not for a search (which finds nothing until a full rebuild).
+    pub fn rebuild_order(
+        &mut self,
+        points: &[VecD<D>],
+        radius: Real,
+        reach: usize,
+        domain: (VecD<D>, VecD<D>),
+    ) {
+        self.sorted_points.clear();
         let reach = reach.max(1);
         let (lo, hi) = domain;
         let mut cell = radius / reach as Real;
@@ -64,34 +112,33 @@ impl<const D: usize> CellGrid<D> {
             cell *= 2.0;
             dims = dims_for(cell);
         }
-        let mut grid = Self {
-            origin: lo,
-            inv_cell: 1.0 / cell,
-            reach,
-            dims,
-            cell_start: Vec::new(),
-            sorted: Vec::new(),
-            sorted_points: Vec::new(),
-        };
+        self.origin = lo;
+        self.inv_cell = 1.0 / cell;
+        self.reach = reach;
+        self.dims = dims;
+        // A counting sort: the counts of cell c into start[c + 1], their prefix sums,
+        // then each point placed at its cell's running start, which leaves start[c]
+        // at the first slot of cell c + 1; shifting the array back by one restores it.
         let n_cells: usize = dims.iter().product();
-        let cells: Vec<usize> = points.iter().map(|p| grid.cell_of(p)).collect();
-        let mut start = vec![0u32; n_cells + 1];
-        for &c in &cells {
-            start[c + 1] += 1;
+        self.cell_start.clear();
+        self.cell_start.resize(n_cells + 1, 0);
+        for p in points {
+            let c = self.cell_of(p);
+            self.cell_start[c + 1] += 1;
         }
         for c in 0..n_cells {
-            start[c + 1] += start[c];
+            self.cell_start[c + 1] += self.cell_start[c];
         }
-        let mut fill = start.clone();
-        let mut sorted = vec![0u32; points.len()];
-        for (i, &c) in cells.iter().enumerate() {
-            sorted[fill[c] as usize] = i as u32;
-            fill[c] += 1;
+        self.sorted.clear();
+        self.sorted.resize(points.len(), 0);
+        for (i, p) in points.iter().enumerate() {
+            let c = self.cell_of(p);
+            let slot = &mut self.cell_start[c];
+            self.sorted[*slot as usize] = i as u32;
+            *slot += 1;
         }
-        grid.sorted_points = sorted.iter().map(|&i| points[i as usize]).collect();
-        grid.cell_start = start;
-        grid.sorted = sorted;
-        grid
+        self.cell_start.copy_within(0..n_cells, 1);
+        self.cell_start[0] = 0;
     }
 
     /// Number of points in the grid.
@@ -142,7 +189,7 @@ impl<const D: usize> CellGrid<D> {
     /// yet filtered by distance), in a fixed order.
     #[inline]
     pub fn for_each_candidate(&self, p: &VecD<D>, mut visit: impl FnMut(usize, &VecD<D>)) {
-        if self.sorted.is_empty() {
+        if self.sorted_points.is_empty() {
             return;
         }
         let c = self.coords(p);

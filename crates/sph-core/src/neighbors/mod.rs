@@ -148,20 +148,6 @@ impl NeighborList {
     }
 }
 
-/// The indices of `points` in the cell order of the grid a search within `radius` uses
-/// (cells in row-major order, ascending index within a cell): the order that keeps
-/// neighbours close in memory.
-pub fn cell_order<const D: usize>(
-    points: &[VecD<D>],
-    radius: Real,
-    domain: (VecD<D>, VecD<D>),
-) -> Vec<u32> {
-    let area = occupied_box(points, &[], domain);
-    CellGrid::with_reach(points, radius, GRID_REACH, area)
-        .order()
-        .to_vec()
-}
-
 /// The box that the points occupy, within `domain`: the grid needs cells only there
 /// (points outside the domain are clamped into its border cells).
 fn occupied_box<const D: usize>(
@@ -212,6 +198,15 @@ pub struct SceneNeighbors<const D: usize> {
     skin: Real,
     /// Number of builds so far.
     pub builds: u64,
+    /// The grids of the last build, kept so that a rebuild reuses their buffers: the
+    /// sediment's, the walls', and one for the cell order and the images' subsets.
+    sediment_grid: CellGrid<D>,
+    wall_grid: CellGrid<D>,
+    scratch_grid: CellGrid<D>,
+    /// The image points of one image's candidates (scratch of [`Self::add_image`]).
+    subset: Vec<VecD<D>>,
+    /// Number of images whose lists the last build filled ([`Self::add_image`]).
+    images: usize,
 }
 
 impl<const D: usize> SceneNeighbors<D> {
@@ -227,15 +222,16 @@ impl<const D: usize> SceneNeighbors<D> {
     ) {
         let radius = support + skin;
         let domain = occupied_box(sediment, walls, domain);
-        let sed_grid = CellGrid::with_reach(sediment, radius, GRID_REACH, domain);
-        let wall_grid = CellGrid::with_reach(walls, radius, GRID_REACH, domain);
+        self.sediment_grid
+            .rebuild(sediment, radius, GRID_REACH, domain);
+        self.wall_grid.rebuild(walls, radius, GRID_REACH, domain);
         self.sediment_sediment
-            .rebuild(sediment, &sed_grid, radius, true);
+            .rebuild(sediment, &self.sediment_grid, radius, true);
         self.sediment_wall
-            .rebuild(sediment, &wall_grid, radius, false);
-        self.wall_sediment.rebuild(walls, &sed_grid, radius, false);
-        self.sediment_image.clear();
-        self.wall_image.clear();
+            .rebuild(sediment, &self.wall_grid, radius, false);
+        self.wall_sediment
+            .rebuild(walls, &self.sediment_grid, radius, false);
+        self.images = 0;
         self.sediment_at_build.clear();
         self.sediment_at_build.extend_from_slice(sediment);
         self.wall_at_build.clear();
@@ -245,35 +241,69 @@ impl<const D: usize> SceneNeighbors<D> {
         self.builds += 1;
     }
 
-    /// Adds the lists of one image: `image_points[j]` is the image of sediment particle
+    /// Adds the lists of one image: `image_point(x_j)` is the image of sediment particle
     /// `j`; only the particles in `sediment_candidates` are searched for sediment
     /// queries and those in `wall_candidates` for wall queries (the particles near the
     /// planes, the latter reaching further since walls extend across a plane).
+    /// The lists of the images are rebuilt in place: the first call after a
+    /// [`Self::build`] fills the first image's lists, the next the second's.
     pub fn add_image(
         &mut self,
         sediment: &[VecD<D>],
         walls: &[VecD<D>],
-        image_points: &[VecD<D>],
+        image_point: impl Fn(&VecD<D>) -> VecD<D>,
         sediment_candidates: &[u32],
         wall_candidates: &[u32],
         domain: (VecD<D>, VecD<D>),
     ) {
-        let lists = |queries: &[VecD<D>], candidates: &[u32]| {
-            let subset: Vec<VecD<D>> = candidates
-                .iter()
-                .map(|&j| image_points[j as usize])
-                .collect();
-            let grid = CellGrid::with_reach(&subset, self.radius, GRID_REACH, domain);
-            let mut list = NeighborList::build(queries, &grid, self.radius, false);
-            for k in list.indices.iter_mut() {
-                *k = candidates[*k as usize];
+        let k = self.images;
+        self.images += 1;
+        for lists in [&mut self.sediment_image, &mut self.wall_image] {
+            if lists.len() < self.images {
+                lists.resize_with(self.images, NeighborList::default);
             }
-            list
+        }
+        let (grid, subset, radius) = (&mut self.scratch_grid, &mut self.subset, self.radius);
+        let mut fill = |list: &mut NeighborList, queries: &[VecD<D>], candidates: &[u32]| {
+            subset.clear();
+            subset.extend(
+                candidates
+                    .iter()
+                    .map(|&j| image_point(&sediment[j as usize])),
+            );
+            grid.rebuild(subset, radius, GRID_REACH, domain);
+            list.rebuild(queries, grid, radius, false);
+            for j in list.indices.iter_mut() {
+                *j = candidates[*j as usize];
+            }
+            // The list indexes the sediment (through the candidates), not the subset.
+            list.targets = sediment.len();
         };
-        let for_sediment = lists(sediment, sediment_candidates);
-        let for_walls = lists(walls, wall_candidates);
-        self.sediment_image.push(for_sediment);
-        self.wall_image.push(for_walls);
+        fill(&mut self.sediment_image[k], sediment, sediment_candidates);
+        fill(&mut self.wall_image[k], walls, wall_candidates);
+    }
+
+    /// The image lists of the last build: one per [`Self::add_image`] since it.
+    pub fn image_lists(&self) -> (&[NeighborList], &[NeighborList]) {
+        (
+            &self.sediment_image[..self.images],
+            &self.wall_image[..self.images],
+        )
+    }
+
+    /// The indices of `points` in the cell order of the grid a search within `radius`
+    /// uses (cells in row-major order, ascending index within a cell): the order that
+    /// keeps neighbours close in memory. The grid is this object's scratch grid.
+    pub fn cell_order(
+        &mut self,
+        points: &[VecD<D>],
+        radius: Real,
+        domain: (VecD<D>, VecD<D>),
+    ) -> &[u32] {
+        let area = occupied_box(points, &[], domain);
+        self.scratch_grid
+            .rebuild_order(points, radius, GRID_REACH, area);
+        self.scratch_grid.order()
     }
 
     /// Search radius `H + skin` of the last build (m).
@@ -361,7 +391,50 @@ mod tests {
         }
         let domain = (VecD::<D>::repeat(0.0), VecD::<D>::repeat(1.0));
         let mut nb = SceneNeighbors::<D>::default();
+        // A first build on other points over a wider box: the rebuild below reuses its
+        // grids' and lists' buffers, and must give what a fresh build gives.
+        let others: Vec<VecD<D>> = random_points::<D>(1500, 9)
+            .iter()
+            .map(|x| x * 2.0)
+            .collect();
+        let wide = (VecD::<D>::repeat(0.0), VecD::<D>::repeat(2.0));
+        nb.build(&others, &sed, 0.05, 0.01, wide);
+        let mirrored = |x: &VecD<D>| {
+            let mut y = *x;
+            y[0] = -y[0];
+            y
+        };
+        let near_plane = |pts: &[VecD<D>]| {
+            (0..pts.len() as u32)
+                .filter(|&j| pts[j as usize][0] < 0.2)
+                .collect::<Vec<u32>>()
+        };
+        nb.add_image(&others, &sed, mirrored, &near_plane(&others), &[], wide);
         nb.build(&sed, &walls, 0.09, 0.01, domain);
+        let mut fresh = SceneNeighbors::<D>::default();
+        fresh.build(&sed, &walls, 0.09, 0.01, domain);
+        let near = near_plane(&sed);
+        for n in [&mut nb, &mut fresh] {
+            n.add_image(&sed, &walls, mirrored, &near, &near, domain);
+        }
+        assert_eq!(nb.sediment_sediment, fresh.sediment_sediment);
+        assert_eq!(nb.sediment_wall, fresh.sediment_wall);
+        assert_eq!(nb.wall_sediment, fresh.wall_sediment);
+        assert_eq!(nb.image_lists(), fresh.image_lists());
+        // The image lists against brute force over the near particles' images.
+        let (sed_image, wall_image) = nb.image_lists();
+        for (list, q) in [(&sed_image[0], &sed), (&wall_image[0], &walls)] {
+            for (i, xi) in q.iter().enumerate() {
+                let mut got = list.of(i).to_vec();
+                got.sort_unstable();
+                let expected: Vec<u32> = near
+                    .iter()
+                    .copied()
+                    .filter(|&j| (mirrored(&sed[j as usize]) - xi).norm() < 0.1)
+                    .collect();
+                assert_eq!(got, expected, "image neighbours of {i}");
+            }
+        }
         for (list, q, p, same) in [
             (&nb.sediment_sediment, &sed, &sed, true),
             (&nb.sediment_wall, &sed, &walls, false),
