@@ -15,7 +15,14 @@ pub struct CellGrid<const D: usize> {
     inv_cell: Real,
     reach: usize,
     dims: [usize; D],
-    /// `cell_start[c]..cell_start[c+1]` indexes `sorted` for cell `c`.
+    /// The block of cells that holds points (first cell and extent along each axis):
+    /// only its cells are stored, so that points over a small part of a large box
+    /// (the images' candidates near a plane, sediment over a wide floor) cost only
+    /// their block. The rest of the box is empty.
+    block_lo: [usize; D],
+    block_dims: [usize; D],
+    /// `cell_start[c]..cell_start[c+1]` indexes `sorted` for cell `c` of the block
+    /// (row-major in the block, which keeps the box's row-major order of its cells).
     cell_start: Vec<u32>,
     /// Point indices in cell order (ascending index within a cell).
     sorted: Vec<u32>,
@@ -31,6 +38,8 @@ impl<const D: usize> Default for CellGrid<D> {
             inv_cell: 1.0,
             reach: 1,
             dims: [1; D],
+            block_lo: [0; D],
+            block_dims: [1; D],
             cell_start: Vec::new(),
             sorted: Vec::new(),
             sorted_points: Vec::new(),
@@ -116,10 +125,25 @@ impl<const D: usize> CellGrid<D> {
         self.inv_cell = 1.0 / cell;
         self.reach = reach;
         self.dims = dims;
+        let (mut first, mut last) = ([usize::MAX; D], [0usize; D]);
+        for p in points {
+            let c = self.coords(p);
+            for d in 0..D {
+                first[d] = first[d].min(c[d]);
+                last[d] = last[d].max(c[d]);
+            }
+        }
+        if points.is_empty() {
+            (first, last) = ([0; D], [0; D]);
+        }
+        self.block_lo = first;
+        for d in 0..D {
+            self.block_dims[d] = last[d] - first[d] + 1;
+        }
         // A counting sort: the counts of cell c into start[c + 1], their prefix sums,
         // then each point placed at its cell's running start, which leaves start[c]
         // at the first slot of cell c + 1; shifting the array back by one restores it.
-        let n_cells: usize = dims.iter().product();
+        let n_cells: usize = self.block_dims.iter().product();
         self.cell_start.clear();
         self.cell_start.resize(n_cells + 1, 0);
         for p in points {
@@ -171,11 +195,13 @@ impl<const D: usize> CellGrid<D> {
         c
     }
 
+    /// Index in `cell_start` of the cell at box coordinates `c`, which must lie in the
+    /// block.
     #[inline]
     fn linear(&self, c: &[usize; D]) -> usize {
         let mut idx = 0;
         for d in (0..D).rev() {
-            idx = idx * self.dims[d] + c[d];
+            idx = idx * self.block_dims[d] + (c[d] - self.block_lo[d]);
         }
         idx
     }
@@ -195,9 +221,15 @@ impl<const D: usize> CellGrid<D> {
         let c = self.coords(p);
         let mut lo = [0usize; D];
         let mut hi = [0usize; D];
+        // The stencil around the query's cell, within the block (the cells outside it
+        // are empty): the same cells in the same order as over the whole box.
         for d in 0..D {
-            lo[d] = c[d].saturating_sub(self.reach);
-            hi[d] = (c[d] + self.reach).min(self.dims[d] - 1);
+            let block_hi = self.block_lo[d] + self.block_dims[d] - 1;
+            lo[d] = c[d].saturating_sub(self.reach).max(self.block_lo[d]);
+            hi[d] = (c[d] + self.reach).min(block_hi);
+            if lo[d] > hi[d] {
+                return;
+            }
         }
         let mut cur = lo;
         loop {

@@ -461,6 +461,28 @@ mod tests {
     }
 
     #[test]
+    fn a_grid_over_a_wide_box_stores_and_searches_the_occupied_block() {
+        // Points in one corner of a box ten times their extent; queries everywhere.
+        let pts: Vec<VecD<3>> = random_points::<3>(400, 5)
+            .iter()
+            .map(|x| x * 0.1 + VecD::<3>::repeat(0.3))
+            .collect();
+        let queries: Vec<VecD<3>> = random_points::<3>(300, 6)
+            .iter()
+            .map(|x| x * 0.2 + VecD::<3>::repeat(0.25))
+            .collect();
+        let domain = (VecD::<3>::repeat(0.0), VecD::<3>::repeat(1.0));
+        let grid = CellGrid::with_reach(&pts, 0.03, GRID_REACH, domain);
+        let list = NeighborList::build(&queries, &grid, 0.03, false);
+        for (i, e) in brute(&queries, &pts, 0.03, false).iter().enumerate() {
+            let mut got = list.of(i).to_vec();
+            got.sort_unstable();
+            assert_eq!(&got, e, "query {i}");
+        }
+        assert!(list.pair_count() > 0 && (0..queries.len()).any(|i| list.of(i).is_empty()));
+    }
+
+    #[test]
     fn rebuild_only_after_half_the_skin() {
         let sed = random_points::<2>(50, 3);
         let domain = (VecD::<2>::repeat(0.0), VecD::<2>::repeat(1.0));
