@@ -85,8 +85,8 @@ impl<const D: usize> CellGrid<D> {
         reach: usize,
         domain: (VecD<D>, VecD<D>),
     ) {
+        // rebuild_order leaves sorted_points empty.
         self.rebuild_order(points, radius, reach, domain);
-        self.sorted_points.clear();
         self.sorted_points
             .extend(self.sorted.iter().map(|&i| points[i as usize]));
     }
