@@ -1036,7 +1036,7 @@ impl<const D: usize> Simulation<D> {
     const CACHE_GRADIENTS: bool = D == 2;
 
     /// Calls `visit(j, grad_i W_ij)` for the sediment neighbours of `i` inside the support.
-    #[inline]
+    #[inline(always)]
     fn for_each_sediment_pair(&self, i: usize, visit: impl FnMut(usize, VecD<D>)) {
         self.for_each_active_pair(
             &self.sediment_pairs,
@@ -1048,7 +1048,7 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Calls `visit(w, grad_i W_iw)` for the wall neighbours of `i` inside the support.
-    #[inline]
+    #[inline(always)]
     fn for_each_wall_pair(&self, i: usize, visit: impl FnMut(usize, VecD<D>)) {
         self.for_each_active_pair(
             &self.wall_pairs,
@@ -1059,7 +1059,7 @@ impl<const D: usize> Simulation<D> {
         );
     }
 
-    #[inline]
+    #[inline(always)]
     fn for_each_active_pair(
         &self,
         pairs: &ActivePairs<D>,
@@ -1100,7 +1100,7 @@ impl<const D: usize> Simulation<D> {
     /// into the front of `scratch`: the squared distances, then the vectorised factor
     /// loop over them. Every index of `chunk` must be below `to.len()` (asserted by the
     /// caller, [`Self::for_each_active_pair`]).
-    #[inline]
+    #[inline(always)]
     fn gradient_factors<'s>(
         &self,
         chunk: &[u32],
@@ -1125,7 +1125,7 @@ impl<const D: usize> Simulation<D> {
     /// bounds checks covers every index of the sediment-sediment list (`sediment`) and
     /// of the sediment-wall list (`walls`): one check a particle instead of several a
     /// pair.
-    #[inline]
+    #[inline(always)]
     fn check_gather_lengths(&self, sediment: &[usize], walls: &[usize]) {
         let n = self.neighbors.sediment_sediment.targets();
         let w = self.neighbors.sediment_wall.targets();
@@ -1137,7 +1137,7 @@ impl<const D: usize> Simulation<D> {
 
     /// Calls `visit(image, j, grad_i W_ij')` for the image neighbours `j'` of sediment
     /// particle `i` inside the support (none without symmetry planes).
-    #[inline]
+    #[inline(always)]
     fn for_each_image_pair(&self, i: usize, mut visit: impl FnMut(&Image<D>, usize, VecD<D>)) {
         let x = &self.sediment.position;
         let xi = x[i];
@@ -1230,13 +1230,14 @@ impl<const D: usize> Simulation<D> {
         let mut wall_force = std::mem::take(&mut self.wall_force);
         wall_force.resize(acc.len() * groups, VecD::<D>::zeros());
         let this = &*self;
+        let wide = wide_pair_loops();
         let first_bad = acc
             .par_iter_mut()
             .zip(status.par_iter_mut())
             .zip(wall_force.par_chunks_mut(groups))
             .enumerate()
             .map(|(i, ((a, st), forces))| {
-                *a = this.acceleration_of(i, forces) + g;
+                *a = this.acceleration_of_dispatched(wide, i, forces) + g;
                 if a.iter().all(|x| x.is_finite()) {
                     NONE
                 } else {
@@ -1254,7 +1255,7 @@ impl<const D: usize> Simulation<D> {
     /// `sum_j V_j (P_i + P_j) . grad W_ij / rho_i` over sediment, wall and image
     /// neighbours; the wall terms, as forces on particle i (`m_i` times them), are also
     /// written into `wall_force` by wall group.
-    #[inline]
+    #[inline(always)]
     fn acceleration_of(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
         let sed = &self.sediment;
         let volume = &self.volume;
@@ -1294,10 +1295,36 @@ impl<const D: usize> Simulation<D> {
         }
     }
 
+    /// [`Self::acceleration_of`], in its AVX2 copy when `wide` ([`wide_pair_loops`]).
+    #[inline(always)]
+    fn acceleration_of_dispatched(
+        &self,
+        wide: bool,
+        i: usize,
+        wall_force: &mut [VecD<D>],
+    ) -> VecD<D> {
+        #[cfg(target_arch = "x86_64")]
+        if wide {
+            // SAFETY: `wide` is `wide_pair_loops()`, which checked that the processor
+            // has AVX2.
+            return unsafe { self.acceleration_of_avx2(i, wall_force) };
+        }
+        let _ = wide;
+        self.acceleration_of(i, wall_force)
+    }
+
+    /// [`Self::acceleration_of`] compiled for AVX2 (not FMA): the same result bit for bit.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn acceleration_of_avx2(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
+        self.acceleration_of(i, wall_force)
+    }
+
     /// Monaghan artificial viscosity `-sum_j m_j Pi_ij grad W_ij` (off by default). Walls
     /// take part with their mirrored velocity and the sediment's density; their viscous
     /// forces on particle i are added to `wall_force` by wall group, so that the wall
     /// force is the whole of what the walls exert.
+    #[inline(always)]
     fn viscous_acceleration(
         &self,
         i: usize,
@@ -1369,7 +1396,7 @@ impl<const D: usize> Simulation<D> {
     /// Relative deformation gradients `f_i = 1 + sum_j V_j (du_j - du_i) (x) grad W_ij`
     /// (Eq. 24) for the sediment displacements in `self.displacement` and the walls'
     /// mirrored displacements, at the current positions.
-    #[inline]
+    #[inline(always)]
     fn deformation_gradient_of(&self, i: usize) -> Mat3 {
         // The correction's test is taken out of the pair loops (as a constant of two
         // copies of them), which the compiler does not do on its own.
@@ -1397,9 +1424,31 @@ impl<const D: usize> Simulation<D> {
         }
     }
 
+    /// [`Self::deformation_gradient_of`], in its AVX2 copy when `wide`
+    /// ([`wide_pair_loops`]).
+    #[inline(always)]
+    fn deformation_gradient_dispatched(&self, wide: bool, i: usize) -> Mat3 {
+        #[cfg(target_arch = "x86_64")]
+        if wide {
+            // SAFETY: `wide` is `wide_pair_loops()`, which checked that the processor
+            // has AVX2.
+            return unsafe { self.deformation_gradient_avx2(i) };
+        }
+        let _ = wide;
+        self.deformation_gradient_of(i)
+    }
+
+    /// [`Self::deformation_gradient_of`] compiled for AVX2 (not FMA): the same result bit
+    /// for bit.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn deformation_gradient_avx2(&self, i: usize) -> Mat3 {
+        self.deformation_gradient_of(i)
+    }
+
     /// `sum_j V_j (du_j - du_i) (x) grad W_ij` and, with `CORRECT`, the moment
     /// `sum_j V_j (x_j - x_i) (x) grad W_ij`, over sediment, wall and image neighbours.
-    #[inline]
+    #[inline(always)]
     fn deformation_sums<const CORRECT: bool>(&self, i: usize) -> (MatD<D>, MatD<D>) {
         let sed = &self.sediment;
         let walls = &self.walls;
@@ -1517,6 +1566,7 @@ impl<const D: usize> Simulation<D> {
     /// The material updates of [`Self::stress_pass`] one particle at a time: 3D, and 2D
     /// scenes with a Mohr–Coulomb material.
     fn general_updates(&self, out: &mut StressBuffers<D>) -> BranchTally {
+        let wide = wide_pair_loops();
         out.be
             .par_iter_mut()
             .zip(out.tau.par_iter_mut())
@@ -1527,7 +1577,7 @@ impl<const D: usize> Simulation<D> {
             .enumerate()
             .map(|(i, (((((be, tau), rho), branch), p), st))| {
                 let s = &self.sediment;
-                let f = self.deformation_gradient_of(i);
+                let f = self.deformation_gradient_dispatched(wide, i);
                 let mat = &self.materials[s.material[i] as usize];
                 match mat.update(&f, &be.to_mat3(), D == 2) {
                     Ok(u) => {
@@ -1557,6 +1607,7 @@ impl<const D: usize> Simulation<D> {
     /// has them): the same arithmetic for every thread count and instruction set.
     fn planar_updates(&self, out: &mut StressBuffers<D>) -> BranchTally {
         const L: usize = planar::LANES;
+        let wide = wide_pair_loops();
         out.be
             .par_chunks_mut(L)
             .zip(out.tau.par_chunks_mut(L))
@@ -1571,7 +1622,7 @@ impl<const D: usize> Simulation<D> {
                 let mut input = planar::PlanarInput::default();
                 for (l, b) in be.iter().enumerate() {
                     let i = base + l;
-                    input.set_state_symmetric(l, &self.deformation_gradient_of(i), b);
+                    input.set_state_symmetric(l, &self.deformation_gradient_dispatched(wide, i), b);
                     input.density_ratio[l] = s.density[i] / s.reference_density[i];
                     input.set_material(l, &self.materials[s.material[i] as usize]);
                 }
@@ -1995,6 +2046,16 @@ fn shepard_and_displacement<const D: usize>(
                 *mirrored = prescribed;
             }
         });
+}
+
+/// Whether the pair loops of the deformation-gradient and momentum passes take their
+/// AVX2 copies ([`crate::neighbors::simd_level`] at AVX2 or above; the AVX2 copies at
+/// the AVX-512 level too). The copies are the same source compiled for AVX2 without
+/// fused multiply-adds: the same IEEE operations in the same order, so the results are
+/// the same bit for bit at every level.
+fn wide_pair_loops() -> bool {
+    use crate::neighbors::{simd_level, SimdLevel};
+    simd_level() >= SimdLevel::Avx2
 }
 
 fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<()> {

@@ -6,6 +6,9 @@
 //!   factors and the factors of the 3D passes).
 //! - The plane-strain material update (`material::planar`) has its own AVX-512 and AVX2
 //!   copies, selected by the same level.
+//! - The per-particle pair sums of the deformation-gradient and momentum passes
+//!   (`Simulation`'s `deformation_gradient_of` and `acceleration_of`, their pair loops
+//!   inlined) have AVX2 copies, taken at the AVX2 and AVX-512 levels.
 //!
 //! Each copy is the same source compiled for other instructions, without fused
 //! multiply-adds, so every level gives the same results bit for bit. Hand-written
@@ -27,7 +30,8 @@ pub enum SimdLevel {
     /// Baseline x86-64 (SSE2) or another architecture's baseline.
     Baseline = 0,
     /// AVX2: the kernel-gradient factor loop and the plane-strain material update, four
-    /// lanes an instruction.
+    /// lanes an instruction; the deformation-gradient and momentum pair sums compiled
+    /// for AVX2.
     Avx2 = 1,
     /// AVX-512F: the plane-strain material update eight lanes an instruction (the
     /// factor loop stays at its AVX2 copy, which was faster).
