@@ -37,7 +37,7 @@ fn run<const D: usize>(
     what: &str,
     levels: (&str, &str),
 ) {
-    let mut sim = collapse::<D>(n, threads, false, true);
+    let mut sim = collapse::<D>(n, threads, false, true, false);
     sim.step(200).unwrap();
     let (mut off, mut on) = (Vec::new(), Vec::new());
     let steps = if what == "step" { 5 } else { 1 };

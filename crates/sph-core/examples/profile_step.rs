@@ -4,7 +4,9 @@
 //! `cargo run --release --example profile_step -- 2 20000 200 [threads] [flags]`
 //! (dimension, approximate particle count, steps, threads; flags, comma-separated:
 //! `shuffled` adds the particles in a random order instead of the lattice's,
-//! `unordered` turns off the cell-order storage, `warm=N` runs N steps of the collapse
+//! `unordered` turns off the cell-order storage, `symmetric` cuts the scene by mirror
+//! planes (a half column in 2D, a quarter cylinder in 3D, as the examples run them),
+//! `warm=N` runs N steps of the collapse
 //! before the timing instead of 10, so that the sand is flowing: the elastic states
 //! are then no longer aligned with the lattice axes, as they are at rest;
 //! `pass=neighbors` (the neighbour rebuild with the start-of-step geometry),
@@ -18,16 +20,24 @@ use sph_core::simulation::Pass;
 use std::time::Instant;
 use support::collapse;
 
-fn run<const D: usize>(
-    n: usize,
-    steps: u64,
-    threads: Option<usize>,
+/// The scene and timing flags of the command line (see the module's documentation).
+struct Flags {
     shuffle: bool,
     reorder: bool,
+    symmetric: bool,
     warm: u64,
     pass: Option<Pass>,
-) {
-    let mut sim = collapse::<D>(n, threads, shuffle, reorder);
+}
+
+fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>, flags: &Flags) {
+    let Flags {
+        shuffle,
+        reorder,
+        symmetric,
+        warm,
+        pass,
+    } = *flags;
+    let mut sim = collapse::<D>(n, threads, shuffle, reorder, symmetric);
     sim.step(warm).unwrap();
     let start = Instant::now();
     match pass {
@@ -41,8 +51,9 @@ fn run<const D: usize>(
     let secs = start.elapsed().as_secs_f64();
     let p_steps = sim.sediment.len() as f64 * steps as f64;
     println!(
-        "{D}D, {} particles{}{}, {steps} {}, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
+        "{D}D, {} particles{}{}{}, {steps} {}, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
         sim.sediment.len(),
+        if symmetric { " (mirror planes)" } else { "" },
         if shuffle { " (shuffled)" } else { "" },
         if reorder { "" } else { " (unordered)" },
         pass.map_or("steps".to_string(), |p| format!("{p:?} passes")),
@@ -63,6 +74,7 @@ fn main() {
     let flags = args.get(4).cloned().unwrap_or_default();
     let shuffle = flags.split(',').any(|f| f == "shuffled");
     let reorder = !flags.split(',').any(|f| f == "unordered");
+    let symmetric = flags.split(',').any(|f| f == "symmetric");
     let warm: u64 = flags
         .split(',')
         .find_map(|f| f.strip_prefix("warm="))
@@ -77,9 +89,16 @@ fn main() {
             "momentum" => Pass::Momentum,
             other => panic!("pass= must be neighbors, geometry, stress or momentum, got `{other}`"),
         });
+    let flags = Flags {
+        shuffle,
+        reorder,
+        symmetric,
+        warm,
+        pass,
+    };
     match dim {
-        2 => run::<2>(n, steps, threads, shuffle, reorder, warm, pass),
-        3 => run::<3>(n, steps, threads, shuffle, reorder, warm, pass),
+        2 => run::<2>(n, steps, threads, &flags),
+        3 => run::<3>(n, steps, threads, &flags),
         _ => panic!("dimension must be 2 or 3"),
     }
 }

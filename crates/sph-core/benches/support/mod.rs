@@ -5,6 +5,7 @@ use sph_core::boundary::WallMotion;
 use sph_core::material::{DruckerPrager, DruckerPragerMatch, MaterialParams};
 use sph_core::math::VecD;
 use sph_core::simulation::{Config, InitialStress, Simulation};
+use sph_core::symmetry::SymmetryPlane;
 
 /// The seed's sand (cases.md §1) with the given Drucker–Prager match.
 pub fn sand(dp_match: DruckerPragerMatch) -> DruckerPrager {
@@ -39,23 +40,39 @@ pub fn lattice<const D: usize>(lo: [f64; D], n: [usize; D], dx: f64) -> Vec<VecD
 /// The profiling scene: an aspect-2 column (2D, plane-strain match) or an aspect-1
 /// cylinder (3D, compression cone) of about `n` particles at dx = 0.01 m on a floor of
 /// three layers, stress at rest; with `shuffle` the particles are added in a fixed
-/// pseudo-random order (what long runs drift towards as particles mix).
+/// pseudo-random order (what long runs drift towards as particles mix). With
+/// `symmetric`, mirror planes `x[d] = 0` for every horizontal axis, as the examples run
+/// their scenes: in 2D the column stands against its plane (a half column), in 3D the
+/// cylinder (of about `4 n` particles whole) is cut to its quarter of positive `x` and
+/// `y`.
 #[allow(dead_code)]
 pub fn collapse<const D: usize>(
     n: usize,
     threads: Option<usize>,
     shuffle: bool,
     reorder: bool,
+    symmetric: bool,
 ) -> Simulation<D> {
     let dx = 0.01;
     let mut config = Config::new(dx);
     config.reorder = reorder;
+    let n = if symmetric && D == 3 { 4 * n } else { n };
+    if symmetric {
+        config.symmetry_planes = (0..D - 1)
+            .map(|axis| SymmetryPlane {
+                axis,
+                position: 0.0,
+            })
+            .collect();
+    }
     let mut sim = Simulation::<D>::new(config, threads).unwrap();
+    // The part of the scene on the positive side of the planes.
+    let kept = |x: &VecD<D>| !symmetric || (0..D - 1).all(|d| x[d] > 0.0);
     let (pts, dp_match) = if D == 2 {
         // Aspect-2 column: width w, height 2w.
         let w = ((n as f64 / 2.0).sqrt()).round() as usize;
         let mut lo = [0.0; D];
-        lo[0] = -(w as f64) * dx;
+        lo[0] = if symmetric { 0.0 } else { -(w as f64) * dx };
         let mut cells = [w; D];
         cells[1] = 2 * w;
         let mut floor_lo = [0.0; D];
@@ -63,9 +80,13 @@ pub fn collapse<const D: usize>(
         floor_lo[1] = -3.0 * dx;
         let mut floor_n = [12 * w; D];
         floor_n[1] = 3;
-        sim.add_wall(&lattice(floor_lo, floor_n, dx), WallMotion::fixed())
-            .unwrap();
-        (lattice(lo, cells, dx), DruckerPragerMatch::PlaneStrain)
+        let floor: Vec<_> = lattice(floor_lo, floor_n, dx)
+            .into_iter()
+            .filter(kept)
+            .collect();
+        sim.add_wall(&floor, WallMotion::fixed()).unwrap();
+        let pts = lattice(lo, cells, dx).into_iter().filter(kept).collect();
+        (pts, DruckerPragerMatch::PlaneStrain)
     } else {
         // Aspect-1 cylinder of radius r: pi r^2 * r / dx^3 = n.
         let r = ((n as f64 / std::f64::consts::PI).cbrt()).round() as usize;
@@ -78,11 +99,14 @@ pub fn collapse<const D: usize>(
         floor_lo[D - 1] = -3.0 * dx;
         let mut floor_n = [6 * r; D];
         floor_n[D - 1] = 3;
-        sim.add_wall(&lattice(floor_lo, floor_n, dx), WallMotion::fixed())
-            .unwrap();
+        let floor: Vec<_> = lattice(floor_lo, floor_n, dx)
+            .into_iter()
+            .filter(kept)
+            .collect();
+        sim.add_wall(&floor, WallMotion::fixed()).unwrap();
         let pts = lattice(lo, cells, dx)
             .into_iter()
-            .filter(|x| x[0] * x[0] + x[1] * x[1] < rr * rr)
+            .filter(|x| x[0] * x[0] + x[1] * x[1] < rr * rr && kept(x))
             .collect();
         (pts, DruckerPragerMatch::CompressionCone)
     };
