@@ -190,3 +190,53 @@ def test_mohr_coulomb_mobilises_the_friction_angle_at_every_lode_parameter():
 def test_mobilised_friction_rejects_a_bad_shape():
     with pytest.raises(granusph.ParameterError, match="stress"):
         measure.mobilised_friction(np.zeros((4, 2, 2)))
+
+
+def _block_collapse_3d(material, steps=150):
+    """A small 3D block on a floor, run ``steps`` steps; returns (positions, warnings)."""
+    import warnings
+
+    from granusph import scenes
+
+    dx = 0.05
+    sim = granusph.Simulation(3, particle_spacing=dx, threads=1)
+    n = scenes.wall_layers(sim.smoothing_length, dx)
+    sim.add_wall(scenes.block([-0.4 - n * dx, -0.4 - n * dx, -n * dx], [0.4 + n * dx,
+                              0.4 + n * dx, 0.0], dx))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sim.add_sediment(scenes.block([-0.1, -0.1, 0.0], [0.1, 0.1, 0.4], dx), material)
+    sim.step(steps)
+    return sim.positions, caught
+
+
+def test_default_match_is_the_seeds_choice_for_the_scene_dimension(sand):
+    """physics.md, "Material": the associative plane-strain match in 2D and the
+    compression cone in 3D are the defaults. A material left at ``match=None`` is the
+    plane-strain one on its own and in 2D, and a 3D scene runs it as the compression
+    cone, with no warning; an explicit plane-strain match in 3D still warns."""
+    assert sand.match_is_default and sand.match == "plane_strain"
+    assert "match=None" in repr(sand)
+    assert sand.for_dimension(2) is sand
+    cone = sand.for_dimension(3)
+    assert cone.match == "compression_cone" and not cone.match_is_default
+    assert cone.alpha_phi == pytest.approx(6 * np.sin(np.radians(37)) / (3 - np.sin(np.radians(37))))
+    explicit = {k: getattr(sand, k) for k in ("density", "youngs_modulus", "poisson_ratio",
+                                              "friction_angle", "dilation_angle", "cohesion")}
+    plane = granusph.DruckerPrager(**explicit, match="plane_strain")
+    assert plane.for_dimension(3) is plane and not plane.match_is_default
+
+    default_run, default_warnings = _block_collapse_3d(sand)
+    cone_run, _ = _block_collapse_3d(cone)
+    plane_run, plane_warnings = _block_collapse_3d(plane)
+    assert not default_warnings
+    assert any("plane-strain" in str(w.message) for w in plane_warnings)
+    # The same arithmetic as the explicit cone, bit for bit; not that of plane strain.
+    np.testing.assert_array_equal(default_run, cone_run)
+    assert np.abs(default_run - plane_run).max() > 1e-6
+
+
+def test_match_must_be_a_name_or_none():
+    with pytest.raises(granusph.InputError, match="match"):
+        granusph.DruckerPrager(density=2016.0, youngs_modulus=20.16e6, poisson_ratio=0.3,
+                               friction_angle=37.0, match=3)

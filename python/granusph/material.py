@@ -14,6 +14,10 @@ __all__ = ["DruckerPrager", "DP_MATCHES", "MATCHES"]
 #: The Drucker–Prager matches to Mohr–Coulomb, by name (physics.md, "Material").
 DP_MATCHES = ("compression_cone", "extension_cone", "plane_strain", "plane_strain_psi0")
 
+#: The seed's match in each dimension (physics.md, "Material"): what ``match=None``
+#: resolves to in a scene of that dimension.
+_DEFAULT_MATCH = {2: "plane_strain", 3: "compression_cone"}
+
 #: Every accepted ``match``: the cones, and ``"mohr_coulomb"``, the Mohr–Coulomb surface
 #: itself (an extension of physics.md; see :class:`DruckerPrager`).
 MATCHES = DP_MATCHES + ("mohr_coulomb",)
@@ -50,11 +54,16 @@ class DruckerPrager(_core.DruckerPrager):
         Dilation angle ``psi`` (degrees), in [0, friction_angle].
     cohesion : float, default 0
         Cohesion ``c`` (Pa), >= 0.
-    match : str, default "plane_strain"
+    match : str or None, default None
         How the cone is matched to Mohr–Coulomb: ``"compression_cone"``,
         ``"extension_cone"``, ``"plane_strain"`` (associative, the seed's 2D choice) or
-        ``"plane_strain_psi0"``. Use ``"compression_cone"`` for 3D scenes (the seed's 3D
-        choice) and for triaxial calibration against ``6 sin(phi) / (3 - sin(phi))``.
+        ``"plane_strain_psi0"``. ``None`` takes the seed's choice for the dimension
+        the material is used in (physics.md, "Material"): a 2D scene uses
+        ``"plane_strain"``, a 3D scene ``"compression_cone"``
+        (:meth:`for_dimension`). Outside a scene (the element tests, :meth:`update`,
+        ``alpha_phi``) such a material is the 2D one, ``"plane_strain"``, and
+        ``match_is_default`` is true. Use ``"compression_cone"`` for triaxial
+        calibration against ``6 sin(phi) / (3 - sin(phi))``.
         ``"mohr_coulomb"`` replaces the cone by the Mohr–Coulomb surface itself,
         ``F = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi)`` on the ordered principal
         stresses with the potential of ``dilation_angle`` (returned onto its faces,
@@ -68,6 +77,39 @@ class DruckerPrager(_core.DruckerPrager):
     ParameterError
         A parameter outside its range; the message names it and the range.
     """
+
+    def __new__(cls, *, density, youngs_modulus, poisson_ratio, friction_angle,
+                dilation_angle=0.0, cohesion=0.0, match=None):
+        if match is not None and not isinstance(match, str):
+            raise InputError(f"`match` must be one of {', '.join(MATCHES)} or None, "
+                             f"got {match!r}")
+        self = super().__new__(cls, density=density, youngs_modulus=youngs_modulus,
+                               poisson_ratio=poisson_ratio, friction_angle=friction_angle,
+                               dilation_angle=dilation_angle, cohesion=cohesion,
+                               match=_DEFAULT_MATCH[2] if match is None else match)
+        self._match_is_default = match is None
+        return self
+
+    @property
+    def match_is_default(self) -> bool:
+        """Whether ``match`` was left to the dimension (``match=None``): such a material
+        is ``"plane_strain"`` in 2D and outside a scene, ``"compression_cone"`` in a 3D
+        scene."""
+        return self._match_is_default
+
+    def for_dimension(self, dim: int) -> "DruckerPrager":
+        """The material a scene of dimension ``dim`` (2 or 3) uses: itself when its
+        ``match`` was given, else a copy with the seed's match for ``dim``
+        (``"plane_strain"`` in 2D, ``"compression_cone"`` in 3D)."""
+        if dim not in _DEFAULT_MATCH:
+            raise InputError(f"`dim` must be 2 or 3, got {dim!r}")
+        if not self._match_is_default or self.match == _DEFAULT_MATCH[dim]:
+            return self
+        return DruckerPrager(density=self.density, youngs_modulus=self.youngs_modulus,
+                             poisson_ratio=self.poisson_ratio,
+                             friction_angle=self.friction_angle,
+                             dilation_angle=self.dilation_angle, cohesion=self.cohesion,
+                             match=_DEFAULT_MATCH[dim])
 
     def update(self, f, be, *, plane_strain: bool = False):
         """One material update: ``(f, be_n) -> (tau, be_{n+1})``.
@@ -136,5 +178,5 @@ class DruckerPrager(_core.DruckerPrager):
             f"DruckerPrager(density={self.density!r}, youngs_modulus={self.youngs_modulus!r}, "
             f"poisson_ratio={self.poisson_ratio!r}, friction_angle={self.friction_angle!r}, "
             f"dilation_angle={self.dilation_angle!r}, cohesion={self.cohesion!r}, "
-            f"match={self.match!r})"
+            f"match={None if self._match_is_default else self.match!r})"
         )

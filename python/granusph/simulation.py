@@ -11,6 +11,7 @@ import numpy as np
 
 from . import _core
 from .errors import InputError, ParameterError
+from .material import DruckerPrager
 
 __all__ = ["Simulation"]
 
@@ -91,6 +92,9 @@ class Simulation(_core.Simulation):
         positions : array_like, shape (N, dim)
             Particle centres (m), on the lattice of spacing ``particle_spacing``.
         material : DruckerPrager
+            A material whose ``match`` was left at ``None`` takes the seed's match for
+            the scene's dimension (``DruckerPrager.for_dimension``): plane strain in 2D,
+            the compression cone in 3D.
         initial_stress : {"geostatic", "none"} or array_like
             Geostatic: ``sigma_v = -rho_0 g (h_top - z)`` in each vertical column of
             particles and ``K0 sigma_v`` laterally, returned onto the cone where it
@@ -100,6 +104,8 @@ class Simulation(_core.Simulation):
         """
         if not isinstance(material, _core.DruckerPrager):
             raise InputError("`material` must be a granusph.DruckerPrager")
+        if isinstance(material, DruckerPrager):
+            material = material.for_dimension(self.dim)
         if self.dim == 3 and material.match == "plane_strain":
             import warnings
 
