@@ -1584,11 +1584,12 @@ impl<const D: usize> Simulation<D> {
                         *be = SymTensor::from_upper(&u.elastic_left_cauchy_green);
                         *tau = SymTensor::from_upper(&u.kirchhoff_stress);
                         *branch = u.branch;
-                        // P = det(f) sigma f^-T = (rho_n / rho_0) tau f^-T.
-                        let scale = s.density[i] / s.reference_density[i];
-                        let f_inv_t = f.try_inverse().unwrap_or_else(Mat3::zeros).transpose();
-                        *p = in_plane(&(u.kirchhoff_stress * f_inv_t * scale));
-                        *rho = s.density[i] / f.determinant();
+                        // P = det(f) sigma f^-T = (rho_n / rho_0) tau f^-T, with
+                        // f^-T = cof(f) / det(f) (the update has checked det(f) > 0).
+                        let (cofactor, det) = cofactors(&f);
+                        let scale = s.density[i] / s.reference_density[i] / det;
+                        *p = in_plane(&(u.kirchhoff_stress * cofactor * scale));
+                        *rho = s.density[i] / det;
                         *st = if p.iter().all(|x| x.is_finite()) && rho.is_finite() {
                             STATUS_OK
                         } else {
@@ -2048,6 +2049,18 @@ fn shepard_and_displacement<const D: usize>(
         });
 }
 
+/// The cofactor matrix of `f` (`cof(f) = det(f) f^-T`) and the determinant, from it.
+#[inline]
+fn cofactors(f: &Mat3) -> (Mat3, Real) {
+    let c = Mat3::from_fn(|r, k| {
+        let (r1, r2) = ((r + 1) % 3, (r + 2) % 3);
+        let (k1, k2) = ((k + 1) % 3, (k + 2) % 3);
+        f[(r1, k1)] * f[(r2, k2)] - f[(r1, k2)] * f[(r2, k1)]
+    });
+    let det = f[(0, 0)] * c[(0, 0)] + f[(0, 1)] * c[(0, 1)] + f[(0, 2)] * c[(0, 2)];
+    (c, det)
+}
+
 /// Whether the pair loops of the deformation-gradient and momentum passes take their
 /// AVX2 copies ([`crate::neighbors::simd_level`] at AVX2 or above; the AVX2 copies at
 /// the AVX-512 level too). The copies are the same source compiled for AVX2 without
@@ -2200,6 +2213,24 @@ mod tests {
                 run.1 == runs[0].1,
                 "the {level:?} and baseline paths differ in 3D"
             );
+        }
+    }
+
+    #[test]
+    fn cofactors_give_the_inverse_transpose_and_the_determinant() {
+        // Deformation gradients near the identity and far from it (with shear and a
+        // reflection-free rotation), against nalgebra's inverse and determinant.
+        let cases = [
+            Mat3::identity(),
+            Mat3::new(1.01, 0.002, -0.003, 0.004, 0.99, 0.001, -0.002, 0.003, 1.02),
+            Mat3::new(0.6, 0.8, 0.1, -0.8, 0.6, 0.2, 0.05, -0.1, 1.7),
+            Mat3::new(2.0, 0.0, 0.0, 0.0, 0.5, 0.3, 0.0, 0.0, 1.0),
+        ];
+        for f in cases {
+            let (c, det) = cofactors(&f);
+            let inv_t = f.try_inverse().unwrap().transpose();
+            assert!((det - f.determinant()).abs() <= 1e-15 * det.abs(), "{f}");
+            assert!((c / det - inv_t).norm() <= 1e-14 * inv_t.norm(), "{f}");
         }
     }
 

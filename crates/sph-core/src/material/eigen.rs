@@ -45,9 +45,18 @@ impl Spectral {
                 principal[2],
             );
         }
+        // sum_A g_A n_A (x) n_A entry by entry, the upper triangle mirrored: the
+        // result is symmetric exactly, in 18 products instead of two 3x3 products.
         let v = &self.vectors;
-        let d = Mat3::from_diagonal(&Vec3::from(principal));
-        v * d * v.transpose()
+        let mut out = Mat3::zeros();
+        for r in 0..3 {
+            for c in r..3 {
+                let x = (0..3).fold(0.0, |acc, k| acc + v[(r, k)] * principal[k] * v[(c, k)]);
+                out[(r, c)] = x;
+                out[(c, r)] = x;
+            }
+        }
+        out
     }
 }
 
@@ -120,7 +129,7 @@ pub fn closed_form(m: &Mat3) -> Option<Spectral> {
             planar: false,
         });
     }
-    let b = a / p;
+    let b = a * (1.0 / p);
     let phi = (0.5 * b.determinant()).clamp(-1.0, 1.0).acos() / 3.0;
     let root = if phi < std::f64::consts::FRAC_PI_6 {
         2.0 * phi.cos()
@@ -140,12 +149,13 @@ pub fn closed_form(m: &Mat3) -> Option<Spectral> {
     ]
     .into_iter()
     .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))?;
-    let v = v.normalize();
+    let v = v * (1.0 / v.norm());
     // An orthonormal basis (u, w) of the plane orthogonal to v.
     let k = v.iamin();
     let mut axis = Vec3::zeros();
     axis[k] = 1.0;
-    let u = v.cross(&axis).normalize();
+    let u = v.cross(&axis);
+    let u = u * (1.0 / u.norm());
     let w = v.cross(&u);
     let (au, aw) = (a * u, a * w);
     let (values, c, s) = symmetric_2x2(u.dot(&au), 0.5 * (u.dot(&aw) + w.dot(&au)), w.dot(&aw));
