@@ -223,6 +223,11 @@ pub struct Simulation<const D: usize> {
     /// Scratch of the neighbour rebuild: the sediment particles near the planes, for
     /// sediment and for wall queries.
     image_scratch: (Vec<u32>, Vec<u32>),
+    /// Scratch of the step: each wall group's prescribed displacement over the step and
+    /// its acceleration at the step's end.
+    group_scratch: (Vec<VecD<D>>, Vec<VecD<D>>),
+    /// Scratch of the neighbour rebuild: the cycles of the cell-order permutation.
+    reorder_cycles: Cycles,
     /// Sediment volumes `m / rho` at the start of the step.
     volume: Vec<Real>,
     /// The sediment–sediment and sediment–wall pairs inside the support at the start of
@@ -387,6 +392,8 @@ impl<const D: usize> Simulation<D> {
             threads,
             displacement: Vec::new(),
             image_scratch: Default::default(),
+            group_scratch: Default::default(),
+            reorder_cycles: Cycles::default(),
             volume: Vec::new(),
             sediment_pairs: ActivePairs::default(),
             wall_pairs: ActivePairs::default(),
@@ -730,7 +737,8 @@ impl<const D: usize> Simulation<D> {
                     *p = in_plane(&(tau.to_mat3() * (rho / rho0)))
                 });
             self.wall_shepard_and_displacement(&vec![VecD::<D>::zeros(); self.motions.len()]);
-            let wall_acc = self.wall_accelerations(0.0);
+            let mut wall_acc = Vec::new();
+            self.wall_accelerations(0.0, &mut wall_acc);
             self.wall_stress(&wall_acc, 0.0);
             self.accelerations(0.0)?;
             Ok(())
@@ -877,7 +885,8 @@ impl<const D: usize> Simulation<D> {
         if order.iter().enumerate().all(|(k, &i)| k == i as usize) {
             return;
         }
-        let cycles = Cycles::of(order);
+        self.reorder_cycles.rebuild(order);
+        let cycles = &self.reorder_cycles;
         let s = &mut self.sediment;
         cycles.apply(&mut s.position);
         cycles.apply(&mut s.velocity);
@@ -917,18 +926,23 @@ impl<const D: usize> Simulation<D> {
         &self.insertion_index
     }
 
-    /// Per wall group: prescribed displacement over `[t, t + dt]`.
-    fn wall_displacements(&self, t: Real, dt: Real) -> Vec<VecD<D>> {
-        self.motions
-            .iter()
-            .map(|m| m.displacement(t + dt) - m.displacement(t))
-            .collect()
+    /// Per wall group: prescribed displacement over `[t, t + dt]`, into `out` (cleared
+    /// first; its buffer reused).
+    fn wall_displacements(&self, t: Real, dt: Real, out: &mut Vec<VecD<D>>) {
+        out.clear();
+        out.extend(
+            self.motions
+                .iter()
+                .map(|m| m.displacement(t + dt) - m.displacement(t)),
+        );
     }
 
-    /// Per wall group: acceleration at `t`.
-    fn wall_accelerations(&self, t: Real) -> Vec<VecD<D>> {
+    /// Per wall group: acceleration at `t`, into `out` (cleared first; its buffer
+    /// reused).
+    fn wall_accelerations(&self, t: Real, out: &mut Vec<VecD<D>>) {
         let dt = if self.dt > 0.0 { self.dt } else { 1e-6 };
-        self.motions.iter().map(|m| m.acceleration(t, dt)).collect()
+        out.clear();
+        out.extend(self.motions.iter().map(|m| m.acceleration(t, dt)));
     }
 
     /// Gravity at time `t`, with the optional linear ramp.
@@ -1684,10 +1698,13 @@ impl<const D: usize> Simulation<D> {
         impulse.resize(self.motions.len(), VecD::<D>::zeros());
         self.add_wall_forces(&mut impulse, dt);
         self.wall_impulse = impulse;
-        let group_du = self.wall_displacements(t, dt);
+        // The wall groups' displacements and accelerations, in buffers kept between
+        // steps (a step allocates nothing).
+        let (mut group_du, mut group_acc) = std::mem::take(&mut self.group_scratch);
+        self.wall_displacements(t, dt, &mut group_du);
         // The accelerations built in this step drive the next one, from t + dt: the wall
         // acceleration and the gravity ramp are taken there.
-        let group_acc = self.wall_accelerations(t + dt);
+        self.wall_accelerations(t + dt, &mut group_acc);
         // 1. Kinematics: v_{n+1} = v_n + dt a_n, du = dt v_{n+1}; with it the volumes, the
         // in-support pairs at the start-of-step positions and (2a) the wall displacement
         // mirrored from the sediment.
@@ -1696,6 +1713,7 @@ impl<const D: usize> Simulation<D> {
         let tally = self.stress_pass()?;
         // 6. Wall stress from the new sediment stress.
         self.wall_stress(&group_acc, t + dt);
+        self.group_scratch = (group_du, group_acc);
         // 7. Accelerations at the start-of-step positions and densities.
         self.accelerations(t + dt)?;
         // 8. Commit the step and move; the same pass tests the neighbour lists' skin.
@@ -1954,19 +1972,32 @@ impl<const D: usize> Simulation<D> {
 
 /// A permutation `v[k] <- v[order[k]]` as its cycles, to apply in place to many arrays
 /// without allocating a copy of each (a large transient copy per array would raise the
-/// peak memory of every rebuild).
+/// peak memory of every rebuild). Kept by the simulation and rebuilt into its own
+/// buffers at each reordering, so that a rebuild allocates nothing.
+#[derive(Debug, Clone, Default)]
 struct Cycles {
     /// The cycles one after another, each as the slots it visits from its start.
     slots: Vec<u32>,
     /// `slots[starts[c]..starts[c + 1]]` is cycle `c`.
     starts: Vec<u32>,
+    /// Scratch of [`Self::rebuild`]: the slots visited so far.
+    seen: Vec<bool>,
 }
 
 impl Cycles {
-    fn of(order: &[u32]) -> Self {
-        let mut seen = vec![false; order.len()];
-        let mut slots = Vec::with_capacity(order.len());
-        let mut starts = vec![0u32];
+    /// The cycles of `order`, into the buffers of the last call.
+    fn rebuild(&mut self, order: &[u32]) {
+        let Self {
+            slots,
+            starts,
+            seen,
+        } = self;
+        seen.clear();
+        seen.resize(order.len(), false);
+        slots.clear();
+        slots.reserve(order.len());
+        starts.clear();
+        starts.push(0);
         for first in 0..order.len() {
             if seen[first] || order[first] as usize == first {
                 continue;
@@ -1979,7 +2010,6 @@ impl Cycles {
             }
             starts.push(slots.len() as u32);
         }
-        Self { slots, starts }
     }
 
     fn apply<T: Copy>(&self, v: &mut [T]) {
