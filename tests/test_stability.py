@@ -69,7 +69,8 @@ def test_confined_column_stress_field_is_smooth():
                    "or without artificial viscosity, 0.44-0.48 at dx = 0.01 to 0.0025 m: "
                    "the stress that balances gravity on the disordered arrangement the "
                    "flow leaves (smoothing it leaves 28-57% of gravity unbalanced; particle "
-                   "shifting without a remap of the state left 0.30-0.45); see "
+                   "shifting, with or without a remap of the state, left 0.30-0.45 in deposits "
+                   "that kept their shape); see "
                    "docs/stability.md")
 def test_deposit_stress_field_has_no_checkerboard(tallest_column):
     sim, _ = tallest_column
