@@ -16,6 +16,7 @@ pub mod kernel;
 pub mod material;
 pub mod math;
 pub mod neighbors;
+mod pair_sums;
 pub mod particles;
 pub mod simulation;
 pub mod symmetry;

@@ -17,6 +17,15 @@ pub type VecD<const D: usize> = nalgebra::SVector<Real, D>;
 /// A `D`x`D` matrix.
 pub type MatD<const D: usize> = nalgebra::SMatrix<Real, D, D>;
 
+/// The entries of a slice of fixed-size matrices (vectors included) as one slice,
+/// column-major within each: `R * C` numbers a matrix.
+#[inline]
+pub fn flat<const R: usize, const C: usize>(m: &[nalgebra::SMatrix<Real, R, C>]) -> &[Real] {
+    // SAFETY: `SMatrix` is `repr(C)` over `ArrayStorage`, a `repr(transparent)`
+    // `[[Real; R]; C]` (and zero-sized markers): `R * C` contiguous numbers, no padding.
+    unsafe { std::slice::from_raw_parts(m.as_ptr() as *const Real, m.len() * R * C) }
+}
+
 /// Degrees to radians.
 #[inline]
 pub fn radians(degrees: Real) -> Real {

@@ -1135,6 +1135,26 @@ impl<const D: usize> Simulation<D> {
         factors
     }
 
+    /// The kernel, the neighbours' positions and their volumes for the 3D pair sums
+    /// (`pair_sums`): of the sediment neighbours, or with `walls` of the wall ones.
+    #[inline(always)]
+    fn pair_geometry(&self, walls: bool) -> crate::pair_sums::PairGeometry<'_> {
+        use crate::pair_sums::{PairGeometry, Volumes};
+        if walls {
+            PairGeometry {
+                kernel: &self.kernel,
+                position: crate::math::flat(&self.walls.position),
+                volume: Volumes::All(self.config.particle_spacing.powi(D as i32)),
+            }
+        } else {
+            PairGeometry {
+                kernel: &self.kernel,
+                position: crate::math::flat(&self.sediment.position),
+                volume: Volumes::Each(&self.volume),
+            }
+        }
+    }
+
     /// Checks that the per-particle data a pair loop reads by neighbour index without
     /// bounds checks covers every index of the sediment-sediment list (`sediment`) and
     /// of the sediment-wall list (`walls`): one check a particle instead of several a
@@ -1270,30 +1290,72 @@ impl<const D: usize> Simulation<D> {
     /// neighbours; the wall terms, as forces on particle i (`m_i` times them), are also
     /// written into `wall_force` by wall group.
     #[inline(always)]
-    fn acceleration_of(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
+    fn acceleration_of(&self, wide: bool, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
         let sed = &self.sediment;
         let volume = &self.volume;
         let wall_p = &self.walls.piola_stress;
-        let wall_volume = self.config.particle_spacing.powi(D as i32);
         let pi = sed.piola_stress[i];
         let mut sum = VecD::<D>::zeros();
         self.check_gather_lengths(
-            &[sed.piola_stress.len(), volume.len()],
-            &[wall_p.len(), self.walls.group.len()],
+            &[sed.piola_stress.len(), volume.len(), sed.position.len()],
+            &[
+                wall_p.len(),
+                self.walls.group.len(),
+                self.walls.position.len(),
+            ],
         );
-        self.for_each_sediment_pair(i, |j, gw| {
-            // SAFETY: j < the list's targets (checked against these lengths above).
-            let (pj, vj) = unsafe { (gather(&sed.piola_stress, j), gather(volume, j)) };
-            sum += (pi + pj) * (gw * vj);
-        });
         wall_force.fill(VecD::<D>::zeros());
-        self.for_each_wall_pair(i, |w, gw| {
-            // SAFETY: w < the list's targets (checked against these lengths above).
-            let (pw, group) = unsafe { (gather(wall_p, w), gather(&self.walls.group, w)) };
-            let term = (pi + pw) * (gw * wall_volume);
-            sum += term;
-            wall_force[group as usize] += term;
-        });
+        if D == 3 {
+            // Four pairs at a time, the kernel gradients in the same loop (`pair_sums`):
+            // another order of the same terms. The walls too where they form one group
+            // (their terms are then that group's force).
+            let xi = std::array::from_fn(|a| sed.position[i][a]);
+            let pi = std::array::from_fn(|c| pi.as_slice()[c]);
+            let n = &self.neighbors;
+            // SAFETY: every index is below its list's targets, and so below the lengths
+            // checked above (check_gather_lengths), as is i; the pairs lie inside the
+            // support (the start-of-step partition put them there); `wide` only with
+            // AVX2.
+            let part = unsafe {
+                crate::pair_sums::momentum(
+                    wide,
+                    xi,
+                    pi,
+                    self.sediment_pairs.of(&n.sediment_sediment, i),
+                    self.pair_geometry(false),
+                    crate::math::flat(&sed.piola_stress),
+                )
+            };
+            for a in 0..D {
+                sum[a] = part[a];
+            }
+            if wall_force.len() == 1 {
+                // SAFETY: as above.
+                let part = unsafe {
+                    crate::pair_sums::momentum(
+                        wide,
+                        xi,
+                        pi,
+                        self.wall_pairs.of(&n.sediment_wall, i),
+                        self.pair_geometry(true),
+                        crate::math::flat(wall_p),
+                    )
+                };
+                for a in 0..D {
+                    sum[a] += part[a];
+                    wall_force[0][a] = part[a];
+                }
+            } else {
+                self.add_wall_momentum(i, &mut sum, wall_force);
+            }
+        } else {
+            self.for_each_sediment_pair(i, |j, gw| {
+                // SAFETY: j < the list's targets (checked against these lengths above).
+                let (pj, vj) = unsafe { (gather(&sed.piola_stress, j), gather(volume, j)) };
+                sum += (pi + pj) * (gw * vj);
+            });
+            self.add_wall_momentum(i, &mut sum, wall_force);
+        }
         let to_force = sed.mass[i] / sed.density[i];
         for f in wall_force.iter_mut() {
             *f *= to_force;
@@ -1307,6 +1369,22 @@ impl<const D: usize> Simulation<D> {
         } else {
             sum / sed.density[i]
         }
+    }
+
+    /// Adds the wall terms of [`Self::acceleration_of`] to `sum`, pair by pair, and each
+    /// to its wall group's entry of `wall_force` (zeroed by the caller).
+    #[inline(always)]
+    fn add_wall_momentum(&self, i: usize, sum: &mut VecD<D>, wall_force: &mut [VecD<D>]) {
+        let pi = self.sediment.piola_stress[i];
+        let wall_p = &self.walls.piola_stress;
+        let wall_volume = self.config.particle_spacing.powi(D as i32);
+        self.for_each_wall_pair(i, |w, gw| {
+            // SAFETY: w < the list's targets (checked by the caller against these lengths).
+            let (pw, group) = unsafe { (gather(wall_p, w), gather(&self.walls.group, w)) };
+            let term = (pi + pw) * (gw * wall_volume);
+            *sum += term;
+            wall_force[group as usize] += term;
+        });
     }
 
     /// [`Self::acceleration_of`], in its AVX2 copy when `wide` ([`wide_pair_loops`]).
@@ -1323,15 +1401,14 @@ impl<const D: usize> Simulation<D> {
             // has AVX2.
             return unsafe { self.acceleration_of_avx2(i, wall_force) };
         }
-        let _ = wide;
-        self.acceleration_of(i, wall_force)
+        self.acceleration_of(wide, i, wall_force)
     }
 
     /// [`Self::acceleration_of`] compiled for AVX2 (not FMA): the same result bit for bit.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn acceleration_of_avx2(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
-        self.acceleration_of(i, wall_force)
+        self.acceleration_of(true, i, wall_force)
     }
 
     /// Monaghan artificial viscosity `-sum_j m_j Pi_ij grad W_ij` (off by default). Walls
@@ -1411,11 +1488,11 @@ impl<const D: usize> Simulation<D> {
     /// (Eq. 24) for the sediment displacements in `self.displacement` and the walls'
     /// mirrored displacements, at the current positions.
     #[inline(always)]
-    fn deformation_gradient_of(&self, i: usize) -> Mat3 {
+    fn deformation_gradient_of(&self, wide: bool, i: usize) -> Mat3 {
         // The correction's test is taken out of the pair loops (as a constant of two
         // copies of them), which the compiler does not do on its own.
         if self.config.gradient_correction {
-            let (grad, moment) = self.deformation_sums::<true>(i);
+            let (grad, moment) = self.deformation_sums::<true>(wide, i);
             // Corrected gradient M^-T grad W: exact for linear fields where the
             // neighbourhood spans the space; elsewhere the plain sum (see
             // CORRECTION_MIN_SINGULAR_VALUE).
@@ -1434,7 +1511,7 @@ impl<const D: usize> Simulation<D> {
                 _ => padded(&grad),
             }
         } else {
-            padded(&self.deformation_sums::<false>(i).0)
+            padded(&self.deformation_sums::<false>(wide, i).0)
         }
     }
 
@@ -1448,8 +1525,7 @@ impl<const D: usize> Simulation<D> {
             // has AVX2.
             return unsafe { self.deformation_gradient_avx2(i) };
         }
-        let _ = wide;
-        self.deformation_gradient_of(i)
+        self.deformation_gradient_of(wide, i)
     }
 
     /// [`Self::deformation_gradient_of`] compiled for AVX2 (not FMA): the same result bit
@@ -1457,13 +1533,13 @@ impl<const D: usize> Simulation<D> {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn deformation_gradient_avx2(&self, i: usize) -> Mat3 {
-        self.deformation_gradient_of(i)
+        self.deformation_gradient_of(true, i)
     }
 
     /// `sum_j V_j (du_j - du_i) (x) grad W_ij` and, with `CORRECT`, the moment
     /// `sum_j V_j (x_j - x_i) (x) grad W_ij`, over sediment, wall and image neighbours.
     #[inline(always)]
-    fn deformation_sums<const CORRECT: bool>(&self, i: usize) -> (MatD<D>, MatD<D>) {
+    fn deformation_sums<const CORRECT: bool>(&self, wide: bool, i: usize) -> (MatD<D>, MatD<D>) {
         let sed = &self.sediment;
         let walls = &self.walls;
         let du = &self.displacement;
@@ -1474,27 +1550,64 @@ impl<const D: usize> Simulation<D> {
         let mut grad = MatD::<D>::zeros();
         let mut moment = MatD::<D>::zeros();
         self.check_gather_lengths(
-            &[volume.len(), du.len()],
-            &[walls.mirrored_displacement.len()],
+            &[volume.len(), du.len(), sed.position.len()],
+            &[walls.mirrored_displacement.len(), walls.position.len()],
         );
-        self.for_each_sediment_pair(i, |j, gw| {
-            // SAFETY: j < the list's targets (checked against these lengths above).
-            let (vj, duj) = unsafe { (gather(volume, j), gather(du, j)) };
-            let gw = gw * vj;
-            grad += (duj - dui) * gw.transpose();
-            if CORRECT {
-                moment += (sed.position[j] - xi) * gw.transpose();
+        if D == 3 && !CORRECT {
+            // Four pairs at a time, the kernel gradients in the same loop (`pair_sums`):
+            // another order of the same terms.
+            let n = &self.neighbors;
+            let (x3, du3) = (
+                std::array::from_fn(|a| xi[a]),
+                std::array::from_fn(|a| dui[a]),
+            );
+            // SAFETY: every index is below its list's targets, and so below the lengths
+            // checked above (check_gather_lengths), as is i; the pairs lie inside the
+            // support (the start-of-step partition put them there); `wide` only with
+            // AVX2.
+            let (sediment, wall) = unsafe {
+                (
+                    crate::pair_sums::deformation(
+                        wide,
+                        x3,
+                        du3,
+                        self.sediment_pairs.of(&n.sediment_sediment, i),
+                        self.pair_geometry(false),
+                        crate::math::flat(du),
+                    ),
+                    crate::pair_sums::deformation(
+                        wide,
+                        x3,
+                        du3,
+                        self.wall_pairs.of(&n.sediment_wall, i),
+                        self.pair_geometry(true),
+                        crate::math::flat(&walls.mirrored_displacement),
+                    ),
+                )
+            };
+            for (c, g) in grad.as_mut_slice().iter_mut().enumerate() {
+                *g = sediment[c] + wall[c];
             }
-        });
-        self.for_each_wall_pair(i, |w, gw| {
-            let gw = gw * wall_volume;
-            // SAFETY: w < the list's targets (checked against these lengths above).
-            let duw = unsafe { gather(&walls.mirrored_displacement, w) };
-            grad += (duw - dui) * gw.transpose();
-            if CORRECT {
-                moment += (walls.position[w] - xi) * gw.transpose();
-            }
-        });
+        } else {
+            self.for_each_sediment_pair(i, |j, gw| {
+                // SAFETY: j < the list's targets (checked against these lengths above).
+                let (vj, duj) = unsafe { (gather(volume, j), gather(du, j)) };
+                let gw = gw * vj;
+                grad += (duj - dui) * gw.transpose();
+                if CORRECT {
+                    moment += (sed.position[j] - xi) * gw.transpose();
+                }
+            });
+            self.for_each_wall_pair(i, |w, gw| {
+                let gw = gw * wall_volume;
+                // SAFETY: w < the list's targets (checked against these lengths above).
+                let duw = unsafe { gather(&walls.mirrored_displacement, w) };
+                grad += (duw - dui) * gw.transpose();
+                if CORRECT {
+                    moment += (walls.position[w] - xi) * gw.transpose();
+                }
+            });
+        }
         self.for_each_image_pair(i, |image, j, gw| {
             let gw = gw * volume[j];
             grad += (image.vector(&du[j]) - dui) * gw.transpose();
@@ -1521,12 +1634,13 @@ impl<const D: usize> Simulation<D> {
         let du = self.in_storage_order(du);
         let saved = std::mem::replace(&mut self.displacement, du);
         let zeros = vec![VecD::<D>::zeros(); self.motions.len()];
+        let wide = wide_pair_loops();
         let out = pool.install(|| {
             self.start_of_step_geometry();
             self.wall_shepard_and_displacement(&zeros);
             (0..self.sediment.len())
                 .into_par_iter()
-                .map(|i| self.deformation_gradient_of(i))
+                .map(|i| self.deformation_gradient_dispatched(wide, i))
                 .collect::<Vec<_>>()
         });
         self.displacement = saved;

@@ -1,0 +1,438 @@
+//! The 3D pair sums of the deformation-gradient and momentum passes over sediment and
+//! wall neighbours, four pairs at a time, with the pairs' kernel gradients computed in
+//! the same loop.
+//!
+//! Each pair's weighted gradient is `g_ij = d F_ij V_j`, `d = x_i - x_j`, with `F_ij`
+//! [`WendlandC6::gradient_factor_inside`] of `sqrt((d_x^2 + d_y^2) + d_z^2)`. The sums:
+//! - deformation: `sum_j (du_j - du_i) (x) g_ij`;
+//! - momentum: `sum_j (P_i + P_j) g_ij`, taken as `S + P_i G` with `G = sum_j g_ij` and
+//!   `S = sum_j P_j g_ij`.
+//!
+//! Pair `k` of a particle's in-support pairs goes to lane `k mod 4`; each lane
+//! accumulates its pairs in order, and the lanes are added as `(l0 + l1) + (l2 + l3)`.
+//! The AVX2 copies load four neighbours' data, transpose it into lanes and perform the
+//! same IEEE operations lane by lane as the baseline copies, which run the lanes one
+//! after another, so the two give the same results bit for bit (no FMA). A partial last
+//! group is padded with its first neighbour at a zero weight (`g = 0`).
+
+use crate::kernel::WendlandC6;
+use crate::math::Real;
+
+/// What every pair sum reads: the kernel, and by neighbour index the neighbours'
+/// positions (3 numbers a particle) and volumes.
+#[derive(Clone, Copy)]
+pub(crate) struct PairGeometry<'a> {
+    pub kernel: &'a WendlandC6,
+    pub position: &'a [Real],
+    pub volume: Volumes<'a>,
+}
+
+/// The neighbours' volumes: one each (sediment) or one for all (walls).
+#[derive(Clone, Copy)]
+pub(crate) enum Volumes<'a> {
+    Each(&'a [Real]),
+    All(Real),
+}
+
+impl PairGeometry<'_> {
+    /// `g_ij` (see the module) of the particle at `xi` and neighbour `j`; zeros (`d`
+    /// times a zero weight) for a padding lane.
+    #[inline(always)]
+    fn weight(&self, xi: &[Real; 3], j: usize, padding: bool) -> [Real; 3] {
+        let x = &self.position[3 * j..3 * j + 3];
+        let d = [xi[0] - x[0], xi[1] - x[1], xi[2] - x[2]];
+        let r2 = (d[0] * d[0] + d[1] * d[1]) + d[2] * d[2];
+        let volume = match self.volume {
+            Volumes::Each(v) => v[j],
+            Volumes::All(v) => v,
+        };
+        let mut w = self.kernel.gradient_factor_inside(r2.sqrt()) * volume;
+        if padding {
+            w *= 0.0;
+        }
+        [d[0] * w, d[1] * w, d[2] * w]
+    }
+
+    /// Calls `visit(lane, j, g_ij)` for the pairs of `index` in their lanes, the last
+    /// group padded (see the module).
+    #[inline(always)]
+    fn for_each_lane(
+        &self,
+        xi: &[Real; 3],
+        index: &[u32],
+        mut visit: impl FnMut(usize, usize, [Real; 3]),
+    ) {
+        for chunk in index.chunks(4) {
+            for l in 0..4 {
+                let (j, padding) = chunk.get(l).map_or((chunk[0], true), |&j| (j, false));
+                let j = j as usize;
+                visit(l, j, self.weight(xi, j, padding));
+            }
+        }
+    }
+}
+
+/// `(l0 + l1) + (l2 + l3)`.
+#[inline(always)]
+fn reduce(l: [Real; 4]) -> Real {
+    (l[0] + l[1]) + (l[2] + l[3])
+}
+
+/// `sum_j (du_j - du_i) (x) g_ij` (column-major 3x3) over the in-support neighbours
+/// `index` of the sediment particle at `xi` with displacement `dui`, the neighbours'
+/// displacements in `displacement` (3 numbers a neighbour).
+///
+/// # Safety
+/// With `n` the largest index plus one, `geometry.position` and `displacement` must hold
+/// at least `3 n` numbers, and `geometry.volume`, if one each, `n`; every neighbour must
+/// lie inside the kernel's support; `wide` only where the processor has AVX2.
+#[inline(always)]
+pub(crate) unsafe fn deformation(
+    wide: bool,
+    xi: [Real; 3],
+    dui: [Real; 3],
+    index: &[u32],
+    geometry: PairGeometry<'_>,
+    displacement: &[Real],
+) -> [Real; 9] {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: as the caller promised.
+        return unsafe { avx2::deformation(xi, dui, index, geometry, displacement) };
+    }
+    let _ = wide;
+    let mut acc = [[0.0; 4]; 9];
+    geometry.for_each_lane(&xi, index, |l, j, g| {
+        let du = &displacement[3 * j..3 * j + 3];
+        for b in 0..3 {
+            for a in 0..3 {
+                acc[a + 3 * b][l] += (du[a] - dui[a]) * g[b];
+            }
+        }
+    });
+    acc.map(reduce)
+}
+
+/// `sum_j (P_i + P_j) g_ij` over the in-support neighbours `index` of the sediment
+/// particle at `xi` with stress `pi` (column-major), the neighbours' stresses in `piola`
+/// (9 numbers a neighbour).
+///
+/// # Safety
+/// As [`deformation`], with `piola` holding at least `9 n` numbers.
+#[inline(always)]
+pub(crate) unsafe fn momentum(
+    wide: bool,
+    xi: [Real; 3],
+    pi: [Real; 9],
+    index: &[u32],
+    geometry: PairGeometry<'_>,
+    piola: &[Real],
+) -> [Real; 3] {
+    #[cfg(target_arch = "x86_64")]
+    let (g, s) = if wide {
+        // SAFETY: as the caller promised.
+        unsafe { avx2::momentum(xi, index, geometry, piola) }
+    } else {
+        momentum_lanes(xi, index, geometry, piola)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let (g, s) = {
+        let _ = wide;
+        momentum_lanes(xi, index, geometry, piola)
+    };
+    std::array::from_fn(|a| s[a] + ((pi[a] * g[0] + pi[3 + a] * g[1]) + pi[6 + a] * g[2]))
+}
+
+/// The momentum sums `G` and `S` (see the module), reduced.
+type MomentumSums = ([Real; 3], [Real; 3]);
+
+/// The baseline copy of the momentum sums: the four lanes one after another.
+#[inline(always)]
+fn momentum_lanes(
+    xi: [Real; 3],
+    index: &[u32],
+    geometry: PairGeometry<'_>,
+    piola: &[Real],
+) -> MomentumSums {
+    let mut g = [[0.0; 4]; 3];
+    let mut s = [[0.0; 4]; 3];
+    geometry.for_each_lane(&xi, index, |l, j, gv| {
+        let p = &piola[9 * j..9 * j + 9];
+        for a in 0..3 {
+            g[a][l] += gv[a];
+            s[a][l] += (p[a] * gv[0] + p[3 + a] * gv[1]) + p[6 + a] * gv[2];
+        }
+    });
+    (g.map(reduce), s.map(reduce))
+}
+
+/// The AVX2 copies (no FMA): four neighbours a group, their data transposed into lanes.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{MomentumSums, PairGeometry, Volumes};
+    use crate::math::Real;
+    use std::arch::x86_64::*;
+
+    /// Transposes four rows of four into four columns.
+    #[inline(always)]
+    unsafe fn transpose(r: [__m256d; 4]) -> [__m256d; 4] {
+        let t0 = _mm256_unpacklo_pd(r[0], r[1]);
+        let t1 = _mm256_unpackhi_pd(r[0], r[1]);
+        let t2 = _mm256_unpacklo_pd(r[2], r[3]);
+        let t3 = _mm256_unpackhi_pd(r[2], r[3]);
+        [
+            _mm256_permute2f128_pd(t0, t2, 0x20),
+            _mm256_permute2f128_pd(t1, t3, 0x20),
+            _mm256_permute2f128_pd(t0, t2, 0x31),
+            _mm256_permute2f128_pd(t1, t3, 0x31),
+        ]
+    }
+
+    /// Three numbers a particle from `data` for the four particles `j`, as three lanes
+    /// (the fourth double of each load masked off: nothing is read past a particle).
+    #[inline(always)]
+    unsafe fn three(data: *const Real, j: [usize; 4]) -> [__m256d; 3] {
+        let mask = _mm256_set_epi64x(0, -1, -1, -1);
+        let t = transpose(j.map(|j| _mm256_maskload_pd(data.add(3 * j), mask)));
+        [t[0], t[1], t[2]]
+    }
+
+    /// The numbers at offsets `j` of `data`, as lanes.
+    #[inline(always)]
+    unsafe fn one(data: *const Real, j: [usize; 4]) -> __m256d {
+        _mm256_set_pd(
+            *data.add(j[3]),
+            *data.add(j[2]),
+            *data.add(j[1]),
+            *data.add(j[0]),
+        )
+    }
+
+    /// [`PairGeometry::weight`] for four neighbours `j` of the particle at `xi` (each
+    /// coordinate broadcast), operation by operation; `mask` (1 or 0 a lane) zeroes the
+    /// padding of a partial group.
+    #[inline(always)]
+    unsafe fn weights(
+        geometry: &PairGeometry<'_>,
+        xi: &[__m256d; 3],
+        j: [usize; 4],
+        mask: Option<__m256d>,
+    ) -> [__m256d; 3] {
+        let k = geometry.kernel;
+        let x = three(geometry.position.as_ptr(), j);
+        let d = [0, 1, 2].map(|a| _mm256_sub_pd(xi[a], x[a]));
+        let r2 = _mm256_add_pd(
+            _mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])),
+            _mm256_mul_pd(d[2], d[2]),
+        );
+        // WendlandC6::gradient_factor_inside.
+        let q = _mm256_mul_pd(_mm256_sqrt_pd(r2), _mm256_set1_pd(k.inv_support()));
+        let one_ = _mm256_set1_pd(1.0);
+        let u = _mm256_sub_pd(one_, q);
+        let u2 = _mm256_mul_pd(u, u);
+        let u4 = _mm256_mul_pd(u2, u2);
+        let poly = _mm256_add_pd(
+            one_,
+            _mm256_mul_pd(
+                q,
+                _mm256_add_pd(_mm256_set1_pd(7.0), _mm256_mul_pd(_mm256_set1_pd(16.0), q)),
+            ),
+        );
+        let scale = _mm256_set1_pd(k.gradient_scale());
+        let f = _mm256_mul_pd(
+            _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(scale, u4), u2), u),
+            poly,
+        );
+        let volume = match geometry.volume {
+            Volumes::Each(v) => one(v.as_ptr(), j),
+            Volumes::All(v) => _mm256_set1_pd(v),
+        };
+        let mut w = _mm256_mul_pd(f, volume);
+        if let Some(mask) = mask {
+            w = _mm256_mul_pd(w, mask);
+        }
+        d.map(|d| _mm256_mul_pd(d, w))
+    }
+
+    /// Calls `visit(j, g)` for each group of four pairs of `index`, the last padded.
+    #[inline(always)]
+    unsafe fn for_each_group(
+        geometry: &PairGeometry<'_>,
+        xi: [Real; 3],
+        index: &[u32],
+        mut visit: impl FnMut([usize; 4], [__m256d; 3]),
+    ) {
+        let xv = xi.map(|c| _mm256_set1_pd(c));
+        let mut chunks = index.chunks_exact(4);
+        for c in &mut chunks {
+            let j = [0, 1, 2, 3].map(|l| c[l] as usize);
+            visit(j, weights(geometry, &xv, j, None));
+        }
+        let rest = chunks.remainder();
+        if !rest.is_empty() {
+            let j = [0, 1, 2, 3].map(|l| *rest.get(l).unwrap_or(&rest[0]) as usize);
+            let mask = [0, 1, 2, 3].map(|l| if l < rest.len() { 1.0 } else { 0.0 });
+            let mask = _mm256_loadu_pd(mask.as_ptr());
+            visit(j, weights(geometry, &xv, j, Some(mask)));
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn reduce(a: __m256d) -> Real {
+        let mut l = [0.0; 4];
+        _mm256_storeu_pd(l.as_mut_ptr(), a);
+        super::reduce(l)
+    }
+
+    /// [`super::deformation`] in AVX2.
+    ///
+    /// # Safety
+    /// The processor must have AVX2; the data as [`super::deformation`] requires.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn deformation(
+        xi: [Real; 3],
+        dui: [Real; 3],
+        index: &[u32],
+        geometry: PairGeometry<'_>,
+        displacement: &[Real],
+    ) -> [Real; 9] {
+        let du = displacement.as_ptr();
+        let dui = dui.map(|c| _mm256_set1_pd(c));
+        let mut acc = [_mm256_setzero_pd(); 9];
+        for_each_group(&geometry, xi, index, |j, g| {
+            let duj = three(du, j);
+            let dd = [0, 1, 2].map(|a| _mm256_sub_pd(duj[a], dui[a]));
+            for b in 0..3 {
+                for a in 0..3 {
+                    acc[a + 3 * b] = _mm256_add_pd(acc[a + 3 * b], _mm256_mul_pd(dd[a], g[b]));
+                }
+            }
+        });
+        acc.map(|a| reduce(a))
+    }
+
+    /// The momentum sums of [`super::momentum`] in AVX2.
+    ///
+    /// # Safety
+    /// The processor must have AVX2; the data as [`super::momentum`] requires.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn momentum(
+        xi: [Real; 3],
+        index: &[u32],
+        geometry: PairGeometry<'_>,
+        piola: &[Real],
+    ) -> MomentumSums {
+        let p = piola.as_ptr();
+        let mut g = [_mm256_setzero_pd(); 3];
+        let mut s = [_mm256_setzero_pd(); 3];
+        for_each_group(&geometry, xi, index, |j, gv| {
+            let lo = transpose(j.map(|j| _mm256_loadu_pd(p.add(9 * j))));
+            let hi = transpose(j.map(|j| _mm256_loadu_pd(p.add(9 * j + 4))));
+            let last = one(p.add(8), j.map(|j| 9 * j));
+            let c = [lo[0], lo[1], lo[2], lo[3], hi[0], hi[1], hi[2], hi[3], last];
+            for a in 0..3 {
+                g[a] = _mm256_add_pd(g[a], gv[a]);
+                let t01 = _mm256_add_pd(_mm256_mul_pd(c[a], gv[0]), _mm256_mul_pd(c[3 + a], gv[1]));
+                let t = _mm256_add_pd(t01, _mm256_mul_pd(c[6 + a], gv[2]));
+                s[a] = _mm256_add_pd(s[a], t);
+            }
+        });
+        (g.map(|a| reduce(a)), s.map(|a| reduce(a)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::Kernel;
+
+    /// A small deterministic generator of test values in [-1, 1).
+    fn values(n: usize, seed: u64) -> Vec<Real> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 11) as Real / (1u64 << 53) as Real) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    /// The two copies of both sums, on every list length from 0 to 39, with volumes one
+    /// each and one for all: the same bits, and the plain pair-by-pair sums to
+    /// round-off.
+    #[test]
+    fn both_copies_agree_bit_for_bit_and_with_the_plain_sums() {
+        let n = 64;
+        // Points within 0.01 m of the origin, all inside a 0.06 m support.
+        let position: Vec<Real> = values(3 * n, 1).iter().map(|v| 0.01 * v).collect();
+        let piola = values(9 * n, 2);
+        let displacement = values(3 * n, 4);
+        let volume: Vec<Real> = values(n, 3).iter().map(|v| 1.0 + v.abs()).collect();
+        let kernel = WendlandC6::new(3, 0.03).unwrap();
+        let each = PairGeometry {
+            kernel: &kernel,
+            position: &position,
+            volume: Volumes::Each(&volume),
+        };
+        let all = PairGeometry {
+            volume: Volumes::All(1.25),
+            ..each
+        };
+        let wide = crate::neighbors::simd::simd_level() >= crate::neighbors::simd::SimdLevel::Avx2;
+        let xi = [0.002, -0.001, 0.003];
+        let dui = [0.1, -0.2, 0.3];
+        let pi: [Real; 9] = std::array::from_fn(|c| 0.5 - 0.1 * c as Real);
+        for (geometry, volume_of) in [(each, None), (all, Some(1.25))] {
+            for len in 0..40 {
+                let index: Vec<u32> = (0..len).map(|k| ((k * 7 + 3) % n) as u32).collect();
+                // SAFETY: every index is below n (taken modulo n), every point in the
+                // support; `wide` only with AVX2.
+                let (m, mw, f, fw) = unsafe {
+                    (
+                        momentum(false, xi, pi, &index, geometry, &piola),
+                        momentum(wide, xi, pi, &index, geometry, &piola),
+                        deformation(false, xi, dui, &index, geometry, &displacement),
+                        deformation(wide, xi, dui, &index, geometry, &displacement),
+                    )
+                };
+                let bits = |v: &[Real]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&m), bits(&mw), "momentum, {len} pairs");
+                assert_eq!(bits(&f), bits(&fw), "deformation, {len} pairs");
+                // The sums one pair at a time (another order: round-off apart).
+                let (mut pm, mut pf) = ([0.0; 3], [0.0; 9]);
+                let (mut mscale, mut fscale): (Real, Real) = (0.0, 0.0);
+                for &j in &index {
+                    let j = j as usize;
+                    let d: [Real; 3] = std::array::from_fn(|b| xi[b] - position[3 * j + b]);
+                    let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    let w = kernel.gradient_factor(r) * volume_of.unwrap_or(volume[j]);
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            let mt = (pi[a + 3 * b] + piola[9 * j + a + 3 * b]) * d[b] * w;
+                            let ft = (displacement[3 * j + a] - dui[a]) * d[b] * w;
+                            pm[a] += mt;
+                            pf[a + 3 * b] += ft;
+                            mscale = mscale.max(mt.abs());
+                            fscale = fscale.max(ft.abs());
+                        }
+                    }
+                }
+                let round_off = 1e-13 * len as Real;
+                for a in 0..3 {
+                    assert!(
+                        (m[a] - pm[a]).abs() <= round_off * mscale,
+                        "momentum, {len}"
+                    );
+                }
+                for c in 0..9 {
+                    assert!(
+                        (f[c] - pf[c]).abs() <= round_off * fscale,
+                        "deformation, {len}"
+                    );
+                }
+            }
+        }
+    }
+}
