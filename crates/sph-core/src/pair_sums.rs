@@ -95,6 +95,9 @@ pub(crate) unsafe fn deformation(
     geometry: PairGeometry<'_>,
     displacement: &[Real],
 ) -> [Real; 9] {
+    if index.is_empty() {
+        return [0.0; 9];
+    }
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: as the caller promised.
@@ -128,6 +131,9 @@ pub(crate) unsafe fn momentum(
     geometry: PairGeometry<'_>,
     piola: &[Real],
 ) -> [Real; 3] {
+    if index.is_empty() {
+        return [0.0; 3];
+    }
     #[cfg(target_arch = "x86_64")]
     let (g, s) = if wide {
         // SAFETY: as the caller promised.
