@@ -304,10 +304,10 @@ def test_results_do_not_depend_on_the_thread_count():
 
 
 def test_results_do_not_depend_on_the_simd_path():
-    """The AVX-512 paths (the 2D partition of the neighbour lists, the 3D
-    kernel-gradient factors, the plane-strain material update; taken where the processor
-    has AVX-512F), the AVX2 copy of the material update and the scalar paths give the
-    same 2D and 3D collapses bit for bit; `GRANUSPH_SIMD=0` selects the scalar paths
+    """The vector paths chosen at run time (the plane-strain material update in AVX-512
+    and AVX2, the kernel-gradient factor loop and the pair sums in AVX2, among them the
+    3D sediment and wall pair sums four pairs at a time) and the scalar paths give the
+    same 2D and 3D collapses bit for bit (the 3D one a quarter cylinder on a floor); `GRANUSPH_SIMD=0` selects the scalar paths
     for a process, `GRANUSPH_SIMD=avx2` at most the AVX2 ones. Where the processor lacks
     an instruction set, the runs that would use it take the next one down."""
     import os
