@@ -1312,35 +1312,36 @@ impl<const D: usize> Simulation<D> {
             let xi = std::array::from_fn(|a| sed.position[i][a]);
             let pi = std::array::from_fn(|c| pi.as_slice()[c]);
             let n = &self.neighbors;
-            // SAFETY: every index is below its list's targets, and so below the lengths
-            // checked above (check_gather_lengths), as is i; the pairs lie inside the
-            // support (the start-of-step partition put them there); `wide` only with
-            // AVX2.
-            let part = unsafe {
-                crate::pair_sums::momentum(
-                    wide,
-                    xi,
-                    pi,
-                    self.sediment_pairs.of(&n.sediment_sediment, i),
-                    self.pair_geometry(false),
-                    crate::math::flat(&sed.piola_stress),
-                )
-            };
-            for a in 0..D {
-                sum[a] = part[a];
-            }
-            if wall_force.len() == 1 {
-                // SAFETY: as above.
-                let part = unsafe {
+            let sums = |index: &[u32], walls: bool, piola: &[Real]| {
+                // SAFETY: every index is below its list's targets, and so below the
+                // lengths checked above (check_gather_lengths), as is i; the pairs lie
+                // inside the support (the start-of-step partition put them there); `wide`
+                // only with AVX2.
+                unsafe {
                     crate::pair_sums::momentum(
                         wide,
                         xi,
                         pi,
-                        self.wall_pairs.of(&n.sediment_wall, i),
-                        self.pair_geometry(true),
-                        crate::math::flat(wall_p),
+                        index,
+                        self.pair_geometry(walls),
+                        piola,
                     )
-                };
+                }
+            };
+            let part = sums(
+                self.sediment_pairs.of(&n.sediment_sediment, i),
+                false,
+                crate::math::flat(&sed.piola_stress),
+            );
+            for a in 0..D {
+                sum[a] = part[a];
+            }
+            if wall_force.len() == 1 {
+                let part = sums(
+                    self.wall_pairs.of(&n.sediment_wall, i),
+                    true,
+                    crate::math::flat(wall_p),
+                );
                 for a in 0..D {
                     sum[a] += part[a];
                     wall_force[0][a] = part[a];
@@ -1561,30 +1562,32 @@ impl<const D: usize> Simulation<D> {
                 std::array::from_fn(|a| xi[a]),
                 std::array::from_fn(|a| dui[a]),
             );
-            // SAFETY: every index is below its list's targets, and so below the lengths
-            // checked above (check_gather_lengths), as is i; the pairs lie inside the
-            // support (the start-of-step partition put them there); `wide` only with
-            // AVX2.
-            let (sediment, wall) = unsafe {
-                (
+            let sums = |index: &[u32], walls: bool, displacement: &[Real]| {
+                // SAFETY: every index is below its list's targets, and so below the
+                // lengths checked above (check_gather_lengths), as is i; the pairs lie
+                // inside the support (the start-of-step partition put them there); `wide`
+                // only with AVX2.
+                unsafe {
                     crate::pair_sums::deformation(
                         wide,
                         x3,
                         du3,
-                        self.sediment_pairs.of(&n.sediment_sediment, i),
-                        self.pair_geometry(false),
-                        crate::math::flat(du),
-                    ),
-                    crate::pair_sums::deformation(
-                        wide,
-                        x3,
-                        du3,
-                        self.wall_pairs.of(&n.sediment_wall, i),
-                        self.pair_geometry(true),
-                        crate::math::flat(&walls.mirrored_displacement),
-                    ),
-                )
+                        index,
+                        self.pair_geometry(walls),
+                        displacement,
+                    )
+                }
             };
+            let sediment = sums(
+                self.sediment_pairs.of(&n.sediment_sediment, i),
+                false,
+                crate::math::flat(du),
+            );
+            let wall = sums(
+                self.wall_pairs.of(&n.sediment_wall, i),
+                true,
+                crate::math::flat(&walls.mirrored_displacement),
+            );
             for (c, g) in grad.as_mut_slice().iter_mut().enumerate() {
                 *g = sediment[c] + wall[c];
             }
