@@ -250,9 +250,10 @@ const STATUS_STRESS: u8 = 2;
 const STATUS_ACCELERATION: u8 = 3;
 /// No particle (for "first failed particle" reductions).
 const NONE: usize = usize::MAX;
-/// Most in-support pairs of one particle whose kernel-gradient factors the 3D passes
-/// compute at once into a stack scratch (4 KiB); a particle with more (never at
-/// `h` <= 2 dx in a continuum) is taken in chunks of this size.
+/// Most in-support pairs of one particle whose kernel-gradient factors the 3D pair
+/// loops outside `pair_sums` (the wall pairs of several wall groups, the viscosity, the
+/// gradient correction) compute at once into a stack scratch (4 KiB); a particle with
+/// more (never at `h` <= 2 dx in a continuum) is taken in chunks of this size.
 const FACTOR_SCRATCH: usize = 512;
 
 /// The smallest singular value of the moment matrix `M = sum_j V_j (x_j - x_i) (x)
