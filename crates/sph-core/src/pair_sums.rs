@@ -134,32 +134,33 @@ pub(crate) unsafe fn momentum(
     if index.is_empty() {
         return [0.0; 3];
     }
-    #[cfg(target_arch = "x86_64")]
-    let (g, s) = if wide {
-        // SAFETY: as the caller promised.
-        unsafe { avx2::momentum(xi, index, geometry, piola) }
-    } else {
-        momentum_lanes(xi, index, geometry, piola)
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let (g, s) = {
-        let _ = wide;
-        momentum_lanes(xi, index, geometry, piola)
-    };
+    // SAFETY: as the caller promised.
+    let (g, s) = unsafe { momentum_sums(wide, xi, index, geometry, piola) };
     std::array::from_fn(|a| s[a] + ((pi[a] * g[0] + pi[3 + a] * g[1]) + pi[6 + a] * g[2]))
 }
 
 /// The momentum sums `G` and `S` (see the module), reduced.
 type MomentumSums = ([Real; 3], [Real; 3]);
 
-/// The baseline copy of the momentum sums: the four lanes one after another.
+/// The momentum sums: the AVX2 copy when `wide`, otherwise the baseline copy, which runs
+/// the four lanes one after another.
+///
+/// # Safety
+/// As [`momentum`].
 #[inline(always)]
-fn momentum_lanes(
+unsafe fn momentum_sums(
+    wide: bool,
     xi: [Real; 3],
     index: &[u32],
     geometry: PairGeometry<'_>,
     piola: &[Real],
 ) -> MomentumSums {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: as the caller promised.
+        return unsafe { avx2::momentum(xi, index, geometry, piola) };
+    }
+    let _ = wide;
     let mut g = [[0.0; 4]; 3];
     let mut s = [[0.0; 4]; 3];
     geometry.for_each_lane(&xi, index, |l, j, gv| {
