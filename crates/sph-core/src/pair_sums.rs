@@ -175,7 +175,7 @@ unsafe fn momentum_sums(
 
 /// The AVX2 copies (no FMA): four neighbours a group, their data transposed into lanes.
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
+pub(crate) mod avx2 {
     use super::{MomentumSums, PairGeometry, Volumes};
     use crate::math::Real;
     use std::arch::x86_64::*;
@@ -197,8 +197,11 @@ mod avx2 {
 
     /// Three numbers a particle from `data` for the four particles `j`, as three lanes
     /// (the fourth double of each load masked off: nothing is read past a particle).
+    ///
+    /// # Safety
+    /// AVX2 (the caller's target feature); `data` must hold `3 j + 3` numbers for each `j`.
     #[inline(always)]
-    unsafe fn three(data: *const Real, j: [usize; 4]) -> [__m256d; 3] {
+    pub(crate) unsafe fn three(data: *const Real, j: [usize; 4]) -> [__m256d; 3] {
         let mask = _mm256_set_epi64x(0, -1, -1, -1);
         let t = transpose(j.map(|j| _mm256_maskload_pd(data.add(3 * j), mask)));
         [t[0], t[1], t[2]]

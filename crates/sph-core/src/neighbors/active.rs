@@ -94,6 +94,7 @@ impl<const D: usize> ActivePairs<D> {
         let index = DisjointWriter::new(indices);
         let factor = DisjointWriter::new(&mut self.factor);
         let kernel = *kernel;
+        let wide = D == 3 && super::simd::simd_level() >= super::simd::SimdLevel::Avx2;
         self.end.par_iter_mut().enumerate().for_each(|(i, end)| {
             let range = offsets[i]..offsets[i + 1];
             // SAFETY: particle i's own range of the list (and of the factors, when cached),
@@ -110,7 +111,7 @@ impl<const D: usize> ActivePairs<D> {
             let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
             let mut spill = Vec::new();
             let (k, outside) = partition(
-                slots, factors, &from[i], to, h2, &kernel, &mut stash, &mut spill,
+                wide, slots, factors, &from[i], to, h2, &kernel, &mut stash, &mut spill,
             );
             *end = (range.start + k) as u32;
             // SAFETY: the first `outside` stash slots were written by the partition.
@@ -167,10 +168,13 @@ impl<const D: usize> ActivePairs<D> {
 /// `slots` in order, their factors into `factors` when it is not empty (their squared
 /// distances first, then the factors in one vectorised loop,
 /// [`super::simd::factors_from_squared_distances`]), the outside ones into `stash`
-/// and, past its capacity, `spill`. Returns (in-support count, stashed count).
+/// and, past its capacity, `spill`. Returns (in-support count, stashed count). With
+/// `wide` (3D, no factors, a processor with AVX2) the list's groups of four go through
+/// [`avx2::groups_3d`] first; the partition is the same either way.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn partition<const D: usize>(
+    wide: bool,
     slots: &mut [u32],
     factors: &mut [Real],
     xi: &VecD<D>,
@@ -186,10 +190,13 @@ fn partition<const D: usize>(
     if D == 2 && slots.len() <= STASH {
         // Branch-free in 2D: every neighbour is written both to the front (slot k) and
         // to the stash, and only the counts depend on the test (measured: the 2D
-        // partition 1.08x faster than with the branch). In 3D the branch is the faster
-        // (the branch-free loop measured 0.79x there): its longer lists, built from a
-        // 5 x 5 x 5 block of cells, put the outside pairs in runs the processor predicts.
-        // The stash holds the whole list, so its writes need no bound.
+        // partition 1.08x faster than with the branch). In 3D the scalar loop keeps the
+        // branch (the branch-free one measured 0.79x there: its longer lists, built
+        // from a 5 x 5 x 5 block of cells, put the outside pairs in runs the processor
+        // predicts), and with AVX2 takes only the tail after the groups of four. An
+        // AVX2 copy of the 2D loop with the same groups was 1.04x on this pass, within
+        // the noise on the step, and was not kept. The stash holds the whole list, so
+        // its writes need no bound.
         for slot in 0..slots.len() {
             // SAFETY: slot < slots.len(); j < to.len() (the caller's assertion on the
             // list's targets); k <= slot and outside <= slot < slots.len() <= STASH; when
@@ -214,7 +221,18 @@ fn partition<const D: usize>(
         }
         return (k, outside);
     }
-    for slot in 0..slots.len() {
+    let mut first = 0;
+    #[cfg(target_arch = "x86_64")]
+    if wide && D == 3 && !cache {
+        let xi: [Real; 3] = std::array::from_fn(|a| xi[a]);
+        // SAFETY: `wide` only where the processor has AVX2; every index of the list is
+        // below to.len() (the caller's assertion), and `to` holds three numbers a point
+        // (D == 3).
+        (first, k, outside) =
+            unsafe { avx2::groups_3d(slots, &xi, crate::math::flat(to), h2, stash) };
+    }
+    let _ = wide;
+    for slot in first..slots.len() {
         let j = slots[slot];
         let xij = xi - to[j as usize];
         let r2 = xij.norm_squared();
@@ -241,6 +259,90 @@ fn partition<const D: usize>(
         super::simd::factors_from_squared_distances(&mut factors[..k], kernel);
     }
     (k, outside)
+}
+
+/// The 3D partition four neighbours at a time in AVX2.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::STASH;
+    use crate::math::Real;
+    use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
+
+    /// For each mask of four lanes, the lanes whose bit is set, in order, then the
+    /// others: the permutation that moves a group's in-support neighbours to its front.
+    const FRONT: [[i32; 4]; 16] = {
+        let mut table = [[0; 4]; 16];
+        let mut mask = 0;
+        while mask < 16 {
+            let mut k = 0;
+            let mut set: i32 = 1;
+            while set >= 0 {
+                let mut lane = 0;
+                while lane < 4 {
+                    if ((mask >> lane) & 1) as i32 == set {
+                        table[mask][k] = lane;
+                        k += 1;
+                    }
+                    lane += 1;
+                }
+                set -= 1;
+            }
+            mask += 1;
+        }
+        table
+    };
+
+    /// The partition of the groups of four at the front of a 3D list `slots` (of the
+    /// particle at `xi`; `to` three numbers a point): each neighbour's `r²` as the
+    /// scalar loop forms it, `(d_x^2 + d_y^2) + d_z^2`, tested against `h2` lane by
+    /// lane, the in-support neighbours stored at the front of `slots` and the others in
+    /// `stash`, each in order. Stops at the last full group or where the stash could
+    /// overflow; returns (first slot not partitioned, in-support count, stashed count),
+    /// from which the scalar loop goes on.
+    ///
+    /// # Safety
+    /// The processor must have AVX2, and every index of `slots` must be below
+    /// `to.len() / 3`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn groups_3d(
+        slots: &mut [u32],
+        xi: &[Real; 3],
+        to: &[Real],
+        h2: Real,
+        stash: &mut [MaybeUninit<u32>; STASH],
+    ) -> (usize, usize, usize) {
+        let xv = xi.map(|c| _mm256_set1_pd(c));
+        let h2 = _mm256_set1_pd(h2);
+        let (s, out) = (slots.as_mut_ptr(), stash.as_mut_ptr());
+        let (mut slot, mut k, mut outside) = (0, 0, 0);
+        while slot + 4 <= slots.len() && outside + 4 <= STASH {
+            // SAFETY: slot + 4 <= slots.len(); the indices are below to.len() / 3 (the
+            // caller's promise). The writes: k <= slot, so slots k..k + 4 lie inside the
+            // list and at or before this group, which has been read; stash outside..
+            // outside + 4 lies inside the stash (the loop's condition).
+            unsafe {
+                let group = _mm_castsi128_ps(_mm_loadu_si128(s.add(slot) as *const __m128i));
+                let j = [0, 1, 2, 3].map(|l| *s.add(slot + l) as usize);
+                let x = crate::pair_sums::avx2::three(to.as_ptr(), j);
+                let d = [0, 1, 2].map(|a| _mm256_sub_pd(xv[a], x[a]));
+                let r2 = _mm256_add_pd(
+                    _mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])),
+                    _mm256_mul_pd(d[2], d[2]),
+                );
+                let inside = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(r2, h2)) as usize;
+                let front = _mm_loadu_si128(FRONT[inside].as_ptr() as *const __m128i);
+                let back = _mm_loadu_si128(FRONT[inside ^ 15].as_ptr() as *const __m128i);
+                _mm_storeu_ps(s.add(k) as *mut f32, _mm_permutevar_ps(group, front));
+                _mm_storeu_ps(out.add(outside) as *mut f32, _mm_permutevar_ps(group, back));
+                let n = inside.count_ones() as usize;
+                k += n;
+                outside += 4 - n;
+            }
+            slot += 4;
+        }
+        (slot, k, outside)
+    }
 }
 
 #[cfg(test)]
@@ -295,6 +397,80 @@ mod tests {
         assert_eq!(list, partitioned);
     }
 
+    /// The 3D partition with its groups of four in AVX2 and the scalar one: the same
+    /// in-support neighbours in the same order, and the same set-aside ones (stash and
+    /// spill), for every short length, lists whose outside neighbours overflow the
+    /// stash, and a point at exactly the support radius (outside).
+    #[test]
+    fn the_3d_partition_is_the_same_four_at_a_time() {
+        if crate::neighbors::simd::simd_level() < crate::neighbors::simd::SimdLevel::Avx2 {
+            return;
+        }
+        let kernel = WendlandC6::new(3, 0.015).unwrap();
+        let h = kernel.support_radius();
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let xi = VecD::<3>::new(0.05, 0.04, 0.06);
+        let mut to: Vec<VecD<3>> = (0..300)
+            .map(|_| VecD::<3>::from_fn(|_, _| 0.05 + 0.08 * (next() - 0.5)))
+            .collect();
+        let mut on_edge = xi;
+        on_edge[2] -= h;
+        to.push(on_edge);
+        let edge = (to.len() - 1) as u32;
+        for len in (0..=70usize).chain([STASH - 3, STASH + 5, 3 * STASH + 2, 5 * STASH]) {
+            let mut list: Vec<u32> = (0..len)
+                .map(|_| (next() * to.len() as f64) as u32 % to.len() as u32)
+                .collect();
+            if len > 5 {
+                list[5] = edge;
+            }
+            let run = |wide: bool| {
+                let mut slots = list.clone();
+                let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
+                let mut spill = Vec::new();
+                let (k, outside) = partition(
+                    wide,
+                    &mut slots,
+                    &mut [],
+                    &xi,
+                    &to,
+                    h * h,
+                    &kernel,
+                    &mut stash,
+                    &mut spill,
+                );
+                // SAFETY: the partition wrote the first `outside` stash slots.
+                let set_aside: Vec<u32> = stash[..outside]
+                    .iter()
+                    .map(|j| unsafe { j.assume_init() })
+                    .chain(spill)
+                    .collect();
+                (slots[..k].to_vec(), set_aside)
+            };
+            let (front, set_aside) = run(true);
+            assert_eq!(
+                (&front, &set_aside),
+                (&run(false).0, &run(false).1),
+                "len {len}"
+            );
+            let inside = |j: &u32| (xi - to[*j as usize]).norm_squared() < h * h;
+            assert_eq!(
+                front,
+                list.iter().copied().filter(inside).collect::<Vec<_>>()
+            );
+            assert_eq!(front.len() + set_aside.len(), len);
+            if len > 5 {
+                assert!(!front.contains(&edge), "the support's edge lies outside");
+            }
+        }
+    }
+
     #[test]
     fn every_factor_path_gives_the_same_bits() {
         factor_paths_agree::<2>();
@@ -341,7 +517,7 @@ mod tests {
             let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
             let mut spill = Vec::new();
             let (k, outside) = partition(
-                &mut a, &mut fa, &xi, &to, h2, &kernel, &mut stash, &mut spill,
+                false, &mut a, &mut fa, &xi, &to, h2, &kernel, &mut stash, &mut spill,
             );
             let inside = |j: &u32| (xi - to[*j as usize]).norm_squared() < h2;
             let expected: Vec<u32> = list.iter().copied().filter(inside).collect();

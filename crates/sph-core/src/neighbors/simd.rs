@@ -6,6 +6,8 @@
 //!   factors and the factors of the 3D passes).
 //! - The plane-strain material update (`material::planar`) has its own AVX-512 and AVX2
 //!   copies, selected by the same level.
+//! - The 3D start-of-step partition of the neighbour lists (`active`) tests four
+//!   neighbours at a time in AVX2, the scalar loop taking the rest.
 //! - The per-particle pair sums of the deformation-gradient and momentum passes
 //!   (`Simulation`'s `deformation_gradient_of` and `acceleration_of`, their pair loops
 //!   inlined) have AVX2 copies, taken at the AVX2 and AVX-512 levels; in 3D their
