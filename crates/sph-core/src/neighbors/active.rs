@@ -351,6 +351,16 @@ mod tests {
     use crate::kernel::Kernel;
     use crate::neighbors::{CellGrid, NeighborList};
 
+    /// A xorshift generator of numbers in [0, 1) from `seed`.
+    fn uniform(mut state: u64) -> impl FnMut() -> f64 {
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
     #[test]
     fn in_support_pairs_come_first_in_list_order() {
         let pts: Vec<VecD<2>> = (0..400)
@@ -408,13 +418,7 @@ mod tests {
         }
         let kernel = WendlandC6::new(3, 0.015).unwrap();
         let h = kernel.support_radius();
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = uniform(0x9E37_79B9_7F4A_7C15);
         let xi = VecD::<3>::new(0.05, 0.04, 0.06);
         let mut to: Vec<VecD<3>> = (0..300)
             .map(|_| VecD::<3>::from_fn(|_, _| 0.05 + 0.08 * (next() - 0.5)))
@@ -487,13 +491,7 @@ mod tests {
         // Points scattered over a box of a few supports; lists of every length from 0
         // to 60 (full chunks of eight, partial ones, none), in a scrambled order, with
         // points at exactly the support radius and at the particle itself.
-        let mut state = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = uniform(0x2545_F491_4F6C_DD1D);
         let xi = VecD::<D>::repeat(0.05);
         let mut to: Vec<VecD<D>> = (0..200)
             .map(|_| VecD::<D>::from_fn(|_, _| 0.05 + 0.08 * (next() - 0.5)))
