@@ -234,6 +234,9 @@ pub struct Simulation<const D: usize> {
     /// the step, with their kernel gradients `grad_i W_ij` in 2D (where they are cheap to
     /// store; 3D recomputes them).
     sediment_pairs: ActivePairs<D>,
+    /// The in-support pairs of each image's sediment list (3D; empty in 2D, which tests
+    /// its image candidates pair by pair).
+    image_pairs: Vec<ActivePairs<D>>,
     wall_pairs: ActivePairs<D>,
     density_next: Vec<Real>,
     status: Vec<u8>,
@@ -397,6 +400,7 @@ impl<const D: usize> Simulation<D> {
             reorder_cycles: Cycles::default(),
             volume: Vec::new(),
             sediment_pairs: ActivePairs::default(),
+            image_pairs: Vec::new(),
             wall_pairs: ActivePairs::default(),
             density_next: Vec::new(),
             status: Vec::new(),
@@ -983,6 +987,7 @@ impl<const D: usize> Simulation<D> {
             sediment_sediment,
             sediment_wall,
             wall_sediment,
+            sediment_image,
             wall_image,
             ..
         } = &mut self.neighbors;
@@ -993,6 +998,12 @@ impl<const D: usize> Simulation<D> {
         let (sediment_pairs, wall_pairs) = (&mut self.sediment_pairs, &mut self.wall_pairs);
         sediment_pairs.reserve(sediment_sediment, Self::CACHE_GRADIENTS);
         wall_pairs.reserve(sediment_wall, Self::CACHE_GRADIENTS);
+        let image_pairs = &mut self.image_pairs;
+        let image_lists = &mut sediment_image[..if D == 3 { images.len() } else { 0 }];
+        image_pairs.resize_with(image_lists.len(), ActivePairs::default);
+        for (pairs, list) in image_pairs.iter_mut().zip(image_lists.iter()) {
+            pairs.reserve(list, false);
+        }
         rayon::join(
             || {
                 let volumes = volume
@@ -1026,7 +1037,7 @@ impl<const D: usize> Simulation<D> {
                     || {
                         sediment_pairs.update(
                             sediment_sediment,
-                            position,
+                            |i| position[i],
                             position,
                             kernel,
                             Self::CACHE_GRADIENTS,
@@ -1035,11 +1046,26 @@ impl<const D: usize> Simulation<D> {
                     || {
                         wall_pairs.update(
                             sediment_wall,
-                            position,
+                            |i| position[i],
                             wall_position,
                             kernel,
                             Self::CACHE_GRADIENTS,
-                        )
+                        );
+                        // The image pairs (3D): `|x_i - image(x_j)| = |preimage(x_i) -
+                        // x_j|`, the distance the image pair sums form.
+                        for ((pairs, list), image) in image_pairs
+                            .iter_mut()
+                            .zip(image_lists.iter_mut())
+                            .zip(images)
+                        {
+                            pairs.update(
+                                list,
+                                |i| image.preimage(&position[i]),
+                                position,
+                                kernel,
+                                false,
+                            );
+                        }
                     },
                 )
             },
@@ -1187,6 +1213,20 @@ impl<const D: usize> Simulation<D> {
                         xij * self.kernel.gradient_factor(r2.sqrt()),
                     );
                 }
+            }
+        }
+    }
+
+    /// Calls `visit(image, index)` with the in-support image neighbours `index` of
+    /// sediment particle `i` for each image that has some (3D: the start-of-step
+    /// partition of the image lists, at `preimage(x_i)`).
+    #[inline(always)]
+    fn for_each_image_group(&self, i: usize, mut visit: impl FnMut(&Image<D>, &[u32])) {
+        let lists = &self.neighbors.sediment_image;
+        for ((image, list), pairs) in self.images.iter().zip(lists).zip(&self.image_pairs) {
+            let index = pairs.of(list, i);
+            if !index.is_empty() {
+                visit(image, index);
             }
         }
     }
@@ -1350,6 +1390,24 @@ impl<const D: usize> Simulation<D> {
             } else {
                 self.add_wall_momentum(i, &mut sum, wall_force);
             }
+            // The image pairs through the same sums: with `g = S g'` (see
+            // `deformation_sums`), `(P_i + S P_j S) g = S (P_j g' + S P_i S g')`.
+            self.for_each_image_group(i, |image, index| {
+                let y = image.preimage(&sed.position[i]);
+                let pi = image.tensor(&sed.piola_stress[i]);
+                // SAFETY: as for `sums` (see `deformation_sums`).
+                let part = unsafe {
+                    crate::pair_sums::momentum(
+                        wide,
+                        std::array::from_fn(|a| y[a]),
+                        std::array::from_fn(|c| pi.as_slice()[c]),
+                        index,
+                        self.pair_geometry(false),
+                        crate::math::flat(&sed.piola_stress),
+                    )
+                };
+                sum += image.vector(&VecD::<D>::from_column_slice(&part));
+            });
         } else {
             self.for_each_sediment_pair(i, |j, gw| {
                 // SAFETY: j < the list's targets (checked against these lengths above).
@@ -1357,14 +1415,14 @@ impl<const D: usize> Simulation<D> {
                 sum += (pi + pj) * (gw * vj);
             });
             self.add_wall_momentum(i, &mut sum, wall_force);
+            self.for_each_image_pair(i, |image, j, gw| {
+                sum += (pi + image.tensor(&sed.piola_stress[j])) * (gw * volume[j]);
+            });
         }
         let to_force = sed.mass[i] / sed.density[i];
         for f in wall_force.iter_mut() {
             *f *= to_force;
         }
-        self.for_each_image_pair(i, |image, j, gw| {
-            sum += (pi + image.tensor(&sed.piola_stress[j])) * (gw * volume[j]);
-        });
         let (alpha, beta) = self.config.artificial_viscosity;
         if alpha > 0.0 || beta > 0.0 {
             sum / sed.density[i] + self.viscous_acceleration(i, alpha, beta, wall_force)
@@ -1592,6 +1650,25 @@ impl<const D: usize> Simulation<D> {
             for (c, g) in grad.as_mut_slice().iter_mut().enumerate() {
                 *g = sediment[c] + wall[c];
             }
+            // The image pairs through the same sums: with `d' = preimage(x_i) - x_j = S
+            // d` and `g = S g'`, `(S du_j - du_i) (x) g = S ((du_j - S du_i) (x) g') S`.
+            self.for_each_image_group(i, |image, index| {
+                let y = image.preimage(&xi);
+                let dy = image.vector(&dui);
+                // SAFETY: as for `sums` (an image list indexes the sediment, and its
+                // in-support pairs are those of `preimage(x_i)`, which the sums test).
+                let part = unsafe {
+                    crate::pair_sums::deformation(
+                        wide,
+                        std::array::from_fn(|a| y[a]),
+                        std::array::from_fn(|a| dy[a]),
+                        index,
+                        self.pair_geometry(false),
+                        crate::math::flat(du),
+                    )
+                };
+                grad += image.tensor(&MatD::<D>::from_column_slice(&part));
+            });
         } else {
             self.for_each_sediment_pair(i, |j, gw| {
                 // SAFETY: j < the list's targets (checked against these lengths above).
@@ -1611,14 +1688,14 @@ impl<const D: usize> Simulation<D> {
                     moment += (walls.position[w] - xi) * gw.transpose();
                 }
             });
+            self.for_each_image_pair(i, |image, j, gw| {
+                let gw = gw * volume[j];
+                grad += (image.vector(&du[j]) - dui) * gw.transpose();
+                if CORRECT {
+                    moment += (image.point(&sed.position[j]) - xi) * gw.transpose();
+                }
+            });
         }
-        self.for_each_image_pair(i, |image, j, gw| {
-            let gw = gw * volume[j];
-            grad += (image.vector(&du[j]) - dui) * gw.transpose();
-            if CORRECT {
-                moment += (image.point(&sed.position[j]) - xi) * gw.transpose();
-            }
-        });
         (grad, moment)
     }
 
@@ -2325,6 +2402,85 @@ mod tests {
     }
 
     /// The bits of the positions, Kirchhoff stresses, velocities and densities.
+    /// A 3D block of `2n x 2n x h` particles centred on the z axis on a floor, or with
+    /// `quarter` the quarter `x, y > 0` of it between mirror planes at `x = 0` and `y =
+    /// 0`, on the quarter of the floor extended across the planes.
+    fn centred_block(quarter: bool, n: usize, h: usize) -> Simulation<3> {
+        let dx = 0.02;
+        let lattice = |lo: i64, hi: i64, layers: std::ops::Range<i64>| -> Vec<VecD<3>> {
+            let mut out = Vec::new();
+            for c in layers {
+                for b in lo..hi {
+                    for a in lo..hi {
+                        out.push(
+                            VecD::<3>::new(a as f64 + 0.5, b as f64 + 0.5, c as f64 + 0.5) * dx,
+                        );
+                    }
+                }
+            }
+            out
+        };
+        let mut config = Config::new(dx);
+        let lo = if quarter {
+            config.symmetry_planes = vec![
+                SymmetryPlane {
+                    axis: 0,
+                    position: 0.0,
+                },
+                SymmetryPlane {
+                    axis: 1,
+                    position: 0.0,
+                },
+            ];
+            0
+        } else {
+            -(n as i64)
+        };
+        let mut sim = Simulation::<3>::new(config, Some(2)).unwrap();
+        // The quarter's floor reaches three layers across the planes, as the scenes'.
+        let floor_lo = if quarter { -3 } else { -(n as i64) - 5 };
+        sim.add_wall(&lattice(floor_lo, n as i64 + 5, -3..0), WallMotion::fixed())
+            .unwrap();
+        sim.add_sediment(
+            &lattice(lo, n as i64, 0..h as i64),
+            sand(),
+            InitialStress::Geostatic,
+        )
+        .unwrap();
+        sim
+    }
+
+    /// The mirror images' pair sums (the four-lane sums at the preimage of each particle,
+    /// over the image lists' in-support pairs): a quarter block between two mirror
+    /// planes moves as the quarter of the whole block does, to round-off.
+    #[test]
+    fn a_quarter_between_mirrors_moves_as_the_whole_block() {
+        let (n, h) = (5, 6);
+        let mut full = centred_block(false, n, h);
+        let mut quarter = centred_block(true, n, h);
+        full.step(40).unwrap();
+        quarter.step(40).unwrap();
+        let velocity = |sim: &Simulation<3>| sim.in_insertion_order(&sim.sediment.velocity);
+        let position = |sim: &Simulation<3>| sim.in_insertion_order(&sim.sediment.position);
+        let (vf, xf) = (velocity(&full), position(&full));
+        let (vq, xq) = (velocity(&quarter), position(&quarter));
+        let speed = vf.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        assert!(speed > 1e-3, "the block must be moving: {speed} m/s");
+        // Insertion order: layer by layer, rows of 2n (full) or n (quarter).
+        let (mut worst_v, mut worst_x) = (0.0f64, 0.0f64);
+        for (q, (v, x)) in vq.iter().zip(&xq).enumerate() {
+            let (a, b, c) = (q % n, (q / n) % n, q / (n * n));
+            let f = (a + n) + 2 * n * (b + n) + 4 * n * n * c;
+            worst_v = worst_v.max((v - vf[f]).norm());
+            worst_x = worst_x.max((x - xf[f]).norm());
+        }
+        assert!(
+            worst_v <= 1e-9 * speed,
+            "velocity off by {worst_v} m/s of {speed}"
+        );
+        assert!(worst_x <= 1e-12, "position off by {worst_x} m");
+    }
+
     fn state_bits<const D: usize>(sim: &Simulation<D>) -> Vec<u64> {
         let s = &sim.sediment;
         s.position

@@ -41,6 +41,13 @@ impl<const D: usize> Image<D> {
     pub fn point(&self, x: &VecD<D>) -> VecD<D> {
         x.component_mul(&self.sign) + self.offset
     }
+    /// The point from which every `y` lies as `x` lies from the image of `y`, with the
+    /// image's signs: `preimage(x) - y = sign (x - image(y))` component by component (up
+    /// to rounding), so `|x - image(y)| = |preimage(x) - y|`.
+    #[inline]
+    pub fn preimage(&self, x: &VecD<D>) -> VecD<D> {
+        (x - self.offset).component_mul(&self.sign)
+    }
     /// Image of a vector (displacement, velocity).
     #[inline]
     pub fn vector(&self, v: &VecD<D>) -> VecD<D> {

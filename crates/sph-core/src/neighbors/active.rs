@@ -70,13 +70,13 @@ pub struct ActivePairs<const D: usize> {
 }
 
 impl<const D: usize> ActivePairs<D> {
-    /// Moves the pairs of `list` (queries `from`, neighbours `to`) strictly inside the
-    /// support of `kernel` to the front of each particle's list, keeping their order,
-    /// and with `cache_gradients` stores their kernel-gradient factors.
+    /// Moves the pairs of `list` (query `i` at `from(i)`, neighbours `to`) strictly
+    /// inside the support of `kernel` to the front of each particle's list, keeping
+    /// their order, and with `cache_gradients` stores their kernel-gradient factors.
     pub fn update(
         &mut self,
         list: &mut NeighborList,
-        from: &[VecD<D>],
+        from: impl Fn(usize) -> VecD<D> + Sync,
         to: &[VecD<D>],
         kernel: &WendlandC6,
         cache_gradients: bool,
@@ -97,6 +97,11 @@ impl<const D: usize> ActivePairs<D> {
         let wide = D == 3 && super::simd::simd_level() >= super::simd::SimdLevel::Avx2;
         self.end.par_iter_mut().enumerate().for_each(|(i, end)| {
             let range = offsets[i]..offsets[i + 1];
+            if range.is_empty() {
+                // Nothing to partition (most particles of an image's list).
+                *end = range.start as u32;
+                return;
+            }
             // SAFETY: particle i's own range of the list (and of the factors, when cached),
             // which no other particle reads or writes while the update runs. As local
             // exclusive slices they let the compiler keep the loop's state in registers.
@@ -111,7 +116,15 @@ impl<const D: usize> ActivePairs<D> {
             let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
             let mut spill = Vec::new();
             let (k, outside) = partition(
-                wide, slots, factors, &from[i], to, h2, &kernel, &mut stash, &mut spill,
+                wide,
+                slots,
+                factors,
+                &from(i),
+                to,
+                h2,
+                &kernel,
+                &mut stash,
+                &mut spill,
             );
             *end = (range.start + k) as u32;
             // SAFETY: the first `outside` stash slots were written by the partition.
@@ -376,7 +389,7 @@ mod tests {
         let mut list = NeighborList::build(&pts, &grid, radius, true);
         let before = list.clone();
         let mut active = ActivePairs::<2>::default();
-        active.update(&mut list, &pts, &pts, &kernel, true);
+        active.update(&mut list, |i| pts[i], &pts, &kernel, true);
         let h2: Real = kernel.support_radius().powi(2);
         let mut skipped = 0;
         for i in 0..pts.len() {
@@ -403,7 +416,7 @@ mod tests {
         assert_eq!(active.count(&list) + skipped, list.pair_count());
         // A second update at the same positions changes nothing.
         let partitioned = list.clone();
-        active.update(&mut list, &pts, &pts, &kernel, false);
+        active.update(&mut list, |i| pts[i], &pts, &kernel, false);
         assert_eq!(list, partitioned);
     }
 
