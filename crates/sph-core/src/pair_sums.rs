@@ -1,6 +1,7 @@
-//! The 3D pair sums of the deformation-gradient and momentum passes over sediment and
-//! wall neighbours, four pairs at a time, with the pairs' kernel gradients computed in
-//! the same loop.
+//! The 3D pair sums of the deformation-gradient and momentum passes over sediment, wall
+//! and image neighbours (the last at the particle's preimage, see `Simulation`'s
+//! `deformation_sums`), four pairs at a time, with the pairs' kernel gradients computed
+//! in the same loop.
 //!
 //! Each pair's weighted gradient is `g_ij = d F_ij V_j`, `d = x_i - x_j`, with `F_ij`
 //! [`WendlandC6::gradient_factor_inside`] of `sqrt((d_x^2 + d_y^2) + d_z^2)`. The sums:

@@ -11,8 +11,8 @@
 //! - The per-particle pair sums of the deformation-gradient and momentum passes
 //!   (`Simulation`'s `deformation_gradient_of` and `acceleration_of`, their pair loops
 //!   inlined) have AVX2 copies, taken at the AVX2 and AVX-512 levels; in 3D their
-//!   sediment and wall pairs go through `pair_sums`, four pairs at a time, whose AVX2
-//!   copy is written with intrinsics and its baseline copy in the same lane order.
+//!   sediment, wall and image pairs go through `pair_sums`, four pairs at a time, whose
+//!   AVX2 copy is written with intrinsics and its baseline copy in the same lane order.
 //!
 //! Each copy is the same source compiled for other instructions, without fused
 //! multiply-adds, so every level gives the same results bit for bit. Hand-written
