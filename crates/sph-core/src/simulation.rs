@@ -1353,11 +1353,12 @@ impl<const D: usize> Simulation<D> {
             let xi = std::array::from_fn(|a| sed.position[i][a]);
             let pi = std::array::from_fn(|c| pi.as_slice()[c]);
             let n = &self.neighbors;
-            let sums = |index: &[u32], walls: bool, piola: &[Real]| {
+            let sums = |xi, pi, index: &[u32], walls: bool, piola: &[Real]| {
                 // SAFETY: every index is below its list's targets, and so below the
-                // lengths checked above (check_gather_lengths), as is i; the pairs lie
-                // inside the support (the start-of-step partition put them there); `wide`
-                // only with AVX2.
+                // lengths checked above (check_gather_lengths), as is i (an image list
+                // indexes the sediment); the pairs lie inside the support at `xi` (the
+                // start-of-step partition put them there, at the preimage for an image);
+                // `wide` only with AVX2.
                 unsafe {
                     crate::pair_sums::momentum(
                         wide,
@@ -1370,6 +1371,8 @@ impl<const D: usize> Simulation<D> {
                 }
             };
             let part = sums(
+                xi,
+                pi,
                 self.sediment_pairs.of(&n.sediment_sediment, i),
                 false,
                 crate::math::flat(&sed.piola_stress),
@@ -1379,6 +1382,8 @@ impl<const D: usize> Simulation<D> {
             }
             if wall_force.len() == 1 {
                 let part = sums(
+                    xi,
+                    pi,
                     self.wall_pairs.of(&n.sediment_wall, i),
                     true,
                     crate::math::flat(wall_p),
@@ -1395,17 +1400,13 @@ impl<const D: usize> Simulation<D> {
             self.for_each_image_group(i, |image, index| {
                 let y = image.preimage(&sed.position[i]);
                 let pi = image.tensor(&sed.piola_stress[i]);
-                // SAFETY: as for `sums` (see `deformation_sums`).
-                let part = unsafe {
-                    crate::pair_sums::momentum(
-                        wide,
-                        std::array::from_fn(|a| y[a]),
-                        std::array::from_fn(|c| pi.as_slice()[c]),
-                        index,
-                        self.pair_geometry(false),
-                        crate::math::flat(&sed.piola_stress),
-                    )
-                };
+                let part = sums(
+                    std::array::from_fn(|a| y[a]),
+                    std::array::from_fn(|c| pi.as_slice()[c]),
+                    index,
+                    false,
+                    crate::math::flat(&sed.piola_stress),
+                );
                 sum += image.vector(&VecD::<D>::from_column_slice(&part));
             });
         } else {
@@ -1621,16 +1622,17 @@ impl<const D: usize> Simulation<D> {
                 std::array::from_fn(|a| xi[a]),
                 std::array::from_fn(|a| dui[a]),
             );
-            let sums = |index: &[u32], walls: bool, displacement: &[Real]| {
+            let sums = |xi, dui, index: &[u32], walls: bool, displacement: &[Real]| {
                 // SAFETY: every index is below its list's targets, and so below the
-                // lengths checked above (check_gather_lengths), as is i; the pairs lie
-                // inside the support (the start-of-step partition put them there); `wide`
-                // only with AVX2.
+                // lengths checked above (check_gather_lengths), as is i (an image list
+                // indexes the sediment); the pairs lie inside the support at `xi` (the
+                // start-of-step partition put them there, at the preimage for an image);
+                // `wide` only with AVX2.
                 unsafe {
                     crate::pair_sums::deformation(
                         wide,
-                        x3,
-                        du3,
+                        xi,
+                        dui,
                         index,
                         self.pair_geometry(walls),
                         displacement,
@@ -1638,11 +1640,15 @@ impl<const D: usize> Simulation<D> {
                 }
             };
             let sediment = sums(
+                x3,
+                du3,
                 self.sediment_pairs.of(&n.sediment_sediment, i),
                 false,
                 crate::math::flat(du),
             );
             let wall = sums(
+                x3,
+                du3,
                 self.wall_pairs.of(&n.sediment_wall, i),
                 true,
                 crate::math::flat(&walls.mirrored_displacement),
@@ -1655,18 +1661,13 @@ impl<const D: usize> Simulation<D> {
             self.for_each_image_group(i, |image, index| {
                 let y = image.preimage(&xi);
                 let dy = image.vector(&dui);
-                // SAFETY: as for `sums` (an image list indexes the sediment, and its
-                // in-support pairs are those of `preimage(x_i)`, which the sums test).
-                let part = unsafe {
-                    crate::pair_sums::deformation(
-                        wide,
-                        std::array::from_fn(|a| y[a]),
-                        std::array::from_fn(|a| dy[a]),
-                        index,
-                        self.pair_geometry(false),
-                        crate::math::flat(du),
-                    )
-                };
+                let part = sums(
+                    std::array::from_fn(|a| y[a]),
+                    std::array::from_fn(|a| dy[a]),
+                    index,
+                    false,
+                    crate::math::flat(du),
+                );
                 grad += image.tensor(&MatD::<D>::from_column_slice(&part));
             });
         } else {
