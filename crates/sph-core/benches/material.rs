@@ -1,11 +1,13 @@
 //! Throughput of the material update (updates per second): plane strain one particle a
 //! call (`DruckerPrager::update`, the element-test path), plane strain eight particles a
-//! call (`material::planar::update`, the simulation's path) and 3D.
+//! call (`material::planar::update`, the simulation's path), 3D one particle a call and
+//! 3D eight particles a call (`material::spatial::update`, the simulation's path).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 mod support;
 
 use sph_core::material::planar::{self, PlanarInput, PlanarOutput, LANES};
+use sph_core::material::spatial::{self, SpatialInput, SpatialOutput};
 use sph_core::material::{DruckerPrager, DruckerPragerMatch};
 use sph_core::math::{Mat3, Vec3};
 use std::hint::black_box;
@@ -45,15 +47,25 @@ fn material_update(c: &mut Criterion) {
     let n = 10_000;
     let mut group = c.benchmark_group("material_update");
     group.throughput(Throughput::Elements(n as u64));
-    for (name, plane_strain) in [("plane_strain", true), ("3d", false)] {
+    // `3d_general`: the per-particle general path (the Mohr–Coulomb surface's, and the
+    // lanes' reference), with the trigonometric closed-form decomposition.
+    for (name, plane_strain, general) in [
+        ("plane_strain", true, false),
+        ("3d", false, false),
+        ("3d_general", false, true),
+    ] {
         let data = inputs(n, plane_strain, &mat);
         group.bench_with_input(BenchmarkId::new(name, n), &data, |b, data| {
             b.iter(|| {
                 let mut acc = 0.0;
                 for (f, be) in data {
-                    let u = mat
-                        .update(black_box(f), black_box(be), plane_strain)
-                        .unwrap();
+                    let (f, be) = (black_box(f), black_box(be));
+                    let u = if general {
+                        mat.update_general(f, be, plane_strain)
+                    } else {
+                        mat.update(f, be, plane_strain)
+                    }
+                    .unwrap();
                     acc += u.kirchhoff_stress[(1, 1)];
                 }
                 black_box(acc)
@@ -86,6 +98,28 @@ fn material_update(c: &mut Criterion) {
             })
         },
     );
+    let lanes: Vec<SpatialInput> = inputs(n, false, &mat)
+        .chunks(LANES)
+        .map(|chunk| {
+            let mut input = SpatialInput::default();
+            for (l, (f, be)) in chunk.iter().enumerate() {
+                input.set_state(l, f, be);
+                input.set_material(l, &mat);
+            }
+            input
+        })
+        .collect();
+    group.bench_with_input(BenchmarkId::new("3d_lanes", n), &lanes, |b, lanes| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            let mut out = SpatialOutput::default();
+            for input in lanes {
+                spatial::update(black_box(input), &mut out);
+                acc += out.tau[1].iter().sum::<f64>();
+            }
+            black_box(acc)
+        })
+    });
     group.finish();
 }
 

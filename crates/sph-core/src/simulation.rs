@@ -11,7 +11,7 @@
 use crate::boundary::WallMotion;
 use crate::error::{check, Result, SphError};
 use crate::kernel::{Kernel, WendlandC6};
-use crate::material::{planar, DruckerPrager, ReturnBranch};
+use crate::material::{planar, spatial, DruckerPrager, LaneInput, LaneOutput, ReturnBranch};
 use crate::math::{Mat3, MatD, Real, SymTensor, Vec3, VecD};
 use crate::neighbors::{ActivePairs, SceneNeighbors};
 use crate::particles::{Sediment, Walls};
@@ -1755,12 +1755,14 @@ impl<const D: usize> Simulation<D> {
             piola: std::mem::take(&mut self.sediment.piola_stress),
             status: std::mem::take(&mut self.status),
         };
-        // The eight-lane plane-strain update knows the cones, not the Mohr–Coulomb
-        // surface: a 2D scene with it takes the per-particle update.
-        let tally = if D == 2 && !self.materials.iter().any(|m| m.is_mohr_coulomb()) {
-            self.planar_updates(&mut out)
-        } else {
+        // The eight-lane updates know the cones, not the Mohr–Coulomb surface: a scene
+        // with it takes the per-particle update.
+        let tally = if self.materials.iter().any(|m| m.is_mohr_coulomb()) {
             self.general_updates(&mut out)
+        } else if D == 2 {
+            self.lane_updates(&mut out, planar::update)
+        } else {
+            self.lane_updates(&mut out, spatial::update)
         };
         let s = &mut self.sediment;
         s.elastic_left_cauchy_green = out.be;
@@ -1773,8 +1775,8 @@ impl<const D: usize> Simulation<D> {
         Ok(tally)
     }
 
-    /// The material updates of [`Self::stress_pass`] one particle at a time: 3D, and 2D
-    /// scenes with a Mohr–Coulomb material.
+    /// The material updates of [`Self::stress_pass`] one particle at a time: the scenes
+    /// with a Mohr–Coulomb material.
     fn general_updates(&self, out: &mut StressBuffers<D>) -> BranchTally {
         let wide = wide_pair_loops();
         out.be
@@ -1813,10 +1815,15 @@ impl<const D: usize> Simulation<D> {
             .reduce(BranchTally::default, BranchTally::merge)
     }
 
-    /// The plane-strain material updates of [`Self::stress_pass`], [`planar::LANES`]
-    /// particles at a time ([`planar::update`], vector instructions where the processor
-    /// has them): the same arithmetic for every thread count and instruction set.
-    fn planar_updates(&self, out: &mut StressBuffers<D>) -> BranchTally {
+    /// The material updates of [`Self::stress_pass`], [`planar::LANES`] particles at a
+    /// time: [`planar::update`] in plane strain, [`spatial::update`] in 3D (vector
+    /// instructions where the processor has them), the same arithmetic for every thread
+    /// count and instruction set.
+    fn lane_updates<I: LaneInput, O: LaneOutput>(
+        &self,
+        out: &mut StressBuffers<D>,
+        update: fn(&I, &mut O),
+    ) -> BranchTally {
         const L: usize = planar::LANES;
         let wide = wide_pair_loops();
         out.be
@@ -1830,24 +1837,24 @@ impl<const D: usize> Simulation<D> {
             .map(|(chunk, (((((be, tau), rho), branch), p), st))| {
                 let s = &self.sediment;
                 let base = chunk * L;
-                let mut input = planar::PlanarInput::default();
+                let mut input = I::default();
                 for (l, b) in be.iter().enumerate() {
                     let i = base + l;
-                    input.set_state_symmetric(l, &self.deformation_gradient_dispatched(wide, i), b);
-                    input.density_ratio[l] = s.density[i] / s.reference_density[i];
-                    input.set_material(l, &self.materials[s.material[i] as usize]);
+                    let f = self.deformation_gradient_dispatched(wide, i);
+                    let ratio = s.density[i] / s.reference_density[i];
+                    input.set_lane(l, &f, b, ratio, &self.materials[s.material[i] as usize]);
                 }
-                let mut res = planar::PlanarOutput::default();
-                planar::update(&input, &mut res);
+                let mut res = O::default();
+                update(&input, &mut res);
                 let mut tally = BranchTally::default();
                 for l in 0..be.len() {
                     let i = base + l;
-                    if res.valid[l] {
-                        be[l] = res.elastic_left_cauchy_green_symmetric(l);
-                        tau[l] = res.kirchhoff_stress_symmetric(l);
-                        branch[l] = res.return_branch(l);
-                        p[l] = MatD::<D>::from_fn(|r, c| res.piola[2 * r + c][l]);
-                        rho[l] = s.density[i] / res.det[l];
+                    if res.valid(l) {
+                        be[l] = res.elastic_left_cauchy_green(l);
+                        tau[l] = res.kirchhoff_stress(l);
+                        branch[l] = res.branch(l);
+                        p[l] = MatD::<D>::from_fn(|r, c| res.piola(r, c, l));
+                        rho[l] = s.density[i] / res.det(l);
                         st[l] = if p[l].iter().all(|x| x.is_finite()) && rho[l].is_finite() {
                             STATUS_OK
                         } else {

@@ -153,30 +153,9 @@ impl PyDruckerPrager {
     ) -> PyResult<UpdateArrays<'py>> {
         let fs = read_tensors("f", &f).py()?;
         let bes = read_tensors("be", &be).py()?;
-        if fs.len() != bes.len() {
-            return Err(SphError::InvalidInput(format!(
-                "`f` and `be` must hold the same number of tensors, got {} and {}",
-                fs.len(),
-                bes.len()
-            )))
-            .py();
-        }
         let mat = self.inner;
         let out = py
-            .detach(move || -> Result<Vec<_>> {
-                fs.iter()
-                    .zip(&bes)
-                    .enumerate()
-                    .map(|(n, (f, be))| {
-                        mat.update(f, be, plane_strain).map_err(|e| match e {
-                            SphError::InvalidDeformation(m) => {
-                                SphError::InvalidDeformation(format!("entry {n}: {m}"))
-                            }
-                            other => other,
-                        })
-                    })
-                    .collect()
-            })
+            .detach(move || mat.update_batch(&fs, &bes, plane_strain))
             .py()?;
         let taus: Vec<Mat3> = out.iter().map(|u| u.kirchhoff_stress).collect();
         let be_new: Vec<Mat3> = out.iter().map(|u| u.elastic_left_cauchy_green).collect();

@@ -33,6 +33,13 @@ pub struct PlanarInput {
     pub be: [Lanes; 4],
     /// `rho_n / rho_0`, the factor of `P` (1 where only the material state is wanted).
     pub density_ratio: Lanes,
+    /// The material constants.
+    pub material: MaterialLanes,
+}
+
+/// The Drucker–Prager constants of [`LANES`] particles, one particle per lane.
+#[derive(Debug, Clone, Copy)]
+pub struct MaterialLanes {
     /// Bulk modulus `K` (Pa).
     pub bulk: Lanes,
     /// Shear modulus `mu` (Pa).
@@ -45,6 +52,31 @@ pub struct PlanarInput {
     pub kappa: Lanes,
 }
 
+impl Default for MaterialLanes {
+    /// An elastic material of unit moduli in every lane.
+    fn default() -> Self {
+        Self {
+            bulk: [1.0; LANES],
+            shear: [1.0; LANES],
+            alpha_phi: [0.0; LANES],
+            alpha_psi: [0.0; LANES],
+            kappa: [1.0; LANES],
+        }
+    }
+}
+
+impl MaterialLanes {
+    /// Sets the constants of `lane`.
+    #[inline]
+    pub fn set(&mut self, lane: usize, m: &DruckerPrager) {
+        self.bulk[lane] = m.bulk_modulus();
+        self.shear[lane] = m.shear_modulus();
+        self.alpha_phi[lane] = m.alpha_phi();
+        self.alpha_psi[lane] = m.alpha_psi();
+        self.kappa[lane] = m.kappa();
+    }
+}
+
 impl Default for PlanarInput {
     /// The undeformed, stress-free state of an elastic material in every lane.
     fn default() -> Self {
@@ -54,11 +86,7 @@ impl Default for PlanarInput {
             f: [one, zero, zero, one, one],
             be: [one, zero, one, one],
             density_ratio: one,
-            bulk: one,
-            shear: one,
-            alpha_phi: zero,
-            alpha_psi: zero,
-            kappa: one,
+            material: MaterialLanes::default(),
         }
     }
 }
@@ -91,23 +119,20 @@ impl PlanarInput {
     /// Sets the material constants of `lane`.
     #[inline]
     pub fn set_material(&mut self, lane: usize, m: &DruckerPrager) {
-        self.bulk[lane] = m.bulk_modulus();
-        self.shear[lane] = m.shear_modulus();
-        self.alpha_phi[lane] = m.alpha_phi();
-        self.alpha_psi[lane] = m.alpha_psi();
-        self.kappa[lane] = m.kappa();
+        self.material.set(lane, m);
     }
 }
 
-/// The results of one call.
+/// The results of one call of a lane update: `T` stored entries of each symmetric
+/// tensor and `P` of the Piola stress ([`PlanarOutput`], [`super::spatial::SpatialOutput`]).
 #[derive(Debug, Clone, Copy)]
-pub struct PlanarOutput {
-    /// Kirchhoff stress `tau_{n+1}`: `t11, t12, t22, t33` (Pa).
-    pub tau: [Lanes; 4],
-    /// `be_{n+1}`: `b11, b12, b22, b33`.
-    pub be: [Lanes; 4],
-    /// First Piola stress, in-plane block: `P11, P12, P21, P22` (Pa).
-    pub piola: [Lanes; 4],
+pub struct LaneResults<const T: usize, const P: usize> {
+    /// Kirchhoff stress `tau_{n+1}` (Pa).
+    pub tau: [Lanes; T],
+    /// `be_{n+1}`.
+    pub be: [Lanes; T],
+    /// First Piola stress (Pa), row by row.
+    pub piola: [Lanes; P],
     /// `det f`.
     pub det: Lanes,
     /// Plastic multiplier increment (0 on the elastic branch).
@@ -122,13 +147,13 @@ pub struct PlanarOutput {
     pub valid: [bool; LANES],
 }
 
-impl Default for PlanarOutput {
+impl<const T: usize, const P: usize> Default for LaneResults<T, P> {
     fn default() -> Self {
         let zero = [0.0; LANES];
         Self {
-            tau: [zero; 4],
-            be: [zero; 4],
-            piola: [zero; 4],
+            tau: [zero; T],
+            be: [zero; T],
+            piola: [zero; P],
             det: zero,
             plastic_multiplier: zero,
             min_eigenvalue: zero,
@@ -138,11 +163,27 @@ impl Default for PlanarOutput {
     }
 }
 
+impl<const T: usize, const P: usize> LaneResults<T, P> {
+    /// The branch of `lane` as a [`ReturnBranch`].
+    #[inline]
+    pub fn return_branch(&self, lane: usize) -> ReturnBranch {
+        match self.branch[lane] {
+            0 => ReturnBranch::Elastic,
+            1 => ReturnBranch::Cone,
+            _ => ReturnBranch::Apex,
+        }
+    }
+}
+
+/// The results of one plane-strain call: `tau` and `be` as `x11, x12, x22, x33`, the
+/// Piola stress's in-plane block as `P11, P12, P21, P22`.
+pub type PlanarOutput = LaneResults<4, 4>;
+
 /// The symmetric tensor with in-plane block `[[x11, x12], [x12, x22]]` and `zz` entry
 /// `x33` from the `lane` of four lane arrays.
 #[inline]
 fn planar_symmetric(x: &[Lanes; 4], lane: usize) -> SymTensor {
-    let [x11, x12, x22, x33] = x.map(|v| v[lane]);
+    let [x11, x12, x22, x33] = [x[0][lane], x[1][lane], x[2][lane], x[3][lane]];
     SymTensor::planar(x11, x12, x22, x33)
 }
 
@@ -175,16 +216,6 @@ impl PlanarOutput {
     #[inline]
     pub fn elastic_left_cauchy_green_symmetric(&self, lane: usize) -> SymTensor {
         planar_symmetric(&self.be, lane)
-    }
-
-    /// The branch of `lane` as a [`ReturnBranch`].
-    #[inline]
-    pub fn return_branch(&self, lane: usize) -> ReturnBranch {
-        match self.branch[lane] {
-            0 => ReturnBranch::Elastic,
-            1 => ReturnBranch::Cone,
-            _ => ReturnBranch::Apex,
-        }
     }
 }
 
@@ -298,12 +329,74 @@ pub fn exp_bounded(x: Real) -> Real {
     p * scale
 }
 
+/// The closed-form Drucker–Prager return ([`DruckerPrager::return_map`]) of lane `l`:
+/// from the trial principal logarithmic strains to the returned principal Kirchhoff
+/// stresses (Pa), the branch (0 elastic, 1 cone, 2 apex) and the plastic multiplier
+/// increment. Selects, no branches: inlined into a loop over lanes, it vectorises.
+#[inline(always)]
+pub(super) fn return_lane(e: [Real; 3], m: &MaterialLanes, l: usize) -> ([Real; 3], u8, Real) {
+    let (k, mu) = (m.bulk[l], m.shear[l]);
+    let (a_phi, a_psi, kappa) = (m.alpha_phi[l], m.alpha_psi[l], m.kappa[l]);
+    let [e1, e2, e3] = e;
+    let ev = e1 + e2 + e3;
+    let hydro = k * ev - 2.0 * mu * ev / 3.0;
+    let tr1 = hydro + 2.0 * mu * e1;
+    let tr2 = hydro + 2.0 * mu * e2;
+    let tr3 = hydro + 2.0 * mu * e3;
+    let p_tr = (tr1 + tr2 + tr3) / 3.0;
+    let (d1, d2, d3) = (tr1 - p_tr, tr2 - p_tr, tr3 - p_tr);
+    let q_tr = (1.5 * (d1 * d1 + d2 * d2 + d3 * d3)).sqrt();
+    let f_tr = q_tr + a_phi * p_tr - kappa;
+    let scale = q_tr.max(p_tr.abs()).max(kappa).max(Real::MIN_POSITIVE);
+    let elastic = f_tr <= YIELD_TOLERANCE * scale;
+    let dgamma = f_tr / (3.0 * mu + k * a_phi * a_psi);
+    let q = q_tr - 3.0 * mu * dgamma;
+    let apex = !elastic & (q <= 0.0);
+    let p_apex = if a_phi > 0.0 { kappa / a_phi } else { p_tr };
+    let p_cone = p_tr - k * a_psi * dgamma;
+    let ratio = q / q_tr;
+    let ret = |t: Real| {
+        if elastic {
+            t
+        } else if apex {
+            p_apex
+        } else {
+            p_cone + (t - p_tr) * ratio
+        }
+    };
+    let branch = if elastic {
+        0
+    } else if apex {
+        2
+    } else {
+        1
+    };
+    (
+        [ret(tr1), ret(tr2), ret(tr3)],
+        branch,
+        if elastic { 0.0 } else { dgamma },
+    )
+}
+
+/// The principal values `exp(2 eps^e_A)` of `be_{n+1}` of lane `l` from its returned
+/// principal Kirchhoff stresses `s` (the inverse of the Hencky law).
+#[inline(always)]
+pub(super) fn elastic_stretches(s: [Real; 3], m: &MaterialLanes, l: usize) -> [Real; 3] {
+    let (k, mu) = (m.bulk[l], m.shear[l]);
+    let p = (s[0] + s[1] + s[2]) / 3.0;
+    let vol = p / (3.0 * k);
+    [
+        exp_bounded(2.0 * ((s[0] - p) / (2.0 * mu) + vol)),
+        exp_bounded(2.0 * ((s[1] - p) / (2.0 * mu) + vol)),
+        exp_bounded(2.0 * ((s[2] - p) / (2.0 * mu) + vol)),
+    ]
+}
+
 /// The body of [`update`], for either instruction set.
 #[inline(always)]
 fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
     let [f11, f12, f21, f22, f33] = input.f;
     let [b11, b12, b22, b33] = input.be;
-    let (bulk, shear) = (input.bulk, input.shear);
 
     // Elastic predictor be_tr = f be_n f^T (in-plane block, symmetrised, and zz).
     let mut t11 = [0.0; LANES];
@@ -400,45 +493,10 @@ fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
     let mut s3 = [0.0; LANES];
     let mut branch = [0u8; LANES];
     for l in 0..LANES {
-        let (k, mu) = (bulk[l], shear[l]);
-        let (a_phi, a_psi, kappa) = (input.alpha_phi[l], input.alpha_psi[l], input.kappa[l]);
-        let ev = e1[l] + e2[l] + e3[l];
-        let hydro = k * ev - 2.0 * mu * ev / 3.0;
-        let tr1 = hydro + 2.0 * mu * e1[l];
-        let tr2 = hydro + 2.0 * mu * e2[l];
-        let tr3 = hydro + 2.0 * mu * e3[l];
-        let p_tr = (tr1 + tr2 + tr3) / 3.0;
-        let (d1, d2, d3) = (tr1 - p_tr, tr2 - p_tr, tr3 - p_tr);
-        let q_tr = (1.5 * (d1 * d1 + d2 * d2 + d3 * d3)).sqrt();
-        let f_tr = q_tr + a_phi * p_tr - kappa;
-        let scale = q_tr.max(p_tr.abs()).max(kappa).max(Real::MIN_POSITIVE);
-        let elastic = f_tr <= YIELD_TOLERANCE * scale;
-        let dgamma = f_tr / (3.0 * mu + k * a_phi * a_psi);
-        let q = q_tr - 3.0 * mu * dgamma;
-        let apex = !elastic & (q <= 0.0);
-        let p_apex = if a_phi > 0.0 { kappa / a_phi } else { p_tr };
-        let p_cone = p_tr - k * a_psi * dgamma;
-        let ratio = q / q_tr;
-        let ret = |t: Real| {
-            if elastic {
-                t
-            } else if apex {
-                p_apex
-            } else {
-                p_cone + (t - p_tr) * ratio
-            }
-        };
-        s1[l] = ret(tr1);
-        s2[l] = ret(tr2);
-        s3[l] = ret(tr3);
-        branch[l] = if elastic {
-            0
-        } else if apex {
-            2
-        } else {
-            1
-        };
-        out.plastic_multiplier[l] = if elastic { 0.0 } else { dgamma };
+        let ([t1, t2, t3], b, dgamma) = return_lane([e1[l], e2[l], e3[l]], &input.material, l);
+        (s1[l], s2[l], s3[l]) = (t1, t2, t3);
+        branch[l] = b;
+        out.plastic_multiplier[l] = dgamma;
     }
 
     // tau and be_{n+1} recomposed on the trial eigenvectors (the apex state, isotropic,
@@ -446,12 +504,7 @@ fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
     for l in 0..LANES {
         let (c, s) = (cos[l], sin[l]);
         let (cc, ss, cs) = (c * c, s * s, c * s);
-        let (k, mu) = (bulk[l], shear[l]);
-        let p = (s1[l] + s2[l] + s3[l]) / 3.0;
-        let vol = p / (3.0 * k);
-        let x1 = exp_bounded(2.0 * ((s1[l] - p) / (2.0 * mu) + vol));
-        let x2 = exp_bounded(2.0 * ((s2[l] - p) / (2.0 * mu) + vol));
-        let x3 = exp_bounded(2.0 * ((s3[l] - p) / (2.0 * mu) + vol));
+        let [x1, x2, x3] = elastic_stretches([s1[l], s2[l], s3[l]], &input.material, l);
         let (elastic, apex) = (branch[l] == 0, branch[l] == 2);
         out.tau[0][l] = if apex { s1[l] } else { cc * s1[l] + ss * s2[l] };
         out.tau[1][l] = if apex { 0.0 } else { cs * (s1[l] - s2[l]) };
@@ -489,7 +542,7 @@ fn update_lanes(input: &PlanarInput, out: &mut PlanarOutput) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::material::{DruckerPragerMatch, MaterialParams};
 
@@ -554,16 +607,7 @@ mod tests {
             input.be[2][l] = 1.0 - e;
             input.be[3][l] = 1.0 + 1e-3 * next();
             input.density_ratio[l] = 1.0 + 0.1 * next();
-            let m = DruckerPrager::new(MaterialParams {
-                density: 2016.0,
-                youngs_modulus: 20.16e6,
-                poisson_ratio: 0.3,
-                friction_angle: 30.0 + 10.0 * next(),
-                dilation_angle: 5.0 * (1.0 + next()),
-                cohesion: if l % 3 == 0 { 2e3 } else { 0.0 },
-                dp_match: DruckerPragerMatch::ALL[l % 4],
-            })
-            .unwrap();
+            let m = random_material(l, &mut next);
             input.set_material(l, &m);
             materials.push(m);
         }
@@ -573,44 +617,59 @@ mod tests {
         (input, materials)
     }
 
-    #[test]
-    fn vector_and_scalar_paths_agree_bit_for_bit() {
-        #[cfg(target_arch = "x86_64")]
-        for (name, feature, copy) in [
-            (
-                "avx512f",
-                std::arch::is_x86_feature_detected!("avx512f"),
-                update_avx512 as unsafe fn(&PlanarInput, &mut PlanarOutput),
-            ),
-            (
-                "avx2",
-                std::arch::is_x86_feature_detected!("avx2"),
-                update_avx2,
-            ),
-        ] {
+    /// A cone of random friction and dilation for lane `l`, every match in turn, with
+    /// cohesion in every third lane.
+    pub(crate) fn random_material(l: usize, next: &mut impl FnMut() -> Real) -> DruckerPrager {
+        DruckerPrager::new(MaterialParams {
+            density: 2016.0,
+            youngs_modulus: 20.16e6,
+            poisson_ratio: 0.3,
+            friction_angle: 30.0 + 10.0 * next(),
+            dilation_angle: 5.0 * (1.0 + next()),
+            cohesion: if l.is_multiple_of(3) { 2e3 } else { 0.0 },
+            dp_match: DruckerPragerMatch::ALL[l % 4],
+        })
+        .unwrap()
+    }
+
+    /// Every output bit of `lane`.
+    fn bits<const T: usize, const P: usize>(o: &LaneResults<T, P>, lane: usize) -> Vec<u64> {
+        let mut v: Vec<u64> = Vec::new();
+        for x in o.tau.iter().chain(&o.be).chain(&o.piola) {
+            v.push(x[lane].to_bits());
+        }
+        v.extend([o.det[lane], o.plastic_multiplier[lane]].map(Real::to_bits));
+        v
+    }
+
+    /// A lane update's copy compiled for an instruction set.
+    pub(crate) type Copy<I, const T: usize, const P: usize> = unsafe fn(&I, &mut LaneResults<T, P>);
+
+    /// Asserts that each copy whose instructions the processor has gives the results
+    /// of the baseline `lanes` bit for bit on the inputs of 500 seeds (whose lanes 5, 6
+    /// and 7 are invalid), every branch taken more than 50 times.
+    pub(crate) fn assert_copies_agree<I, const T: usize, const P: usize>(
+        lanes: fn(&I, &mut LaneResults<T, P>),
+        copies: &[(&str, bool, Copy<I, T, P>)],
+        input: impl Fn(u64) -> I,
+    ) {
+        for &(name, feature, copy) in copies {
             if !feature {
                 continue;
             }
             let mut branches = [0usize; 3];
             for seed in 0..500 {
-                let (input, _) = random_input(seed);
-                let (mut a, mut b) = (PlanarOutput::default(), PlanarOutput::default());
-                update_lanes(&input, &mut a);
-                // SAFETY: the processor has the feature (checked above).
+                let input = input(seed);
+                let (mut a, mut b) = (LaneResults::default(), LaneResults::default());
+                lanes(&input, &mut a);
+                // SAFETY: the caller's `feature` says the processor has the copy's
+                // instructions.
                 unsafe { copy(&input, &mut b) };
                 assert_eq!(a.valid, b.valid);
                 assert_eq!(a.branch, b.branch);
                 for l in (0..LANES).filter(|&l| a.valid[l]) {
                     branches[a.branch[l] as usize] += 1;
-                    let bits = |o: &PlanarOutput| {
-                        let mut v: Vec<u64> = Vec::new();
-                        for k in 0..4 {
-                            v.extend([o.tau[k][l], o.be[k][l], o.piola[k][l]].map(Real::to_bits));
-                        }
-                        v.extend([o.det[l], o.plastic_multiplier[l]].map(Real::to_bits));
-                        v
-                    };
-                    assert_eq!(bits(&a), bits(&b), "{name}: seed {seed}, lane {l}");
+                    assert_eq!(bits(&a, l), bits(&b, l), "{name}: seed {seed}, lane {l}");
                 }
                 assert!(!a.valid[5] && !a.valid[6] && !a.valid[7]);
             }
@@ -619,6 +678,27 @@ mod tests {
                 "branches taken: {branches:?}"
             );
         }
+    }
+
+    #[test]
+    fn vector_and_scalar_paths_agree_bit_for_bit() {
+        #[cfg(target_arch = "x86_64")]
+        assert_copies_agree(
+            update_lanes,
+            &[
+                (
+                    "avx512f",
+                    std::arch::is_x86_feature_detected!("avx512f"),
+                    update_avx512,
+                ),
+                (
+                    "avx2",
+                    std::arch::is_x86_feature_detected!("avx2"),
+                    update_avx2,
+                ),
+            ],
+            |seed| random_input(seed).0,
+        );
     }
 
     #[test]

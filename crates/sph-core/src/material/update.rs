@@ -9,9 +9,11 @@
 use super::drucker_prager::{DruckerPrager, ReturnBranch};
 use super::eigen::{self, Spectral};
 use super::hencky;
-use super::planar::{self, PlanarInput, PlanarOutput};
+use super::planar::{self, LANES};
+use super::spatial;
+use super::{LaneInput, LaneOutput};
 use crate::error::{Result, SphError};
-use crate::math::{Mat3, Real};
+use crate::math::{Mat3, Real, SymTensor};
 
 /// The state after one material update.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,6 +34,11 @@ fn spectral(m: &Mat3, plane_strain: bool) -> Spectral {
     } else {
         eigen::general(m)
     }
+}
+
+/// The symmetric entries of `(m + m^T) / 2`.
+fn symmetric_part(m: &Mat3) -> SymTensor {
+    SymTensor::from_upper(&(0.5 * (m + m.transpose())))
 }
 
 fn has_out_of_plane_coupling(m: &Mat3) -> bool {
@@ -70,11 +77,30 @@ impl DruckerPrager {
     /// principal); otherwise a general 3x3 decomposition is used. Errors on a
     /// non-finite input, `det f <= 0`, or a `be_n` that is not positive definite.
     pub fn update(&self, f: &Mat3, be_n: &Mat3, plane_strain: bool) -> Result<MaterialUpdate> {
-        check_deformation(f, be_n, plane_strain)?;
-        // The eight-lane plane-strain update knows the cones only.
-        if plane_strain && !self.is_mohr_coulomb() {
-            return self.update_planar(f, be_n);
+        // The eight-lane updates know the cones only.
+        if self.is_mohr_coulomb() {
+            return self.update_general(f, be_n, plane_strain);
         }
+        let one = (std::slice::from_ref(f), std::slice::from_ref(be_n));
+        let out = if plane_strain {
+            self.lane_batch(one.0, one.1, true, planar::update)
+        } else {
+            self.lane_batch(one.0, one.1, false, spatial::update)
+        };
+        out.map(|mut v| v.remove(0)).map_err(|(_, e)| e)
+    }
+
+    /// The update of [`Self::update`] one particle at a time, on the general 3x3 path
+    /// (nalgebra products, [`eigen::general`] or the plane-strain closed form, the
+    /// standard library's `ln` and `exp`): the path of the Mohr–Coulomb surface, and a
+    /// reference for the lane updates. Errors as [`Self::update`] does.
+    pub fn update_general(
+        &self,
+        f: &Mat3,
+        be_n: &Mat3,
+        plane_strain: bool,
+    ) -> Result<MaterialUpdate> {
+        check_deformation(f, be_n, plane_strain)?;
         let b = f * be_n * f.transpose();
         let be_trial = 0.5 * (b + b.transpose());
         let spec = spectral(&be_trial, plane_strain);
@@ -107,26 +133,86 @@ impl DruckerPrager {
         })
     }
 
-    /// The plane-strain update through [`planar::update`] (one lane), so that a material
-    /// point and a simulation's particles share the same arithmetic.
-    fn update_planar(&self, f: &Mat3, be_n: &Mat3) -> Result<MaterialUpdate> {
-        let mut input = PlanarInput::default();
-        input.set_state(0, f, be_n);
-        input.set_material(0, self);
-        let mut out = PlanarOutput::default();
-        planar::update(&input, &mut out);
-        if !out.valid[0] {
-            return Err(SphError::InvalidDeformation(format!(
-                "the trial elastic left Cauchy–Green tensor has eigenvalue {:e}: `be` must be positive definite",
-                out.min_eigenvalue[0]
+    /// [`Self::update`] of each pair `(f[n], be_n[n])`: [`planar::LANES`] at a time
+    /// through the lane updates (the simulation's arithmetic, the same results as one
+    /// at a time), the per-particle general path for the Mohr–Coulomb surface. An error
+    /// names the first entry that fails.
+    pub fn update_batch(
+        &self,
+        f: &[Mat3],
+        be_n: &[Mat3],
+        plane_strain: bool,
+    ) -> Result<Vec<MaterialUpdate>> {
+        if f.len() != be_n.len() {
+            return Err(SphError::InvalidInput(format!(
+                "`f` and `be` must hold the same number of tensors, got {} and {}",
+                f.len(),
+                be_n.len()
             )));
         }
-        Ok(MaterialUpdate {
-            kirchhoff_stress: out.kirchhoff_stress(0),
-            elastic_left_cauchy_green: out.elastic_left_cauchy_green(0),
-            plastic_multiplier: out.plastic_multiplier[0],
-            branch: out.return_branch(0),
-        })
+        let entry = |n: usize, e: SphError| match e {
+            SphError::InvalidDeformation(m) => {
+                SphError::InvalidDeformation(format!("entry {n}: {m}"))
+            }
+            other => other,
+        };
+        if self.is_mohr_coulomb() {
+            return f
+                .iter()
+                .zip(be_n)
+                .enumerate()
+                .map(|(n, (f, be))| {
+                    self.update_general(f, be, plane_strain)
+                        .map_err(|e| entry(n, e))
+                })
+                .collect();
+        }
+        let out = if plane_strain {
+            self.lane_batch(f, be_n, true, planar::update)
+        } else {
+            self.lane_batch(f, be_n, false, spatial::update)
+        };
+        out.map_err(|(n, e)| entry(n, e))
+    }
+
+    /// The lane updates of [`Self::update_batch`] (a cone), `run` taking eight at a time;
+    /// an error comes with the index of its entry.
+    fn lane_batch<I: LaneInput, O: LaneOutput>(
+        &self,
+        f: &[Mat3],
+        be_n: &[Mat3],
+        plane_strain: bool,
+        run: fn(&I, &mut O),
+    ) -> std::result::Result<Vec<MaterialUpdate>, (usize, SphError)> {
+        let mut out = Vec::with_capacity(f.len());
+        for (chunk, (fs, bes)) in f.chunks(LANES).zip(be_n.chunks(LANES)).enumerate() {
+            let base = chunk * LANES;
+            let mut input = I::default();
+            for (l, (f, be)) in fs.iter().zip(bes).enumerate() {
+                check_deformation(f, be, plane_strain).map_err(|e| (base + l, e))?;
+                input.set_lane(l, f, &symmetric_part(be), 1.0, self);
+            }
+            let mut res = O::default();
+            run(&input, &mut res);
+            for l in 0..fs.len() {
+                if !res.valid(l) {
+                    return Err((
+                        base + l,
+                        SphError::InvalidDeformation(format!(
+                            "the trial elastic left Cauchy–Green tensor has eigenvalue {:e}: `be` must be positive definite",
+                            res.min_eigenvalue(l)
+                        )),
+                    ));
+                }
+                out.push(MaterialUpdate {
+                    kirchhoff_stress: res.kirchhoff_stress(l).to_mat3(),
+                    elastic_left_cauchy_green: res.elastic_left_cauchy_green(l).to_mat3(),
+                    plastic_multiplier: res.plastic_multiplier(l),
+                    branch: res.branch(l),
+                });
+            }
+        }
+        Ok(out)
     }
 
     /// The elastic left Cauchy–Green tensor whose Hencky stress is `tau` (inverse of
@@ -344,5 +430,53 @@ mod tests {
         assert!(mat.update(&id, &-id, false).is_err());
         assert!(mat.update(&coupled, &id, true).is_err());
         assert!(mat.update(&coupled, &id, false).is_ok());
+    }
+
+    #[test]
+    fn a_batch_equals_one_update_at_a_time_and_names_the_failing_entry() {
+        // 19 entries: two full groups of lanes and a partial one, every branch among
+        // them; the cones through the lanes, the Mohr–Coulomb surface through the
+        // general path.
+        let mut state = 99u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        for plane_strain in [true, false] {
+            for dp_match in [
+                DruckerPragerMatch::PlaneStrain,
+                DruckerPragerMatch::MohrCoulomb,
+            ] {
+                let mat = material(dp_match, 35.0, 5.0, 500.0);
+                let tau0 = Mat3::from_diagonal(&crate::math::Vec3::new(-6e3, -1e4, -6e3));
+                let be0 = mat.elastic_state_from_stress(&tau0, plane_strain).unwrap();
+                let (mut fs, mut bes) = (Vec::new(), Vec::new());
+                for n in 0..19 {
+                    let amp = [1e-5, 1e-3, 3e-2][n % 3];
+                    let mut f = Mat3::identity() + Mat3::from_fn(|_, _| amp * next());
+                    if plane_strain {
+                        for (r, c) in [(0, 2), (1, 2), (2, 0), (2, 1)] {
+                            f[(r, c)] = 0.0;
+                        }
+                    }
+                    fs.push(f);
+                    bes.push(be0);
+                }
+                let batch = mat.update_batch(&fs, &bes, plane_strain).unwrap();
+                let mut branches = std::collections::HashSet::new();
+                for (n, u) in batch.iter().enumerate() {
+                    assert_eq!(*u, mat.update(&fs[n], &bes[n], plane_strain).unwrap());
+                    branches.insert(u.branch);
+                }
+                assert!(branches.len() >= 2, "{branches:?}");
+                let mut bad = fs.clone();
+                bad[13][(0, 0)] = -1.0;
+                let err = mat.update_batch(&bad, &bes, plane_strain).unwrap_err();
+                assert!(err.to_string().contains("entry 13:"), "{err}");
+                assert!(mat.update_batch(&fs[..3], &bes, plane_strain).is_err());
+            }
+        }
     }
 }
