@@ -16,6 +16,46 @@
 //!   closed-form decomposition without trigonometric functions; [`update`] takes it in
 //!   3D for the cones.
 
+/// A lane update's entry point `update(input, out)`, which calls the module's
+/// `update_lanes` through the copy compiled for the widest instructions the processor
+/// has (see `neighbors::simd`): `update_avx512` (AVX-512F, eight lanes an instruction),
+/// `update_avx2` (AVX2, four, for processors without AVX-512; not FMA, since a fused
+/// multiply-add would round differently from the other copies), or the baseline one.
+/// The copies compute the same operations in the same order.
+macro_rules! lane_copies {
+    ($(#[$doc:meta])* $input:ty, $output:ty) => {
+        $(#[$doc])*
+        pub fn update(input: &$input, out: &mut $output) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                use crate::neighbors::SimdLevel;
+                match crate::neighbors::simd_level() {
+                    // SAFETY: `simd_level` checked that the processor has AVX-512F.
+                    SimdLevel::Avx512 => return unsafe { update_avx512(input, out) },
+                    // SAFETY: `simd_level` checked that the processor has AVX2.
+                    SimdLevel::Avx2 => return unsafe { update_avx2(input, out) },
+                    SimdLevel::Baseline => {}
+                }
+            }
+            update_lanes(input, out);
+        }
+
+        /// `update_lanes` compiled for AVX-512F.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f")]
+        unsafe fn update_avx512(input: &$input, out: &mut $output) {
+            update_lanes(input, out);
+        }
+
+        /// `update_lanes` compiled for AVX2, not FMA.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn update_avx2(input: &$input, out: &mut $output) {
+            update_lanes(input, out);
+        }
+    };
+}
+
 pub mod drucker_prager;
 pub mod eigen;
 pub mod hencky;

@@ -223,37 +223,11 @@ impl PlanarOutput {
 /// same as the scalar return map's).
 const YIELD_TOLERANCE: Real = 1e-12;
 
-/// The plane-strain update of every lane of `input` into `out`.
-pub fn update(input: &PlanarInput, out: &mut PlanarOutput) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use crate::neighbors::SimdLevel;
-        match crate::neighbors::simd_level() {
-            // SAFETY: `simd_level` checked that the processor has AVX-512F.
-            SimdLevel::Avx512 => return unsafe { update_avx512(input, out) },
-            // SAFETY: `simd_level` checked that the processor has AVX2.
-            SimdLevel::Avx2 => return unsafe { update_avx2(input, out) },
-            SimdLevel::Baseline => {}
-        }
-    }
-    update_lanes(input, out);
-}
-
-/// [`update_lanes`] compiled for AVX-512F (eight lanes an instruction).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn update_avx512(input: &PlanarInput, out: &mut PlanarOutput) {
-    update_lanes(input, out);
-}
-
-/// [`update_lanes`] compiled for AVX2 (four lanes an instruction), for processors
-/// without AVX-512. Not FMA: a fused multiply-add would round differently from the
-/// other copies.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn update_avx2(input: &PlanarInput, out: &mut PlanarOutput) {
-    update_lanes(input, out);
-}
+lane_copies!(
+    /// The plane-strain update of every lane of `input` into `out`.
+    PlanarInput,
+    PlanarOutput
+);
 
 /// `ln 2` split for exact products with small integers (fdlibm's `ln2_hi`, `ln2_lo`).
 const LN2_HI: Real = Real::from_bits(0x3fe6_2e42_fee0_0000);

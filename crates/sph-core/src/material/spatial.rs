@@ -119,36 +119,11 @@ impl SpatialOutput {
     }
 }
 
-/// The 3D update of every lane of `input` into `out`.
-pub fn update(input: &SpatialInput, out: &mut SpatialOutput) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use crate::neighbors::SimdLevel;
-        match crate::neighbors::simd_level() {
-            // SAFETY: `simd_level` checked that the processor has AVX-512F.
-            SimdLevel::Avx512 => return unsafe { update_avx512(input, out) },
-            // SAFETY: `simd_level` checked that the processor has AVX2.
-            SimdLevel::Avx2 => return unsafe { update_avx2(input, out) },
-            SimdLevel::Baseline => {}
-        }
-    }
-    update_lanes(input, out);
-}
-
-/// [`update_lanes`] compiled for AVX-512F (eight lanes an instruction).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn update_avx512(input: &SpatialInput, out: &mut SpatialOutput) {
-    update_lanes(input, out);
-}
-
-/// [`update_lanes`] compiled for AVX2 (four lanes an instruction). Not FMA: a fused
-/// multiply-add would round differently from the other copies.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn update_avx2(input: &SpatialInput, out: &mut SpatialOutput) {
-    update_lanes(input, out);
-}
+lane_copies!(
+    /// The 3D update of every lane of `input` into `out`.
+    SpatialInput,
+    SpatialOutput
+);
 
 /// `sqrt(3)`, the root `g(0)`.
 const SQRT_3: Real = 1.732_050_807_568_877_2;

@@ -77,17 +77,13 @@ impl DruckerPrager {
     /// principal); otherwise a general 3x3 decomposition is used. Errors on a
     /// non-finite input, `det f <= 0`, or a `be_n` that is not positive definite.
     pub fn update(&self, f: &Mat3, be_n: &Mat3, plane_strain: bool) -> Result<MaterialUpdate> {
-        // The eight-lane updates know the cones only.
-        if self.is_mohr_coulomb() {
-            return self.update_general(f, be_n, plane_strain);
-        }
-        let one = (std::slice::from_ref(f), std::slice::from_ref(be_n));
-        let out = if plane_strain {
-            self.lane_batch(one.0, one.1, true, planar::update)
-        } else {
-            self.lane_batch(one.0, one.1, false, spatial::update)
-        };
-        out.map(|mut v| v.remove(0)).map_err(|(_, e)| e)
+        self.updates(
+            std::slice::from_ref(f),
+            std::slice::from_ref(be_n),
+            plane_strain,
+        )
+        .map(|mut v| v.remove(0))
+        .map_err(|(_, e)| e)
     }
 
     /// The update of [`Self::update`] one particle at a time, on the general 3x3 path
@@ -150,33 +146,39 @@ impl DruckerPrager {
                 be_n.len()
             )));
         }
-        let entry = |n: usize, e: SphError| match e {
-            SphError::InvalidDeformation(m) => {
-                SphError::InvalidDeformation(format!("entry {n}: {m}"))
-            }
-            other => other,
-        };
+        self.updates(f, be_n, plane_strain)
+            .map_err(|(n, e)| match e {
+                SphError::InvalidDeformation(m) => {
+                    SphError::InvalidDeformation(format!("entry {n}: {m}"))
+                }
+                other => other,
+            })
+    }
+
+    /// The updates of [`Self::update_batch`] for inputs of equal length: the lanes for
+    /// the cones (which are all they know), the general path for the Mohr–Coulomb
+    /// surface; an error comes with the index of its entry.
+    fn updates(
+        &self,
+        f: &[Mat3],
+        be_n: &[Mat3],
+        plane_strain: bool,
+    ) -> std::result::Result<Vec<MaterialUpdate>, (usize, SphError)> {
         if self.is_mohr_coulomb() {
-            return f
-                .iter()
+            f.iter()
                 .zip(be_n)
                 .enumerate()
-                .map(|(n, (f, be))| {
-                    self.update_general(f, be, plane_strain)
-                        .map_err(|e| entry(n, e))
-                })
-                .collect();
-        }
-        let out = if plane_strain {
+                .map(|(n, (f, be))| self.update_general(f, be, plane_strain).map_err(|e| (n, e)))
+                .collect()
+        } else if plane_strain {
             self.lane_batch(f, be_n, true, planar::update)
         } else {
             self.lane_batch(f, be_n, false, spatial::update)
-        };
-        out.map_err(|(n, e)| entry(n, e))
+        }
     }
 
-    /// The lane updates of [`Self::update_batch`] (a cone), `run` taking eight at a time;
-    /// an error comes with the index of its entry.
+    /// The lane updates of [`Self::updates`] (a cone), `run` taking eight at a time; an
+    /// error comes with the index of its entry.
     fn lane_batch<I: LaneInput, O: LaneOutput>(
         &self,
         f: &[Mat3],
