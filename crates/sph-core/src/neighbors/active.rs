@@ -11,6 +11,13 @@
 //! branch-free over exactly the pairs that contribute. The partition is stable, and a
 //! function of the particle's own list and positions only, so the order of every sum is
 //! the same for any thread count.
+//!
+//! The lists of a scene hold their core first: the pairs closer than `H - skin` at the
+//! build ([`NeighborList::core`]), which stay inside the support until the next build,
+//! since a build comes before any particle has moved more than half the skin. The
+//! partition leaves them in place untested (in 2D it still forms their squared
+//! distances, for the factors) and partitions only the rest: with a skin of 0.1 H, about
+//! two thirds of a 2D list and half of a 3D one are core.
 
 use super::NeighborList;
 use crate::kernel::{Kernel, WendlandC6};
@@ -90,7 +97,7 @@ impl<const D: usize> ActivePairs<D> {
             to.len(),
             list.targets()
         );
-        let (offsets, indices) = list.parts_mut();
+        let (offsets, cores, indices) = list.parts_mut();
         let index = DisjointWriter::new(indices);
         let factor = DisjointWriter::new(&mut self.factor);
         let kernel = *kernel;
@@ -102,6 +109,9 @@ impl<const D: usize> ActivePairs<D> {
                 *end = range.start as u32;
                 return;
             }
+            // The core pairs (the first of the range) lie inside the support until the
+            // next build; only the rest is tested.
+            let core = cores.get(i).map_or(0, |&c| c as usize);
             // SAFETY: particle i's own range of the list (and of the factors, when cached),
             // which no other particle reads or writes while the update runs. As local
             // exclusive slices they let the compiler keep the loop's state in registers.
@@ -118,6 +128,7 @@ impl<const D: usize> ActivePairs<D> {
             let (k, outside) = partition(
                 wide,
                 slots,
+                core,
                 factors,
                 &from(i),
                 to,
@@ -181,14 +192,17 @@ impl<const D: usize> ActivePairs<D> {
 /// `slots` in order, their factors into `factors` when it is not empty (their squared
 /// distances first, then the factors in one vectorised loop,
 /// [`super::simd::factors_from_squared_distances`]), the outside ones into `stash`
-/// and, past its capacity, `spill`. Returns (in-support count, stashed count). With
-/// `wide` (3D, no factors, a processor with AVX2) the list's groups of four go through
+/// and, past its capacity, `spill`. The first `core` slots are in support and stay
+/// where they are (only their squared distances are formed, for the factors); the rest
+/// is tested. Returns (in-support count, stashed count). With `wide` (3D, no factors, a
+/// processor with AVX2) the tested part's groups of four go through
 /// [`avx2::groups_3d`] first; the partition is the same either way.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn partition<const D: usize>(
     wide: bool,
     slots: &mut [u32],
+    core: usize,
     factors: &mut [Real],
     xi: &VecD<D>,
     to: &[VecD<D>],
@@ -199,7 +213,61 @@ fn partition<const D: usize>(
 ) -> (usize, usize) {
     let cache = !factors.is_empty();
     let xi = *xi;
+    assert!(
+        core <= slots.len(),
+        "core of {core} in a list of {}",
+        slots.len()
+    );
+    if cache {
+        for (f, &j) in factors[..core].iter_mut().zip(&slots[..core]) {
+            // SAFETY: j < to.len() (the caller's assertion on the list's targets).
+            let r2 = (xi - unsafe { *to.get_unchecked(j as usize) }).norm_squared();
+            debug_assert!(r2 < h2, "a core pair outside the support");
+            *f = r2;
+        }
+    } else if cfg!(debug_assertions) {
+        for &j in &slots[..core] {
+            let r2 = (xi - to[j as usize]).norm_squared();
+            assert!(r2 < h2, "a core pair outside the support");
+        }
+    }
+    let (k, outside) = partition_tested(
+        wide,
+        &mut slots[core..],
+        if cache { &mut factors[core..] } else { &mut [] },
+        &xi,
+        to,
+        h2,
+        stash,
+        spill,
+    );
+    if cache {
+        super::simd::factors_from_squared_distances(&mut factors[..core + k], kernel);
+    }
+    (core + k, outside)
+}
+
+/// The tested part of [`partition`]: the in-support neighbours of `slots` to its front
+/// with their squared distances in `factors` (when not empty), the others into `stash`
+/// and `spill`. Returns (in-support count, stashed count).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn partition_tested<const D: usize>(
+    wide: bool,
+    slots: &mut [u32],
+    factors: &mut [Real],
+    xi: &VecD<D>,
+    to: &[VecD<D>],
+    h2: Real,
+    stash: &mut [std::mem::MaybeUninit<u32>; STASH],
+    spill: &mut Vec<u32>,
+) -> (usize, usize) {
+    let cache = !factors.is_empty();
+    let xi = *xi;
     let (mut k, mut outside) = (0, 0);
+    if slots.is_empty() {
+        return (0, 0);
+    }
     if D == 2 && slots.len() <= STASH {
         // Branch-free in 2D: every neighbour is written both to the front (slot k) and
         // to the stash, and only the counts depend on the test (measured: the 2D
@@ -228,9 +296,6 @@ fn partition<const D: usize>(
                 k += inside as usize;
                 outside += !inside as usize;
             }
-        }
-        if cache {
-            super::simd::factors_from_squared_distances(&mut factors[..k], kernel);
         }
         return (k, outside);
     }
@@ -267,9 +332,6 @@ fn partition<const D: usize>(
         } else {
             spill.push(j);
         }
-    }
-    if cache {
-        super::simd::factors_from_squared_distances(&mut factors[..k], kernel);
     }
     (k, outside)
 }
@@ -420,6 +482,74 @@ mod tests {
         assert_eq!(list, partitioned);
     }
 
+    /// A scene's lists (cores of `H - skin`) partitioned at positions moved by up to
+    /// half the skin from the build's, in random directions and, for one pair, straight
+    /// apart from a distance just inside the core: the in-support pairs are those of
+    /// brute force at the moved positions, in list order, with the core pairs among them.
+    fn core_pairs_stay_inside<const D: usize>() {
+        use crate::neighbors::SceneNeighbors;
+        let dx = 0.01;
+        let kernel = WendlandC6::new(D, 1.5 * dx).unwrap();
+        let h = kernel.support_radius();
+        let skin = 0.1 * h;
+        let mut next = uniform(0x5DEE_CE66_D1CE_4E5B);
+        let side: usize = if D == 2 { 24 } else { 9 };
+        let mut pts: Vec<VecD<D>> = (0..side.pow(D as u32))
+            .map(|k| {
+                VecD::<D>::from_fn(|a, _| {
+                    let cell = (k / side.pow(a as u32)) % side;
+                    dx * (cell as f64 + 0.3 * (next() - 0.5))
+                })
+            })
+            .collect();
+        // The worst case: a pair at just inside the core radius, moved straight apart.
+        let core_radius = (h - skin) - 1e-9 * h;
+        let (a, b) = (pts.len() / 2, pts.len() / 2 + 1);
+        pts[b] = pts[a];
+        pts[b][0] += core_radius * (1.0 - 1e-15);
+        let domain = (VecD::<D>::repeat(-0.1), VecD::<D>::repeat(0.4));
+        let mut nb = SceneNeighbors::<D>::default();
+        nb.build(&pts, &[], h, skin, domain);
+        let limit = nb.rebuild_distance();
+        let mut moved: Vec<VecD<D>> = pts
+            .iter()
+            .map(|x| {
+                let dir = VecD::<D>::from_fn(|_, _| next() - 0.5);
+                x + dir * (limit * (1.0 - 1e-12) / dir.norm())
+            })
+            .collect();
+        moved[a] = pts[a];
+        moved[b] = pts[b];
+        moved[a][0] -= limit * (1.0 - 1e-12);
+        moved[b][0] += limit * (1.0 - 1e-12);
+        assert!(!nb.needs_rebuild(&moved, &[]));
+        let list = &mut nb.sediment_sediment;
+        let before = list.clone();
+        assert!(before.of(a)[..before.core(a)].contains(&(b as u32)));
+        let mut active = ActivePairs::<D>::default();
+        active.update(list, |i| moved[i], &moved, &kernel, D == 2);
+        let mut cores = 0;
+        for (i, xi) in moved.iter().enumerate() {
+            let inside = |j: &u32| (xi - moved[*j as usize]).norm_squared() < h * h;
+            let expected: Vec<u32> = before.of(i).iter().copied().filter(inside).collect();
+            assert_eq!(active.of(list, i), &expected[..], "particle {i}");
+            assert!(
+                before.of(i)[..before.core(i)].iter().all(inside),
+                "particle {i}"
+            );
+            cores += before.core(i);
+        }
+        assert!(cores > active.count(list) / 3, "{cores} core pairs");
+        // The pair ended within a billionth or two of H of the support's edge.
+        assert!((moved[a] - moved[b]).norm() > h - 2e-9 * h);
+    }
+
+    #[test]
+    fn core_pairs_stay_inside_the_support_until_a_rebuild() {
+        core_pairs_stay_inside::<2>();
+        core_pairs_stay_inside::<3>();
+    }
+
     /// The 3D partition with its groups of four in AVX2 and the scalar one: the same
     /// in-support neighbours in the same order, and the same set-aside ones (stash and
     /// spill), for every short length, lists whose outside neighbours overflow the
@@ -454,6 +584,7 @@ mod tests {
                 let (k, outside) = partition(
                     wide,
                     &mut slots,
+                    0,
                     &mut [],
                     &xi,
                     &to,
@@ -523,14 +654,28 @@ mod tests {
                 list[1] = 200;
                 list[2] = 201;
             }
+            let inside = |j: &u32| (xi - to[*j as usize]).norm_squared() < h2;
+            // Half of the in-support neighbours moved to the front as the list's core
+            // (on odd lengths; none on even ones).
+            let core = if len % 2 == 1 {
+                list.iter().filter(|j| inside(j)).count() / 2
+            } else {
+                0
+            };
+            let front: Vec<u32> = list.iter().copied().filter(inside).take(core).collect();
+            let mut later = list.clone();
+            for j in &front {
+                let at = later.iter().position(|x| x == j).unwrap();
+                later.remove(at);
+            }
+            let list: Vec<u32> = front.into_iter().chain(later).collect();
             let mut a = list.clone();
             let mut fa = vec![0.0; len];
             let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
             let mut spill = Vec::new();
             let (k, outside) = partition(
-                false, &mut a, &mut fa, &xi, &to, h2, &kernel, &mut stash, &mut spill,
+                false, &mut a, core, &mut fa, &xi, &to, h2, &kernel, &mut stash, &mut spill,
             );
-            let inside = |j: &u32| (xi - to[*j as usize]).norm_squared() < h2;
             let expected: Vec<u32> = list.iter().copied().filter(inside).collect();
             assert_eq!(a[..k], expected[..], "len {len}");
             let stashed: Vec<u32> = stash[..outside]

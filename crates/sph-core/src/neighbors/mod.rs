@@ -18,10 +18,16 @@ use crate::math::{Real, VecD};
 use rayon::prelude::*;
 
 /// Compressed neighbour lists: the neighbours of `i` are `indices[offsets[i]..offsets[i+1]]`.
+///
+/// A list built with a core radius ([`Self::rebuild_with_core`]) holds first, in each
+/// particle's range, the neighbours closer than that radius at the build (its core),
+/// then the others, each part in the order of the search.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct NeighborList {
     offsets: Vec<usize>,
     indices: Vec<u32>,
+    /// Number of core neighbours at the front of each particle's range (empty: none).
+    core: Vec<u32>,
     /// Number of points the neighbours index into (those of the grid of the build).
     targets: usize,
 }
@@ -61,13 +67,19 @@ impl NeighborList {
     pub fn targets(&self) -> usize {
         self.targets
     }
+    /// Number of core neighbours of particle `i` (the first of its range; see the type).
+    #[inline]
+    pub fn core(&self, i: usize) -> usize {
+        self.core.get(i).map_or(0, |&c| c as usize)
+    }
     /// The neighbour of every pair, in pair order.
     pub fn indices(&self) -> &[u32] {
         &self.indices
     }
-    /// The offsets and the neighbours, the latter to reorder within each particle's range.
-    pub(crate) fn parts_mut(&mut self) -> (&[usize], &mut [u32]) {
-        (&self.offsets, &mut self.indices)
+    /// The offsets, the core counts (empty: none) and the neighbours, the latter to
+    /// reorder within each particle's range.
+    pub(crate) fn parts_mut(&mut self) -> (&[usize], &[u32], &mut [u32]) {
+        (&self.offsets, &self.core, &mut self.indices)
     }
 
     /// For each query point, the points binned in `grid` within `radius` (strictly closer),
@@ -94,28 +106,61 @@ impl NeighborList {
         radius: Real,
         same_set: bool,
     ) {
+        self.rebuild_with_core(queries, grid, radius, same_set, 0.0);
+    }
+
+    /// [`Self::rebuild`] with the neighbours closer than `core_radius` (below `radius`)
+    /// moved to the front of each particle's range, in order, and counted
+    /// ([`Self::core`]); the rest follow, in order. With a core radius of `H - skin`
+    /// (and some room for round-off), a core pair stays inside the kernel support `H`
+    /// until the lists are rebuilt, since each particle moves at most half the skin,
+    /// so a step need not test it ([`ActivePairs::update`]).
+    pub fn rebuild_with_core<const D: usize>(
+        &mut self,
+        queries: &[VecD<D>],
+        grid: &CellGrid<D>,
+        radius: Real,
+        same_set: bool,
+        core_radius: Real,
+    ) {
         let r2 = radius * radius;
+        let core2 = core_radius.max(0.0).powi(2);
         self.targets = grid.len();
-        let visit = |i: usize, found: &mut dyn FnMut(u32)| {
+        let visit = |i: usize, found: &mut dyn FnMut(u32, bool)| {
             let xi = &queries[i];
             grid.for_each_candidate(xi, |j, xj| {
-                if !(same_set && j == i) && (xj - xi).norm_squared() < r2 {
-                    found(j as u32);
+                let d2 = (xj - xi).norm_squared();
+                if !(same_set && j == i) && d2 < r2 {
+                    found(j as u32, d2 < core2);
                 }
             });
         };
-        // Counts go into offsets[i + 1], then a prefix sum turns them into offsets.
+        // Counts go into offsets[i + 1] (and the core counts into core[i]), then a prefix
+        // sum turns them into offsets.
         self.offsets.resize(queries.len() + 1, 0);
         self.offsets[0] = 0;
+        let with_core = core2 > 0.0;
+        self.core.clear();
+        self.core
+            .resize(if with_core { queries.len() } else { 0 }, 0);
+        let core = active::DisjointWriter::new(&mut self.core);
         self.offsets[1..]
             .par_chunks_mut(BUILD_CHUNK)
             .enumerate()
             .for_each(|(c, counts)| {
                 for (k, n) in counts.iter_mut().enumerate() {
                     let i = c * BUILD_CHUNK + k;
-                    let mut count = 0;
-                    visit(i, &mut |_| count += 1);
+                    let (mut count, mut inner) = (0, 0);
+                    visit(i, &mut |_, is_core| {
+                        count += 1;
+                        inner += is_core as u32;
+                    });
                     *n = count;
+                    if with_core {
+                        // SAFETY: i < queries.len() == core.len(), and only this query
+                        // writes its count.
+                        unsafe { core.write(i, inner) };
+                    }
                 }
             });
         for i in 0..queries.len() {
@@ -130,22 +175,37 @@ impl NeighborList {
         }
         self.indices.resize(total, 0);
         let out = active::DisjointWriter::new(&mut self.indices);
-        let offsets = &self.offsets;
+        let (offsets, core) = (&self.offsets, &self.core);
         (0..queries.len())
             .into_par_iter()
             .with_min_len(BUILD_CHUNK)
             .for_each(|i| {
-                let mut k = offsets[i];
-                visit(i, &mut |j| {
-                    // SAFETY: k runs over query i's own slots offsets[i]..offsets[i+1]
+                let inner = core.get(i).map_or(0, |&c| c as usize);
+                let (mut k_core, mut k) = (offsets[i], offsets[i] + inner);
+                visit(i, &mut |j, is_core| {
+                    // SAFETY: the core neighbours go to query i's slots offsets[i]..
+                    // offsets[i] + inner and the others to the rest up to offsets[i + 1]
                     // (the filling pass finds the same neighbours as the counting pass),
                     // which no other query writes.
-                    unsafe { out.write(k, j) };
-                    k += 1;
+                    if is_core {
+                        unsafe { out.write(k_core, j) };
+                        k_core += 1;
+                    } else {
+                        unsafe { out.write(k, j) };
+                        k += 1;
+                    }
                 });
-                debug_assert_eq!(k, offsets[i + 1]);
+                debug_assert_eq!((k_core, k), (offsets[i] + inner, offsets[i + 1]));
             });
     }
+}
+
+/// The core radius of lists for support radius `support` and skin `skin`:
+/// `H - skin`, less a billionth of `H` for round-off (none where the skin is as wide as
+/// the support). A pair closer than it at the build stays inside the support until the
+/// next build, which comes before any particle has moved more than half the skin.
+fn core_radius(support: Real, skin: Real) -> Real {
+    ((support - skin) - 1e-9 * support).max(0.0)
 }
 
 /// The box that the points occupy, within `domain`: the grid needs cells only there
@@ -221,14 +281,15 @@ impl<const D: usize> SceneNeighbors<D> {
         domain: (VecD<D>, VecD<D>),
     ) {
         let radius = support + skin;
+        let core = core_radius(support, skin);
         let domain = occupied_box(sediment, walls, domain);
         self.sediment_grid
             .rebuild(sediment, radius, GRID_REACH, domain);
         self.wall_grid.rebuild(walls, radius, GRID_REACH, domain);
         self.sediment_sediment
-            .rebuild(sediment, &self.sediment_grid, radius, true);
+            .rebuild_with_core(sediment, &self.sediment_grid, radius, true, core);
         self.sediment_wall
-            .rebuild(sediment, &self.wall_grid, radius, false);
+            .rebuild_with_core(sediment, &self.wall_grid, radius, false, core);
         self.wall_sediment
             .rebuild(walls, &self.sediment_grid, radius, false);
         self.images = 0;
@@ -264,23 +325,32 @@ impl<const D: usize> SceneNeighbors<D> {
             }
         }
         let (grid, subset, radius) = (&mut self.scratch_grid, &mut self.subset, self.radius);
-        let mut fill = |list: &mut NeighborList, queries: &[VecD<D>], candidates: &[u32]| {
-            subset.clear();
-            subset.extend(
-                candidates
-                    .iter()
-                    .map(|&j| image_point(&sediment[j as usize])),
-            );
-            grid.rebuild(subset, radius, GRID_REACH, domain);
-            list.rebuild(queries, grid, radius, false);
-            for j in list.indices.iter_mut() {
-                *j = candidates[*j as usize];
-            }
-            // The list indexes the sediment (through the candidates), not the subset.
-            list.targets = sediment.len();
-        };
-        fill(&mut self.sediment_image[k], sediment, sediment_candidates);
-        fill(&mut self.wall_image[k], walls, wall_candidates);
+        let core = core_radius(radius - self.skin, self.skin);
+        let mut fill =
+            |list: &mut NeighborList, queries: &[VecD<D>], candidates: &[u32], core: Real| {
+                subset.clear();
+                subset.extend(
+                    candidates
+                        .iter()
+                        .map(|&j| image_point(&sediment[j as usize])),
+                );
+                grid.rebuild(subset, radius, GRID_REACH, domain);
+                list.rebuild_with_core(queries, grid, radius, false, core);
+                for j in list.indices.iter_mut() {
+                    *j = candidates[*j as usize];
+                }
+                // The list indexes the sediment (through the candidates), not the subset.
+                list.targets = sediment.len();
+            };
+        // The sediment's image lists are partitioned at each step (their core is
+        // skipped); the walls' are not.
+        fill(
+            &mut self.sediment_image[k],
+            sediment,
+            sediment_candidates,
+            core,
+        );
+        fill(&mut self.wall_image[k], walls, wall_candidates, 0.0);
     }
 
     /// The image lists of the last build: one per [`Self::add_image`] since it.
@@ -480,6 +550,75 @@ mod tests {
             assert_eq!(&got, e, "query {i}");
         }
         assert!(list.pair_count() > 0 && (0..queries.len()).any(|i| list.of(i).is_empty()));
+    }
+
+    /// A list with a core holds the plain list's neighbours, those closer than the core
+    /// radius first, each part in the plain list's order; and a scene's sediment,
+    /// sediment-wall and sediment-image lists have the core `H - skin` (less the
+    /// round-off room), the others none.
+    fn check_core_order<const D: usize>() {
+        let (support, skin) = (0.09, 0.012);
+        let sed = random_points::<D>(600, 11);
+        let walls = random_points::<D>(200, 12);
+        let domain = (VecD::<D>::repeat(0.0), VecD::<D>::repeat(1.0));
+        let mirrored = |x: &VecD<D>| {
+            let mut y = *x;
+            y[0] = -y[0];
+            y
+        };
+        let near: Vec<u32> = (0..sed.len() as u32)
+            .filter(|&j| sed[j as usize][0] < 0.2)
+            .collect();
+        let mut nb = SceneNeighbors::<D>::default();
+        nb.build(&sed, &walls, support, skin, domain);
+        nb.add_image(&sed, &walls, mirrored, &near, &near, domain);
+        let core = core_radius(support, skin);
+        assert!(core < support - skin && core > (support - skin) * (1.0 - 1e-8));
+        let radius = support + skin;
+        // The grids of the build: over the box the scene occupies, and the domain for
+        // the images.
+        let scene = occupied_box(&sed, &walls, domain);
+        let grid = |p: &[VecD<D>], image: bool| {
+            CellGrid::with_reach(p, radius, GRID_REACH, if image { domain } else { scene })
+        };
+        let images: Vec<VecD<D>> = near.iter().map(|&j| mirrored(&sed[j as usize])).collect();
+        let (sed_image, wall_image) = nb.image_lists();
+        let mut cores = 0;
+        for (list, q, p, same, core, map) in [
+            (&nb.sediment_sediment, &sed, &sed, true, core, None),
+            (&nb.sediment_wall, &sed, &walls, false, core, None),
+            (&nb.wall_sediment, &walls, &sed, false, 0.0, None),
+            (&sed_image[0], &sed, &images, false, core, Some(&near)),
+            (&wall_image[0], &walls, &images, false, 0.0, Some(&near)),
+        ] {
+            let plain = NeighborList::build(q, &grid(p, map.is_some()), radius, same);
+            let to_target = |j: u32| map.map_or(j, |m| m[j as usize]);
+            let position = |j: u32| match map {
+                Some(m) => mirrored(&sed[m[j as usize] as usize]),
+                None => p[j as usize],
+            };
+            for (i, xi) in q.iter().enumerate() {
+                let close = |j: &u32| (position(*j) - xi).norm_squared() < core * core;
+                let (inner, outer): (Vec<u32>, Vec<u32>) =
+                    plain.of(i).iter().copied().partition(close);
+                let expected: Vec<u32> =
+                    inner.iter().chain(&outer).map(|&j| to_target(j)).collect();
+                assert_eq!(list.of(i), &expected[..], "query {i}");
+                assert_eq!(list.core(i), inner.len(), "query {i}");
+                cores += inner.len();
+            }
+        }
+        assert!(cores > 500, "{cores} core pairs");
+    }
+
+    #[test]
+    fn core_neighbours_come_first_in_search_order_2d() {
+        check_core_order::<2>();
+    }
+
+    #[test]
+    fn core_neighbours_come_first_in_search_order_3d() {
+        check_core_order::<3>();
     }
 
     #[test]
