@@ -619,15 +619,26 @@ pub(crate) mod tests {
     /// A lane update's copy compiled for an instruction set.
     pub(crate) type Copy<I, const T: usize, const P: usize> = unsafe fn(&I, &mut LaneResults<T, P>);
 
-    /// Asserts that each copy whose instructions the processor has gives the results
-    /// of the baseline `lanes` bit for bit on the inputs of 500 seeds (whose lanes 5, 6
-    /// and 7 are invalid), every branch taken more than 50 times.
+    /// Asserts that the AVX-512 and AVX2 copies, where the processor has their
+    /// instructions, give the results of the baseline `lanes` bit for bit on the inputs
+    /// of 500 seeds (whose lanes 5, 6 and 7 are invalid), every branch taken more than
+    /// 50 times.
+    #[cfg(target_arch = "x86_64")]
     pub(crate) fn assert_copies_agree<I, const T: usize, const P: usize>(
         lanes: fn(&I, &mut LaneResults<T, P>),
-        copies: &[(&str, bool, Copy<I, T, P>)],
+        avx512: Copy<I, T, P>,
+        avx2: Copy<I, T, P>,
         input: impl Fn(u64) -> I,
     ) {
-        for &(name, feature, copy) in copies {
+        let copies = [
+            (
+                "avx512f",
+                std::arch::is_x86_feature_detected!("avx512f"),
+                avx512,
+            ),
+            ("avx2", std::arch::is_x86_feature_detected!("avx2"), avx2),
+        ];
+        for (name, feature, copy) in copies {
             if !feature {
                 continue;
             }
@@ -655,24 +666,11 @@ pub(crate) mod tests {
     }
 
     #[test]
+    #[cfg(target_arch = "x86_64")]
     fn vector_and_scalar_paths_agree_bit_for_bit() {
-        #[cfg(target_arch = "x86_64")]
-        assert_copies_agree(
-            update_lanes,
-            &[
-                (
-                    "avx512f",
-                    std::arch::is_x86_feature_detected!("avx512f"),
-                    update_avx512,
-                ),
-                (
-                    "avx2",
-                    std::arch::is_x86_feature_detected!("avx2"),
-                    update_avx2,
-                ),
-            ],
-            |seed| random_input(seed).0,
-        );
+        assert_copies_agree(update_lanes, update_avx512, update_avx2, |seed| {
+            random_input(seed).0
+        });
     }
 
     #[test]

@@ -441,7 +441,9 @@ fn update_lanes(input: &SpatialInput, out: &mut SpatialOutput) {
 mod tests {
     use super::*;
     use crate::material::eigen;
-    use crate::material::planar::tests::{assert_copies_agree, random_material};
+    #[cfg(target_arch = "x86_64")]
+    use crate::material::planar::tests::assert_copies_agree;
+    use crate::material::planar::tests::random_material;
 
     /// A fixed sequence of pseudo-random numbers in [-1, 1).
     fn generator(seed: u64) -> impl FnMut() -> Real {
@@ -560,24 +562,11 @@ mod tests {
     }
 
     #[test]
+    #[cfg(target_arch = "x86_64")]
     fn vector_and_scalar_copies_agree_bit_for_bit() {
-        #[cfg(target_arch = "x86_64")]
-        assert_copies_agree(
-            update_lanes,
-            &[
-                (
-                    "avx512f",
-                    std::arch::is_x86_feature_detected!("avx512f"),
-                    update_avx512,
-                ),
-                (
-                    "avx2",
-                    std::arch::is_x86_feature_detected!("avx2"),
-                    update_avx2,
-                ),
-            ],
-            |seed| random_input(seed).0,
-        );
+        assert_copies_agree(update_lanes, update_avx512, update_avx2, |seed| {
+            random_input(seed).0
+        });
     }
 
     #[test]
