@@ -80,6 +80,11 @@ impl<const D: usize> ActivePairs<D> {
     /// Moves the pairs of `list` (query `i` at `from(i)`, neighbours `to`) strictly
     /// inside the support of `kernel` to the front of each particle's list, keeping
     /// their order, and with `cache_gradients` stores their kernel-gradient factors.
+    ///
+    /// The list's core ([`NeighborList::core`]) is taken as inside without a test
+    /// (checked in debug builds): a list built with a core radius of `H - skin` must be
+    /// updated only at positions within half the skin of those of its build, which is
+    /// what [`super::SceneNeighbors::needs_rebuild`] enforces.
     pub fn update(
         &mut self,
         list: &mut NeighborList,
