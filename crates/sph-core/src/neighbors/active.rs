@@ -270,9 +270,6 @@ fn partition_tested<const D: usize>(
     let cache = !factors.is_empty();
     let xi = *xi;
     let (mut k, mut outside) = (0, 0);
-    if slots.is_empty() {
-        return (0, 0);
-    }
     if D == 2 && slots.len() <= STASH {
         // Branch-free in 2D: every neighbour is written both to the front (slot k) and
         // to the stash, and only the counts depend on the test (measured: the 2D

@@ -452,6 +452,20 @@ mod tests {
             .collect()
     }
 
+    /// The mirror image of `x` across the plane x = 0.
+    fn mirrored<const D: usize>(x: &VecD<D>) -> VecD<D> {
+        let mut y = *x;
+        y[0] = -y[0];
+        y
+    }
+
+    /// The points of `pts` near the plane x = 0 (the images' candidates).
+    fn near_plane<const D: usize>(pts: &[VecD<D>]) -> Vec<u32> {
+        (0..pts.len() as u32)
+            .filter(|&j| pts[j as usize][0] < 0.2)
+            .collect()
+    }
+
     fn check_against_brute_force<const D: usize>() {
         let sed = random_points::<D>(700, 1);
         // Some points outside the domain box: clamped into border cells, still exact.
@@ -469,16 +483,6 @@ mod tests {
             .collect();
         let wide = (VecD::<D>::repeat(0.0), VecD::<D>::repeat(2.0));
         nb.build(&others, &sed, 0.05, 0.01, wide);
-        let mirrored = |x: &VecD<D>| {
-            let mut y = *x;
-            y[0] = -y[0];
-            y
-        };
-        let near_plane = |pts: &[VecD<D>]| {
-            (0..pts.len() as u32)
-                .filter(|&j| pts[j as usize][0] < 0.2)
-                .collect::<Vec<u32>>()
-        };
         nb.add_image(&others, &sed, mirrored, &near_plane(&others), &[], wide);
         nb.build(&sed, &walls, 0.09, 0.01, domain);
         let mut fresh = SceneNeighbors::<D>::default();
@@ -561,14 +565,7 @@ mod tests {
         let sed = random_points::<D>(600, 11);
         let walls = random_points::<D>(200, 12);
         let domain = (VecD::<D>::repeat(0.0), VecD::<D>::repeat(1.0));
-        let mirrored = |x: &VecD<D>| {
-            let mut y = *x;
-            y[0] = -y[0];
-            y
-        };
-        let near: Vec<u32> = (0..sed.len() as u32)
-            .filter(|&j| sed[j as usize][0] < 0.2)
-            .collect();
+        let near = near_plane(&sed);
         let mut nb = SceneNeighbors::<D>::default();
         nb.build(&sed, &walls, support, skin, domain);
         nb.add_image(&sed, &walls, mirrored, &near, &near, domain);
@@ -593,12 +590,8 @@ mod tests {
         ] {
             let plain = NeighborList::build(q, &grid(p, map.is_some()), radius, same);
             let to_target = |j: u32| map.map_or(j, |m| m[j as usize]);
-            let position = |j: u32| match map {
-                Some(m) => mirrored(&sed[m[j as usize] as usize]),
-                None => p[j as usize],
-            };
             for (i, xi) in q.iter().enumerate() {
-                let close = |j: &u32| (position(*j) - xi).norm_squared() < core * core;
+                let close = |j: &u32| (p[*j as usize] - xi).norm_squared() < core * core;
                 let (inner, outer): (Vec<u32>, Vec<u32>) =
                     plain.of(i).iter().copied().partition(close);
                 let expected: Vec<u32> =
