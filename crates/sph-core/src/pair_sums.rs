@@ -11,10 +11,12 @@
 //!
 //! Pair `k` of a particle's in-support pairs goes to lane `k mod 4`; each lane
 //! accumulates its pairs in order, and the lanes are added as `(l0 + l1) + (l2 + l3)`.
-//! The AVX2 copies load four neighbours' data, transpose it into lanes and perform the
-//! same IEEE operations lane by lane as the baseline copies, which run the lanes one
-//! after another, so the two give the same results bit for bit (no FMA). A partial last
-//! group is padded with its first neighbour at a zero weight (`g = 0`).
+//! The AVX2 copies load four neighbours' data in 16-byte pieces, interleave it into
+//! lanes (faster than the masked 32-byte loads and 4x4 transposes used before; see
+//! docs/performance.md) and perform the same IEEE operations lane by lane as the
+//! baseline copies, which run the lanes one after another, so the two give the same
+//! results bit for bit (no FMA). A partial last group is padded with its first
+//! neighbour at a zero weight (`g = 0`).
 
 use crate::kernel::WendlandC6;
 use crate::math::Real;
@@ -181,31 +183,58 @@ pub(crate) mod avx2 {
     use crate::math::Real;
     use std::arch::x86_64::*;
 
-    /// Transposes four rows of four into four columns.
-    #[inline(always)]
-    unsafe fn transpose(r: [__m256d; 4]) -> [__m256d; 4] {
-        let t0 = _mm256_unpacklo_pd(r[0], r[1]);
-        let t1 = _mm256_unpackhi_pd(r[0], r[1]);
-        let t2 = _mm256_unpacklo_pd(r[2], r[3]);
-        let t3 = _mm256_unpackhi_pd(r[2], r[3]);
-        [
-            _mm256_permute2f128_pd(t0, t2, 0x20),
-            _mm256_permute2f128_pd(t1, t3, 0x20),
-            _mm256_permute2f128_pd(t0, t2, 0x31),
-            _mm256_permute2f128_pd(t1, t3, 0x31),
-        ]
-    }
-
-    /// Three numbers a particle from `data` for the four particles `j`, as three lanes
-    /// (the fourth double of each load masked off: nothing is read past a particle).
+    /// Three numbers a particle from `data` for the four particles `j`, as three lanes.
+    /// Built from 16-byte loads, each inserted into a half of a 256-bit register:
+    /// `[x0 y0 | x2 y2]` and `[x1 y1 | x3 y3]` interleave into the first two lanes,
+    /// `[y0 z0 | y2 z2]` and `[y1 z1 | y3 z3]` into the third. Nothing past a particle
+    /// is read.
     ///
     /// # Safety
     /// AVX2 (the caller's target feature); `data` must hold `3 j + 3` numbers for each `j`.
     #[inline(always)]
     pub(crate) unsafe fn three(data: *const Real, j: [usize; 4]) -> [__m256d; 3] {
-        let mask = _mm256_set_epi64x(0, -1, -1, -1);
-        let t = transpose(j.map(|j| _mm256_maskload_pd(data.add(3 * j), mask)));
-        [t[0], t[1], t[2]]
+        let p = j.map(|j| data.add(3 * j));
+        let pair = |a: *const Real, b: *const Real| {
+            _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
+        };
+        let xy02 = pair(p[0], p[2]);
+        let xy13 = pair(p[1], p[3]);
+        let yz02 = pair(p[0].add(1), p[2].add(1));
+        let yz13 = pair(p[1].add(1), p[3].add(1));
+        [
+            _mm256_unpacklo_pd(xy02, xy13),
+            _mm256_unpackhi_pd(xy02, xy13),
+            _mm256_unpackhi_pd(yz02, yz13),
+        ]
+    }
+
+    /// Nine numbers a particle from `data` for the four particles `j`, as nine lanes,
+    /// from 16-byte loads as in [`three`]: the pairs of numbers `(k, k + 1)` for `k =
+    /// 0, 2, 4, 6`, and `(7, 8)` for the last. Nothing past a particle is read.
+    ///
+    /// # Safety
+    /// AVX2 (the caller's target feature); `data` must hold `9 j + 9` numbers for each `j`.
+    #[inline(always)]
+    unsafe fn nine(data: *const Real, j: [usize; 4]) -> [__m256d; 9] {
+        let p = j.map(|j| data.add(9 * j));
+        let pair = |a: *const Real, b: *const Real| {
+            _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
+        };
+        let at = |k: usize| {
+            (
+                pair(p[0].add(k), p[2].add(k)),
+                pair(p[1].add(k), p[3].add(k)),
+            )
+        };
+        let mut c = [_mm256_setzero_pd(); 9];
+        for k in [0, 2, 4, 6] {
+            let (e, o) = at(k);
+            c[k] = _mm256_unpacklo_pd(e, o);
+            c[k + 1] = _mm256_unpackhi_pd(e, o);
+        }
+        let (e, o) = at(7);
+        c[8] = _mm256_unpackhi_pd(e, o);
+        c
     }
 
     /// The numbers at offsets `j` of `data`, as lanes.
@@ -251,7 +280,7 @@ pub(crate) mod avx2 {
         );
         let scale = _mm256_set1_pd(k.gradient_scale());
         let f = _mm256_mul_pd(
-            _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(scale, u4), u2), u),
+            _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(scale, u), u2), u4),
             poly,
         );
         let volume = match geometry.volume {
@@ -307,11 +336,10 @@ pub(crate) mod avx2 {
         geometry: PairGeometry<'_>,
         displacement: &[Real],
     ) -> [Real; 9] {
-        let du = displacement.as_ptr();
         let dui = dui.map(|c| _mm256_set1_pd(c));
         let mut acc = [_mm256_setzero_pd(); 9];
         for_each_group(&geometry, xi, index, |j, g| {
-            let duj = three(du, j);
+            let duj = three(displacement.as_ptr(), j);
             let dd = [0, 1, 2].map(|a| _mm256_sub_pd(duj[a], dui[a]));
             for b in 0..3 {
                 for a in 0..3 {
@@ -337,10 +365,7 @@ pub(crate) mod avx2 {
         let mut g = [_mm256_setzero_pd(); 3];
         let mut s = [_mm256_setzero_pd(); 3];
         for_each_group(&geometry, xi, index, |j, gv| {
-            let lo = transpose(j.map(|j| _mm256_loadu_pd(p.add(9 * j))));
-            let hi = transpose(j.map(|j| _mm256_loadu_pd(p.add(9 * j + 4))));
-            let last = one(p.add(8), j.map(|j| 9 * j));
-            let c = [lo[0], lo[1], lo[2], lo[3], hi[0], hi[1], hi[2], hi[3], last];
+            let c = nine(p, j);
             for a in 0..3 {
                 g[a] = _mm256_add_pd(g[a], gv[a]);
                 let t01 = _mm256_add_pd(_mm256_mul_pd(c[a], gv[0]), _mm256_mul_pd(c[3 + a], gv[1]));

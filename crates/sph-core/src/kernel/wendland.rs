@@ -72,7 +72,10 @@ impl WendlandC6 {
         let u = 1.0 - q;
         let u2 = u * u;
         let u4 = u2 * u2;
-        self.gradient_scale * u4 * u2 * u * (1.0 + q * (7.0 + 16.0 * q))
+        // `(1 - q)^7` as `((scale u) u2) u4`: the first two products wait only on `u`
+        // and `u2`, so the chain from `q` is four products long, where `((scale u4) u2) u`
+        // was five. The 3D pair sums, whose loop waits on this chain, take the same order.
+        (((self.gradient_scale * u) * u2) * u4) * (1.0 + q * (7.0 + 16.0 * q))
     }
 }
 
@@ -103,7 +106,10 @@ impl Kernel for WendlandC6 {
         let u = 1.0 - q;
         let u2 = u * u;
         let u4 = u2 * u2;
-        self.gradient_scale * u4 * u2 * u * (1.0 + q * (7.0 + 16.0 * q))
+        // `(1 - q)^7` as `((scale u) u2) u4`: the first two products wait only on `u`
+        // and `u2`, so the chain from `q` is four products long, where `((scale u4) u2) u`
+        // was five. The 3D pair sums, whose loop waits on this chain, take the same order.
+        (((self.gradient_scale * u) * u2) * u4) * (1.0 + q * (7.0 + 16.0 * q))
     }
 }
 
