@@ -64,6 +64,14 @@ def test_confined_column_stress_field_is_smooth():
     assert measure.checkerboard_index(sim) < 0.02
 
 
+def test_checkerboard_index_reads_a_smooth_3d_field_as_smooth():
+    """The measure in 3D: the quarter cylinder's geostatic start, one step in, reads
+    0.005 (so the settled 3D deposit's 0.50 below is the zig-zag, not the measure)."""
+    sim = scenes.axisymmetric_collapse(aspect=2.0, particle_spacing=0.04)
+    sim.step(1)
+    assert measure.checkerboard_index(sim) < 0.02
+
+
 @pytest.mark.xfail(strict=True, reason="measured: the settled deposit's mean stress departs "
                    "from its neighbours' by 0.6 of the RMS stress (a zig-zag field), with "
                    "or without artificial viscosity, 0.44-0.48 at dx = 0.01 to 0.0025 m: "
@@ -216,14 +224,29 @@ def test_long_flume_run_without_energy_drift():
     assert e0 - lowest > 0
 
 
-def test_coarse_3d_column_runs_to_rest():
-    """3D, a = 2, quarter cylinder at dx = 0.04 m (r0 = 5 dx). Needs the artificial
-    viscosity: without it 4 particles end inside the floor (measured)."""
+@pytest.fixture(scope="module")
+def coarse_3d_column():
+    """3D, a = 2, quarter cylinder at dx = 0.04 m (r0 = 5 dx), run to rest."""
     sim = scenes.axisymmetric_collapse(aspect=2.0, particle_spacing=0.04,
                                        artificial_viscosity=VISCOSITY)
     peak = run_to_rest(sim, 3.5 * np.sqrt(0.4 / 9.81) + 1.0)
+    return sim, peak
+
+
+def test_coarse_3d_column_runs_to_rest(coarse_3d_column):
+    """Needs the artificial viscosity: without it 4 particles end inside the floor
+    (measured)."""
+    sim, peak = coarse_3d_column
     assert measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-3)
     assert_healthy(sim)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: the settled 3D deposit reads 0.50, the "
+                   "zig-zag of every deposit that has flowed (the a = 10 column above); "
+                   "see docs/stability.md")
+def test_coarse_3d_deposit_stress_field_has_no_checkerboard(coarse_3d_column):
+    sim, _ = coarse_3d_column
+    assert measure.checkerboard_index(sim) < CHECKERBOARD_BOUND
 
 
 @pytest.fixture(scope="module")
