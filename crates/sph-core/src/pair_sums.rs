@@ -183,6 +183,13 @@ pub(crate) mod avx2 {
     use crate::math::Real;
     use std::arch::x86_64::*;
 
+    /// The two numbers at `a` in the low half of a register and the two at `b` in the
+    /// high half.
+    #[inline(always)]
+    unsafe fn halves(a: *const Real, b: *const Real) -> __m256d {
+        _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
+    }
+
     /// Three numbers a particle from `data` for the four particles `j`, as three lanes.
     /// Built from 16-byte loads, each inserted into a half of a 256-bit register:
     /// `[x0 y0 | x2 y2]` and `[x1 y1 | x3 y3]` interleave into the first two lanes,
@@ -194,13 +201,10 @@ pub(crate) mod avx2 {
     #[inline(always)]
     pub(crate) unsafe fn three(data: *const Real, j: [usize; 4]) -> [__m256d; 3] {
         let p = j.map(|j| data.add(3 * j));
-        let pair = |a: *const Real, b: *const Real| {
-            _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
-        };
-        let xy02 = pair(p[0], p[2]);
-        let xy13 = pair(p[1], p[3]);
-        let yz02 = pair(p[0].add(1), p[2].add(1));
-        let yz13 = pair(p[1].add(1), p[3].add(1));
+        let xy02 = halves(p[0], p[2]);
+        let xy13 = halves(p[1], p[3]);
+        let yz02 = halves(p[0].add(1), p[2].add(1));
+        let yz13 = halves(p[1].add(1), p[3].add(1));
         [
             _mm256_unpacklo_pd(xy02, xy13),
             _mm256_unpackhi_pd(xy02, xy13),
@@ -217,13 +221,10 @@ pub(crate) mod avx2 {
     #[inline(always)]
     unsafe fn nine(data: *const Real, j: [usize; 4]) -> [__m256d; 9] {
         let p = j.map(|j| data.add(9 * j));
-        let pair = |a: *const Real, b: *const Real| {
-            _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
-        };
         let at = |k: usize| {
             (
-                pair(p[0].add(k), p[2].add(k)),
-                pair(p[1].add(k), p[3].add(k)),
+                halves(p[0].add(k), p[2].add(k)),
+                halves(p[1].add(k), p[3].add(k)),
             )
         };
         let mut c = [_mm256_setzero_pd(); 9];

@@ -106,9 +106,7 @@ impl Kernel for WendlandC6 {
         let u = 1.0 - q;
         let u2 = u * u;
         let u4 = u2 * u2;
-        // `(1 - q)^7` as `((scale u) u2) u4`: the first two products wait only on `u`
-        // and `u2`, so the chain from `q` is four products long, where `((scale u4) u2) u`
-        // was five. The 3D pair sums, whose loop waits on this chain, take the same order.
+        // The product order of `gradient_factor_inside`.
         (((self.gradient_scale * u) * u2) * u4) * (1.0 + q * (7.0 + 16.0 * q))
     }
 }
