@@ -116,7 +116,7 @@ impl<const D: usize> ActivePairs<D> {
             }
             // The core pairs (the first of the range) lie inside the support until the
             // next build; only the rest is tested.
-            let core = cores.get(i).map_or(0, |&c| c as usize);
+            let core = super::core_count(cores, i);
             // SAFETY: particle i's own range of the list (and of the factors, when cached),
             // which no other particle reads or writes while the update runs. As local
             // exclusive slices they let the compiler keep the loop's state in registers.

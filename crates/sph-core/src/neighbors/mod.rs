@@ -70,7 +70,7 @@ impl NeighborList {
     /// Number of core neighbours of particle `i` (the first of its range; see the type).
     #[inline]
     pub fn core(&self, i: usize) -> usize {
-        self.core.get(i).map_or(0, |&c| c as usize)
+        core_count(&self.core, i)
     }
     /// The neighbour of every pair, in pair order.
     pub fn indices(&self) -> &[u32] {
@@ -180,7 +180,7 @@ impl NeighborList {
             .into_par_iter()
             .with_min_len(BUILD_CHUNK)
             .for_each(|i| {
-                let inner = core.get(i).map_or(0, |&c| c as usize);
+                let inner = core_count(core, i);
                 let (mut k_core, mut k) = (offsets[i], offsets[i] + inner);
                 visit(i, &mut |j, is_core| {
                     // SAFETY: the core neighbours go to query i's slots offsets[i]..
@@ -198,6 +198,12 @@ impl NeighborList {
                 debug_assert_eq!((k_core, k), (offsets[i] + inner, offsets[i + 1]));
             });
     }
+}
+
+/// Particle `i`'s count in a list's core counts (empty: a list without a core).
+#[inline]
+pub(crate) fn core_count(core: &[u32], i: usize) -> usize {
+    core.get(i).map_or(0, |&c| c as usize)
 }
 
 /// The core radius of lists for support radius `support` and skin `skin`:
