@@ -1,5 +1,7 @@
 """Throughput table of granusph (particle-steps/s, ns per particle-step, peak memory)
-against particle count, dimension and thread count; also written as JSON.
+against particle count, dimension and thread count; the scaling of the large cases,
+two threads against one, with the machine's compute and memory probes; the
+speed-against-error table of the 2D column. All written also as JSON.
 
 Run: python3 benchmarks/throughput.py [--quick] [--output FILE]
 """

@@ -10,9 +10,13 @@ from granusph import benchmark, validation
 def test_bench_writes_throughput_and_speed_against_error(tmp_path, capsys):
     out = tmp_path / "bench.json"
     benchmark.main(["--quick", "--threads", "1", "--seconds", "0.05", "--sizes", "1000",
-                    "--output", str(out)])
+                    "--scaling-rounds", "1", "--output", str(out)])
     data = json.loads(out.read_text())
     assert [(r["dim"], r["threads"]) for r in data["throughput"]] == [(2, 1), (3, 1)]
+    # The quick scaling table: the 2D case of about 1,000 particles, one round.
+    [scaling] = data["scaling"]
+    assert (scaling["dim"], scaling["threads"], len(scaling["rounds"])) == (2, 2, 1)
+    assert scaling["identical"] is True
     for r in data["throughput"]:
         assert r["particle_steps_per_s"] > 0
         assert r["ns_per_particle_step"] == pytest.approx(1e9 / r["particle_steps_per_s"])
@@ -27,4 +31,49 @@ def test_bench_writes_throughput_and_speed_against_error(tmp_path, capsys):
         assert 0 < r["mass_extent_90"] < r["mass_extent_99"]
         assert r["wall_time_s"] > 0 and r["steps"] > 0
     printed = capsys.readouterr().out
-    assert "99% mass/d0" in printed and "p-steps/s" in printed
+    assert "99% mass/d0" in printed and "p-steps/s" in printed and "memory probe" in printed
+
+
+def test_scaling_case_steps_both_copies_alike_and_summarises_its_rounds():
+    r = benchmark.scaling_case(2, 200, rounds=3, seconds=0.02, probe_seconds=0.01)
+    # Results do not depend on the thread count: the one- and two-thread copies, stepped
+    # alike, end the same bit for bit.
+    assert r["identical"] is True
+    assert r["threads"] == 2 and r["steps"] >= 3 and len(r["rounds"]) == 3
+    for k in r["rounds"]:
+        assert k["ns_one_thread"] > 0 and k["ns_threads"] > 0
+        assert k["scaling"] == pytest.approx(k["ns_one_thread"] / k["ns_threads"])
+        assert 0 < k["probe"] < 1e3 and 0 < k["memory_probe"] < 1e3
+    assert r["scaling"] == pytest.approx(sorted(k["scaling"] for k in r["rounds"])[1])
+    assert r["best_of"] == pytest.approx(min(k["ns_one_thread"] for k in r["rounds"])
+                                         / min(k["ns_threads"] for k in r["rounds"]))
+    whole = [k["scaling"] for k in r["rounds"]
+             if k["probe"] >= benchmark.WHOLE_MACHINE * 2]
+    assert r["whole_machine_rounds"] == len(whole)
+
+
+def test_probes_refuse_bad_input_by_name():
+    from granusph import _core
+    from granusph.errors import ParameterError
+
+    for call, name in [(lambda: _core.compute_probe(0, 10), "threads"),
+                       (lambda: _core.compute_probe(1, 0), "iterations"),
+                       (lambda: _core.memory_probe(1, 0, 1), "megabytes"),
+                       (lambda: _core.memory_probe(1, 1, 0), "passes")]:
+        with pytest.raises(ParameterError) as e:
+            call()
+        assert e.value.parameter == name
+    with pytest.raises(ValueError, match="threads"):
+        benchmark.compute_ceiling(0)
+    with pytest.raises(ValueError, match="megabytes"):
+        benchmark.memory_ceiling(2, megabytes=0)
+    with pytest.raises(ValueError, match="rounds"):
+        benchmark.scaling_case(2, 200, rounds=0)
+
+
+def test_a_probe_on_one_thread_reads_about_one():
+    # t(1) / t(1): the same work twice on one thread. Loose bounds: the ratio of two
+    # timings on a shared machine, which only a broken probe (one of the runs doing
+    # none or many times the work) leaves.
+    assert 0.1 < benchmark.compute_ceiling(1, seconds=0.02) < 10
+    assert 0.1 < benchmark.memory_ceiling(1, megabytes=64, seconds=0.02) < 10

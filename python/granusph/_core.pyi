@@ -9,6 +9,9 @@ __version__: str
 MAX_SAFE_CFL: float
 MAX_CFL: float
 
+def compute_probe(threads: int, iterations: int) -> float: ...
+def memory_probe(threads: int, megabytes: int, passes: int) -> float: ...
+
 class DruckerPrager:
     def __new__(cls, *, density: float, youngs_modulus: float, poisson_ratio: float,
                 friction_angle: float, dilation_angle: float = 0.0, cohesion: float = 0.0,

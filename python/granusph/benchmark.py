@@ -3,10 +3,15 @@ thread count, with the peak memory of each case (each case runs in a fresh proce
 and a speed-against-error table: the 2D a = 2 column (seed §4.1) run to rest at several
 particle spacings, with its wall time, particle-steps/s and errors against Lube.
 
-Run: ``granusph bench`` or ``python3 benchmarks/throughput.py [--quick]``. Prints both
-tables and writes them as JSON (``{"throughput": [...], "accuracy": [...]}``). Timings
-are medians of repeated runs; the machine's other load shows in them, so compare ratios
-measured in one run.
+A third table gives the scaling of the large cases (two threads against one), each
+round of it bracketed by a compute probe (:func:`compute_ceiling`): on a shared or
+virtual machine two threads need not get two cores, and the probe says, round by
+round, how much parallel arithmetic the machine gave.
+
+Run: ``granusph bench`` or ``python3 benchmarks/throughput.py [--quick]``. Prints the
+tables and writes them as JSON (``{"throughput": [...], "scaling": [...], "accuracy":
+[...]}``). Timings are medians of repeated runs; the machine's other load shows in
+them, so compare ratios measured in one run.
 """
 
 from __future__ import annotations
@@ -21,11 +26,159 @@ import sys
 import time
 from typing import Optional
 
-__all__ = ["measure_case", "accuracy_case", "main"]
+__all__ = ["measure_case", "compute_ceiling", "memory_ceiling", "scaling_case", "accuracy_case", "main"]
 
 #: Particle spacings (m) of the speed-against-error table (d0 = 0.2 m: 5 to 40 spacings).
 ACCURACY_SPACINGS = (0.04, 0.02, 0.01, 0.005)
 ACCURACY_SPACINGS_QUICK = (0.04, 0.02)
+
+#: The cases (dimension, particles) of the scaling table: the large ones of the targets.
+SCALING_CASES = ((2, 100_000), (3, 100_000))
+SCALING_CASES_QUICK = ((2, 1_000),)
+
+#: A scaling round counts as one on the whole machine where the probe, before and after
+#: it, read at least this fraction of the thread count (1.9x for two threads).
+WHOLE_MACHINE = 0.95
+
+_probe_iterations: dict = {}
+
+
+def compute_ceiling(threads: int = 2, *, seconds: float = 0.2) -> float:
+    """The parallel ceiling of the moment: ``threads * t(1) / t(threads)``, where
+    ``t(k)`` is the wall time of the same arithmetic-bound work (no memory traffic, no
+    synchronisation; ``granusph._core.compute_probe``) run on each of ``k`` threads at
+    once, about ``seconds`` (s) a run. A machine that gives every thread a core of its
+    own reads ``threads``; one whose host runs the threads on the hardware threads of
+    one core, or preempts one, reads less (the project's two-core virtual machine reads
+    anything from 0.8 to 2.0 within minutes)."""
+    from . import _core
+
+    if not isinstance(threads, int) or not 1 <= threads <= 1024:
+        raise ValueError(f"`threads` must be an integer from 1 to 1024, got {threads!r}")
+    if not 0 < seconds <= 60:
+        raise ValueError(f"`seconds` must lie in (0, 60] s, got {seconds!r}")
+    iterations = _probe_iterations.get(seconds)
+    if iterations is None:
+        trial = 1_000_000
+        t = _core.compute_probe(1, trial)
+        iterations = max(1_000, int(trial * seconds / max(t, 1e-9)))
+        _probe_iterations[seconds] = iterations
+    one = _core.compute_probe(1, iterations)
+    many = _core.compute_probe(threads, iterations)
+    return threads * one / many
+
+
+_memory_passes: dict = {}
+
+
+def memory_ceiling(threads: int = 2, *, megabytes: int = 256, seconds: float = 0.2) -> float:
+    """The bandwidth ceiling of the moment: ``threads * t(1) / t(threads)``, where
+    ``t(k)`` is the wall time of the same streaming update ``y += s x`` over arrays of
+    ``megabytes`` MB in all (far beyond the caches) run on each of ``k`` threads at once,
+    each over arrays of its own (``granusph._core.memory_probe``), about ``seconds`` (s)
+    a run. A memory system that serves every thread as it serves one reads
+    ``threads``; one that one thread already saturates reads 1 (the project's two-core
+    virtual machine reads 1.1 to 1.9)."""
+    from . import _core
+
+    if not isinstance(threads, int) or not 1 <= threads <= 1024:
+        raise ValueError(f"`threads` must be an integer from 1 to 1024, got {threads!r}")
+    if not isinstance(megabytes, int) or not 1 <= megabytes <= 4096:
+        raise ValueError(f"`megabytes` must be an integer from 1 to 4096, got {megabytes!r}")
+    if not 0 < seconds <= 60:
+        raise ValueError(f"`seconds` must lie in (0, 60] s, got {seconds!r}")
+    key = (megabytes, seconds)
+    passes = _memory_passes.get(key)
+    if passes is None:
+        t = _core.memory_probe(1, megabytes, 2) / 2
+        passes = max(1, int(seconds / max(t, 1e-9)))
+        _memory_passes[key] = passes
+    one = _core.memory_probe(1, megabytes, passes)
+    many = _core.memory_probe(threads, megabytes, passes)
+    return threads * one / many
+
+
+def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
+                 seconds: float = 1.0, probe_seconds: float = 0.2) -> dict:
+    """The scaling of one case, ``threads`` threads against one, in this process: two
+    copies of the scene (one with a pool of one thread, one with ``threads``) stepped
+    alike, ``rounds`` times about ``seconds`` (s) of steps each, the two copies' order
+    alternating, every round bracketed by :func:`compute_ceiling` and
+    :func:`memory_ceiling`. Per round: the scaling ``t(1) / t(threads)`` and the lower
+    of each probe's two readings. Summary: the median scaling over all rounds, over the
+    rounds on the whole machine (both compute probes at least ``WHOLE_MACHINE *
+    threads``), and the best-of ratio (the fastest one-thread round over the fastest
+    ``threads`` round: the machine's noise only ever slows a run down); the medians of
+    the probes. The two copies must end the same bit for bit (results do not depend on
+    the thread count); ``identical`` records it."""
+    import numpy as np
+
+    if not isinstance(rounds, int) or rounds < 1:
+        raise ValueError(f"`rounds` must be an integer >= 1, got {rounds!r}")
+    if not isinstance(threads, int) or threads < 2:
+        raise ValueError(f"`threads` must be an integer >= 2, got {threads!r}")
+    if not seconds > 0:
+        raise ValueError(f"`seconds` must be > 0 s, got {seconds!r}")
+    one, many = _scene(dim, particles, 1), _scene(dim, particles, threads)
+    for sim in (one, many):
+        sim.step(5)
+    t0 = time.perf_counter()
+    one.step(3)
+    many.step(3)
+    per_step = (time.perf_counter() - t0) / 3
+    # One thread takes the larger share of that per step: about seconds on one thread.
+    steps = max(3, int(seconds / max(per_step, 1e-9) * 1.5))
+    table = []
+    def probes():
+        return (compute_ceiling(threads, seconds=probe_seconds),
+                memory_ceiling(threads, seconds=probe_seconds))
+
+    for k in range(rounds):
+        before = probes()
+        wall = {}
+        for sim in ((one, many) if k % 2 == 0 else (many, one)):
+            t0 = time.perf_counter()
+            sim.step(steps)
+            wall[sim.threads] = time.perf_counter() - t0
+        after = probes()
+        n = one.n_sediment * steps
+        table.append(dict(ns_one_thread=1e9 * wall[1] / n, ns_threads=1e9 * wall[threads] / n,
+                          scaling=wall[1] / wall[threads], probe=min(before[0], after[0]),
+                          memory_probe=min(before[1], after[1])))
+    whole = [r["scaling"] for r in table if r["probe"] >= WHOLE_MACHINE * threads]
+    identical = bool(np.array_equal(one.positions, many.positions)
+                     and np.array_equal(one.velocities, many.velocities))
+    return dict(dim=dim, particles=int(one.n_sediment), threads=threads, steps=steps,
+                rounds=table,
+                scaling=statistics.median(r["scaling"] for r in table),
+                best_of=(min(r["ns_one_thread"] for r in table)
+                         / min(r["ns_threads"] for r in table)),
+                probe=statistics.median(r["probe"] for r in table),
+                memory_probe=statistics.median(r["memory_probe"] for r in table),
+                whole_machine_rounds=len(whole),
+                scaling_whole_machine=statistics.median(whole) if whole else None,
+                identical=identical)
+
+
+def _scaling_table(cases, threads, rounds, seconds) -> list:
+    print(f"\n{'dim':>3} {'particles':>10} {'rounds':>6} {'scaling':>8} {'best-of':>8} "
+          f"{'compute probe':>13} {'memory probe':>12} {'whole-machine rounds':>20} "
+          f"{'their scaling':>13} {'identical':>9}")
+    rows = []
+    for dim, n in cases:
+        r = scaling_case(dim, n, threads=threads, rounds=rounds, seconds=seconds,
+                         probe_seconds=min(0.2, seconds))
+        rows.append(r)
+        whole = r["scaling_whole_machine"]
+        print(f"{dim:>3} {r['particles']:>10} {rounds:>6} {r['scaling']:>7.2f}x "
+              f"{r['best_of']:>7.2f}x {r['probe']:>12.2f}x {r['memory_probe']:>11.2f}x "
+              f"{r['whole_machine_rounds']:>20} "
+              f"{'-' if whole is None else f'{whole:.2f}x':>13} {str(r['identical']):>9}",
+              flush=True)
+        if not r["identical"]:
+            raise RuntimeError(f"{dim}D {n}: the one- and {threads}-thread runs differ; "
+                               "results must not depend on the thread count")
+    return rows
 
 
 def _scene(dim: int, particles: int, threads: int):
@@ -122,6 +275,9 @@ def main(argv=None) -> list:
                         help="skip the speed-against-error table")
     parser.add_argument("--sizes", type=int, nargs="+", metavar="N",
                         help="only these of the table's particle counts (1000, 10000, ...)")
+    parser.add_argument("--scaling-rounds", type=int, default=5, metavar="R",
+                        help="rounds of the scaling table (two threads against one, each "
+                        "round bracketed by the compute probe; default 5, 0 skips it)")
     parser.add_argument("--case", nargs=3, type=int, metavar=("DIM", "N", "THREADS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -148,12 +304,20 @@ def main(argv=None) -> list:
                   f"{row['particle_steps_per_s']:>11.3e} {row['ns_per_particle_step']:>10.1f} "
                   f"{row['peak_memory_mib']:>9.1f} {row['memory_per_particle_kib']:>12.2f}",
                   flush=True)
+    scaling = []
+    if args.scaling_rounds < 0:
+        parser.error(f"argument --scaling-rounds: {args.scaling_rounds} must be >= 0")
+    if args.scaling_rounds > 0:
+        cases = SCALING_CASES_QUICK if args.quick else SCALING_CASES
+        if args.sizes is not None:
+            cases = [(d, n) for d, n in cases if n in args.sizes]
+        scaling = _scaling_table(cases, 2, args.scaling_rounds, args.seconds)
     accuracy = []
     if not args.no_accuracy:
         spacings = ACCURACY_SPACINGS_QUICK if args.quick else ACCURACY_SPACINGS
         accuracy = _accuracy_table(spacings, max(args.threads, default=None))
     with open(args.output, "w") as f:
-        json.dump(dict(throughput=rows, accuracy=accuracy), f, indent=1)
+        json.dump(dict(throughput=rows, scaling=scaling, accuracy=accuracy), f, indent=1)
     print(f"wrote {args.output}")
     return rows
 

@@ -22,7 +22,8 @@ def _validate(args) -> int:
 def _bench(args) -> int:
     from . import benchmark
 
-    benchmark.main(["--output", args.output] + (["--quick"] if args.quick else [])
+    benchmark.main(["--output", args.output, "--scaling-rounds", str(args.scaling_rounds)]
+                   + (["--quick"] if args.quick else [])
                    + (["--no-accuracy"] if args.no_accuracy else []))
     return 0
 
@@ -46,16 +47,24 @@ def main(argv=None) -> int:
                    "(results unchanged; with --threads 1, P = the number of cores uses "
                    "them best on small scenes; default 1)")
     v.set_defaults(func=_validate)
-    b = sub.add_parser("bench", help="throughput table (particle-steps/s against size) and "
-                       "speed-against-error table (the 2D a = 2 column at several spacings)")
+    b = sub.add_parser("bench", help="throughput table (particle-steps/s against size), "
+                       "scaling table (two threads against one) and speed-against-error "
+                       "table (the 2D a = 2 column at several spacings)")
     b.add_argument("--quick", action="store_true", help="small sizes and coarse spacings only")
     b.add_argument("--no-accuracy", action="store_true",
                    help="skip the speed-against-error table")
+    b.add_argument("--scaling-rounds", type=int, default=5, metavar="R",
+                   help="rounds of the scaling table (two threads against one on the large "
+                   "cases, each round bracketed by compute and memory probes of the "
+                   "machine; default 5, 0 skips it)")
     b.add_argument("--output", default="granusph-bench.json", help="JSON output file")
     b.set_defaults(func=_bench)
     args = parser.parse_args(argv)
     if args.command == "validate" and args.ensemble < 1:
         parser.error(f"argument --ensemble: {args.ensemble} is not an ensemble size, must be >= 1")
+    if args.command == "bench" and args.scaling_rounds < 0:
+        parser.error(f"argument --scaling-rounds: {args.scaling_rounds} is not a round count, "
+                     "must be >= 0")
     if args.command == "validate" and args.processes < 1:
         parser.error(f"argument --processes: {args.processes} is not a process count, must be >= 1")
     return args.func(args)

@@ -18,6 +18,7 @@ pub mod math;
 pub mod neighbors;
 mod pair_sums;
 pub mod particles;
+pub mod probe;
 pub mod simulation;
 pub mod symmetry;
 

@@ -10,6 +10,25 @@ mod simulation;
 
 use pyo3::prelude::*;
 
+/// The wall time (s) of `iterations` rounds of arithmetic-bound work run on each of
+/// `threads` threads at once: a benchmark's probe of the parallel arithmetic the machine
+/// gives at the moment (`sph_core::probe`). The GIL is released while it runs.
+#[pyfunction]
+fn compute_probe(py: Python<'_>, threads: usize, iterations: u64) -> PyResult<f64> {
+    py.detach(|| sph_core::probe::compute_probe(threads, iterations))
+        .map_err(error::to_py_err)
+}
+
+/// The wall time (s) of `passes` streaming updates over `megabytes` MB of arrays run on
+/// each of `threads` threads at once, each over arrays of its own: a benchmark's probe
+/// of the memory bandwidth the machine lets threads add up (`sph_core::probe`). The GIL
+/// is released while it runs.
+#[pyfunction]
+fn memory_probe(py: Python<'_>, threads: usize, megabytes: usize, passes: usize) -> PyResult<f64> {
+    py.detach(|| sph_core::probe::memory_probe(threads, megabytes, passes))
+        .map_err(error::to_py_err)
+}
+
 /// The compiled core of granusph.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -18,5 +37,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_CFL", sph_core::simulation::MAX_CFL)?;
     m.add_class::<material::PyDruckerPrager>()?;
     m.add_class::<simulation::PySimulation>()?;
+    m.add_function(wrap_pyfunction!(compute_probe, m)?)?;
+    m.add_function(wrap_pyfunction!(memory_probe, m)?)?;
     Ok(())
 }
