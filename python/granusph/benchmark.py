@@ -26,7 +26,8 @@ import sys
 import time
 from typing import Optional
 
-__all__ = ["measure_case", "compute_ceiling", "memory_ceiling", "scaling_case", "accuracy_case", "main"]
+__all__ = ["measure_case", "compute_ceiling", "memory_ceiling", "scaling_case",
+           "accuracy_case", "main"]
 
 #: Particle spacings (m) of the speed-against-error table (d0 = 0.2 m: 5 to 40 spacings).
 ACCURACY_SPACINGS = (0.04, 0.02, 0.01, 0.005)
@@ -128,11 +129,12 @@ def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
     per_step = (time.perf_counter() - t0) / 3
     # One thread takes the larger share of that per step: about seconds on one thread.
     steps = max(3, int(seconds / max(per_step, 1e-9) * 1.5))
-    table = []
+
     def probes():
         return (compute_ceiling(threads, seconds=probe_seconds),
                 memory_ceiling(threads, seconds=probe_seconds))
 
+    table = []
     for k in range(rounds):
         before = probes()
         wall = {}
