@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from granusph import benchmark, validation
@@ -35,7 +36,8 @@ def test_bench_writes_throughput_and_speed_against_error(tmp_path, capsys):
 
 
 def test_scaling_case_steps_both_copies_alike_and_summarises_its_rounds():
-    r = benchmark.scaling_case(2, 200, rounds=3, seconds=0.02, probe_seconds=0.01)
+    r = benchmark.scaling_case(2, 200, rounds=3, seconds=0.02, probe_seconds=0.01,
+                               probe_megabytes=8)
     # Results do not depend on the thread count: the one- and two-thread copies, stepped
     # alike, end the same bit for bit.
     assert r["identical"] is True
@@ -43,13 +45,27 @@ def test_scaling_case_steps_both_copies_alike_and_summarises_its_rounds():
     for k in r["rounds"]:
         assert k["ns_one_thread"] > 0 and k["ns_threads"] > 0
         assert k["scaling"] == pytest.approx(k["ns_one_thread"] / k["ns_threads"])
-        assert 0 < k["probe"] < 1e3 and 0 < k["memory_probe"] < 1e3
+        assert np.isfinite(k["probe"]) and k["probe"] > 0
+        assert np.isfinite(k["memory_probe"]) and k["memory_probe"] > 0
     assert r["scaling"] == pytest.approx(sorted(k["scaling"] for k in r["rounds"])[1])
     assert r["best_of"] == pytest.approx(min(k["ns_one_thread"] for k in r["rounds"])
                                          / min(k["ns_threads"] for k in r["rounds"]))
-    whole = [k["scaling"] for k in r["rounds"]
-             if k["probe"] >= benchmark.WHOLE_MACHINE * 2]
-    assert r["whole_machine_rounds"] == len(whole)
+
+
+def test_whole_machine_rounds_are_those_whose_probes_both_read_near_the_thread_count(
+        monkeypatch):
+    # Compute probes read before and after each round, in order: round 0 (2.0, 1.95),
+    # round 1 (2.0, 1.5), round 2 (1.2, 2.0), round 3 (1.91, 1.99). Only rounds 0 and 3
+    # have both readings at least 0.95 x 2 threads.
+    readings = iter([2.0, 1.95, 2.0, 1.5, 1.2, 2.0, 1.91, 1.99])
+    monkeypatch.setattr(benchmark, "compute_ceiling", lambda threads, seconds: next(readings))
+    monkeypatch.setattr(benchmark, "memory_ceiling", lambda threads, megabytes, seconds: 1.0)
+    r = benchmark.scaling_case(2, 200, rounds=4, seconds=0.02)
+    assert [k["probe"] for k in r["rounds"]] == [1.95, 1.5, 1.2, 1.91]
+    assert r["whole_machine_rounds"] == 2
+    scalings = [k["scaling"] for k in r["rounds"]]
+    assert r["scaling_whole_machine"] == pytest.approx((scalings[0] + scalings[3]) / 2)
+    assert r["probe"] == pytest.approx((1.5 + 1.91) / 2)
 
 
 def test_probes_refuse_bad_input_by_name():
@@ -69,6 +85,16 @@ def test_probes_refuse_bad_input_by_name():
         benchmark.memory_ceiling(2, megabytes=0)
     with pytest.raises(ValueError, match="rounds"):
         benchmark.scaling_case(2, 200, rounds=0)
+    with pytest.raises(ValueError, match="probe_seconds"):
+        benchmark.scaling_case(2, 200, probe_seconds=0)
+    with pytest.raises(ParameterError) as e:
+        _core.compute_probe(-1, 10)
+    assert e.value.parameter == "threads"
+    with pytest.raises(ParameterError) as e:
+        _core.memory_probe(8, 4096, 1)
+    assert e.value.parameter == "megabytes"
+    with pytest.raises(SystemExit):
+        benchmark.main(["--scaling-rounds", "-1"])
 
 
 def test_a_probe_on_one_thread_reads_about_one():

@@ -4,9 +4,10 @@ and a speed-against-error table: the 2D a = 2 column (seed §4.1) run to rest at
 particle spacings, with its wall time, particle-steps/s and errors against Lube.
 
 A third table gives the scaling of the large cases (two threads against one), each
-round of it bracketed by a compute probe (:func:`compute_ceiling`): on a shared or
-virtual machine two threads need not get two cores, and the probe says, round by
-round, how much parallel arithmetic the machine gave.
+round of it bracketed by a compute probe (:func:`compute_ceiling`) and a memory
+probe (:func:`memory_ceiling`): on a shared or virtual machine two threads need not
+get two cores, nor twice one thread's memory bandwidth, and the probes say, round by
+round, how much of either the machine gave.
 
 Run: ``granusph bench`` or ``python3 benchmarks/throughput.py [--quick]``. Prints the
 tables and writes them as JSON (``{"throughput": [...], "scaling": [...], "accuracy":
@@ -62,7 +63,7 @@ def compute_ceiling(threads: int = 2, *, seconds: float = 0.2) -> float:
     if iterations is None:
         trial = 1_000_000
         t = _core.compute_probe(1, trial)
-        iterations = max(1_000, int(trial * seconds / max(t, 1e-9)))
+        iterations = min(10**12, max(1_000, int(trial * seconds / max(t, 1e-9))))
         _probe_iterations[seconds] = iterations
     one = _core.compute_probe(1, iterations)
     many = _core.compute_probe(threads, iterations)
@@ -79,20 +80,23 @@ def memory_ceiling(threads: int = 2, *, megabytes: int = 256, seconds: float = 0
     each over arrays of its own (``granusph._core.memory_probe``), about ``seconds`` (s)
     a run. A memory system that serves every thread as it serves one reads
     ``threads``; one that one thread already saturates reads 1 (the project's two-core
-    virtual machine reads 1.1 to 1.9)."""
+    virtual machine reads about 1.0 to 1.9)."""
     from . import _core
 
     if not isinstance(threads, int) or not 1 <= threads <= 1024:
         raise ValueError(f"`threads` must be an integer from 1 to 1024, got {threads!r}")
     if not isinstance(megabytes, int) or not 1 <= megabytes <= 4096:
         raise ValueError(f"`megabytes` must be an integer from 1 to 4096, got {megabytes!r}")
+    if threads * megabytes > 16_384:
+        raise ValueError(f"`megabytes` times `threads` must be at most 16384 MB, got "
+                         f"{megabytes} x {threads}")
     if not 0 < seconds <= 60:
         raise ValueError(f"`seconds` must lie in (0, 60] s, got {seconds!r}")
     key = (megabytes, seconds)
     passes = _memory_passes.get(key)
     if passes is None:
         t = _core.memory_probe(1, megabytes, 2) / 2
-        passes = max(1, int(seconds / max(t, 1e-9)))
+        passes = min(1_000_000, max(1, int(seconds / max(t, 1e-9))))
         _memory_passes[key] = passes
     one = _core.memory_probe(1, megabytes, passes)
     many = _core.memory_probe(threads, megabytes, passes)
@@ -100,7 +104,8 @@ def memory_ceiling(threads: int = 2, *, megabytes: int = 256, seconds: float = 0
 
 
 def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
-                 seconds: float = 1.0, probe_seconds: float = 0.2) -> dict:
+                 seconds: float = 1.0, probe_seconds: float = 0.2,
+                 probe_megabytes: int = 256) -> dict:
     """The scaling of one case, ``threads`` threads against one, in this process: two
     copies of the scene (one with a pool of one thread, one with ``threads``) stepped
     alike, ``rounds`` times about ``seconds`` (s) of steps each, the two copies' order
@@ -111,7 +116,8 @@ def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
     threads``), and the best-of ratio (the fastest one-thread round over the fastest
     ``threads`` round: the machine's noise only ever slows a run down); the medians of
     the probes. The two copies must end the same bit for bit (results do not depend on
-    the thread count); ``identical`` records it."""
+    the thread count); ``identical`` records it. ``probe_seconds`` (s) and
+    ``probe_megabytes`` (MB a thread) size the probes."""
     import numpy as np
 
     if not isinstance(rounds, int) or rounds < 1:
@@ -120,6 +126,11 @@ def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
         raise ValueError(f"`threads` must be an integer >= 2, got {threads!r}")
     if not seconds > 0:
         raise ValueError(f"`seconds` must be > 0 s, got {seconds!r}")
+    if not 0 < probe_seconds <= 60:
+        raise ValueError(f"`probe_seconds` must lie in (0, 60] s, got {probe_seconds!r}")
+    if not isinstance(probe_megabytes, int) or not 1 <= probe_megabytes <= 4096:
+        raise ValueError("`probe_megabytes` must be an integer from 1 to 4096, got "
+                         f"{probe_megabytes!r}")
     one, many = _scene(dim, particles, 1), _scene(dim, particles, threads)
     for sim in (one, many):
         sim.step(5)
@@ -132,7 +143,7 @@ def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
 
     def probes():
         return (compute_ceiling(threads, seconds=probe_seconds),
-                memory_ceiling(threads, seconds=probe_seconds))
+                memory_ceiling(threads, megabytes=probe_megabytes, seconds=probe_seconds))
 
     table = []
     for k in range(rounds):
@@ -279,10 +290,13 @@ def main(argv=None) -> list:
                         help="only these of the table's particle counts (1000, 10000, ...)")
     parser.add_argument("--scaling-rounds", type=int, default=5, metavar="R",
                         help="rounds of the scaling table (two threads against one, each "
-                        "round bracketed by the compute probe; default 5, 0 skips it)")
+                        "round bracketed by the compute and memory probes; default 5, 0 "
+                        "skips it)")
     parser.add_argument("--case", nargs=3, type=int, metavar=("DIM", "N", "THREADS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.scaling_rounds < 0:
+        parser.error(f"argument --scaling-rounds: {args.scaling_rounds} must be >= 0")
     if args.case:
         dim, n, threads = args.case
         print(json.dumps(measure_case(dim, n, threads, seconds=args.seconds)))
@@ -307,13 +321,15 @@ def main(argv=None) -> list:
                   f"{row['peak_memory_mib']:>9.1f} {row['memory_per_particle_kib']:>12.2f}",
                   flush=True)
     scaling = []
-    if args.scaling_rounds < 0:
-        parser.error(f"argument --scaling-rounds: {args.scaling_rounds} must be >= 0")
     if args.scaling_rounds > 0:
-        cases = SCALING_CASES_QUICK if args.quick else SCALING_CASES
-        if args.sizes is not None:
-            cases = [(d, n) for d, n in cases if n in args.sizes]
-        scaling = _scaling_table(cases, 2, args.scaling_rounds, args.seconds)
+        candidates = SCALING_CASES_QUICK if args.quick else SCALING_CASES
+        cases = [(d, n) for d, n in candidates if args.sizes is None or n in args.sizes]
+        if cases:
+            scaling = _scaling_table(cases, 2, args.scaling_rounds, args.seconds)
+        else:
+            sizes = sorted({n for _, n in candidates})
+            print(f"\nno scaling table: its sizes ({', '.join(map(str, sizes))} particles) "
+                  "are not among --sizes")
     accuracy = []
     if not args.no_accuracy:
         spacings = ACCURACY_SPACINGS_QUICK if args.quick else ACCURACY_SPACINGS

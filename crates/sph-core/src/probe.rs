@@ -11,27 +11,132 @@
 
 use crate::error::{Result, SphError};
 use std::hint::black_box;
-use std::sync::Barrier;
+use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
 use std::time::Instant;
 
-/// Independent multiply-add chains a thread runs: enough to keep a core's
-/// floating-point units busy whatever their latency (16 chains, eight registers of two
-/// doubles on the baseline x86-64 instruction set).
-const CHAINS: usize = 16;
+/// Independent multiply-add chains a thread runs: twelve registers of two doubles on the
+/// baseline x86-64 instruction set, so that a multiply and an add of each chain (a
+/// latency of 6 to 8 cycles) leave no floating-point pipe idle, whether a core has two
+/// (as recent Intel cores do for these operations) or four (AMD Zen).
+const CHAINS: usize = 24;
 
-/// One thread's share of the probe: `iterations` rounds of `a = a m + c` on every chain.
-/// Returns a number that depends on every chain, so that none can be left out.
+/// The largest memory the memory probe may take, all threads together (MB).
+const MEMORY_PROBE_LIMIT_MB: usize = 16_384;
+
+/// One thread's share of the compute probe: `iterations` rounds of `a = a m + c` on
+/// every chain. Returns a number that depends on every chain, so that none can be left
+/// out.
 #[inline(never)]
 fn spin(iterations: u64) -> f64 {
-    let m = black_box(0.999_999_9);
-    let c = black_box(1e-9);
-    let mut a: [f64; CHAINS] = std::array::from_fn(|k| 1.0 + k as f64 * 1e-9);
-    for _ in 0..iterations {
-        for x in a.iter_mut() {
-            *x = *x * m + c;
+    let (m, c) = (black_box(0.999_999_9), black_box(1e-9));
+    let start = |k: usize| 1.0 + k as f64 * 1e-9;
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86-64 baseline. Twelve registers of two chains
+        // each, written out so that the compiler keeps them in registers.
+        unsafe {
+            let (mv, cv) = (_mm_set1_pd(m), _mm_set1_pd(c));
+            let mut a: [__m128d; CHAINS / 2] =
+                std::array::from_fn(|k| _mm_set_pd(start(2 * k + 1), start(2 * k)));
+            for _ in 0..iterations {
+                for v in a.iter_mut() {
+                    *v = _mm_add_pd(_mm_mul_pd(*v, mv), cv);
+                }
+            }
+            let mut lanes = [0.0; CHAINS];
+            for (k, v) in a.iter().enumerate() {
+                _mm_storeu_pd(lanes[2 * k..].as_mut_ptr(), *v);
+            }
+            lanes.iter().sum()
         }
     }
-    a.iter().sum()
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut a: [f64; CHAINS] = std::array::from_fn(start);
+        for _ in 0..iterations {
+            for x in a.iter_mut() {
+                *x = *x * m + c;
+            }
+        }
+        a.iter().sum()
+    }
+}
+
+/// Runs `work(prepared)` on `threads` threads at once (the calling thread and `threads -
+/// 1` others), each after its own `prepare()`, and returns the wall time in seconds from
+/// the moment all are prepared and released to the last one's end. What `prepare` built
+/// is dropped after the time is taken. A thread that cannot be started, or a `prepare`
+/// that fails, stops the probe with an error before any timing (no thread is left
+/// waiting).
+fn timed_on_threads<T: Send>(
+    threads: usize,
+    prepare: impl Fn() -> Option<T> + Sync,
+    work: impl Fn(&mut T) + Sync,
+) -> Result<f64> {
+    const WAIT: u8 = 0;
+    const GO: u8 = 1;
+    const ABORT: u8 = 2;
+    let state = AtomicU8::new(WAIT);
+    let ready = AtomicUsize::new(0);
+    let failed = AtomicUsize::new(0);
+    let wait_for_release = || loop {
+        match state.load(Ordering::Acquire) {
+            WAIT => std::thread::yield_now(),
+            s => return s == GO,
+        }
+    };
+    std::thread::scope(|scope| {
+        let mut others = Vec::with_capacity(threads - 1);
+        for _ in 1..threads {
+            let spawned = std::thread::Builder::new().spawn_scoped(scope, || {
+                let mut mine = prepare();
+                if mine.is_none() {
+                    failed.fetch_add(1, Ordering::AcqRel);
+                }
+                ready.fetch_add(1, Ordering::AcqRel);
+                if wait_for_release() {
+                    if let Some(m) = mine.as_mut() {
+                        work(m);
+                    }
+                }
+                // Freed by the caller, after the time is taken.
+                mine
+            });
+            match spawned {
+                Ok(handle) => others.push(handle),
+                Err(e) => {
+                    state.store(ABORT, Ordering::Release);
+                    return Err(SphError::InvalidInput(format!(
+                        "the probe could not start thread {} of {threads}: {e}",
+                        others.len() + 2
+                    )));
+                }
+            }
+        }
+        let mut mine = prepare();
+        while ready.load(Ordering::Acquire) < threads - 1 {
+            std::thread::yield_now();
+        }
+        let Some(m) = mine
+            .as_mut()
+            .filter(|_| failed.load(Ordering::Acquire) == 0)
+        else {
+            state.store(ABORT, Ordering::Release);
+            return Err(SphError::InvalidInput(format!(
+                "the probe could not allocate its buffers on {threads} threads"
+            )));
+        };
+        state.store(GO, Ordering::Release);
+        let t0 = Instant::now();
+        work(m);
+        // A probe thread cannot panic (arithmetic over its own data); join only waits,
+        // and keeps what the thread prepared alive until the time is read.
+        let kept: Vec<_> = others.into_iter().map(|h| h.join()).collect();
+        let elapsed = t0.elapsed().as_secs_f64();
+        drop(kept);
+        Ok(elapsed)
+    })
 }
 
 /// Runs the probe's arithmetic, `iterations` rounds of [`CHAINS`] multiply-adds, on each
@@ -42,7 +147,7 @@ fn spin(iterations: u64) -> f64 {
 ///
 /// # Errors
 /// [`SphError::InvalidParameter`] for `threads` outside 1 to 1024 or `iterations` outside
-/// 1 to 1e12.
+/// 1 to 1e12; [`SphError::InvalidInput`] where a thread cannot be started.
 pub fn compute_probe(threads: usize, iterations: u64) -> Result<f64> {
     check_threads(threads)?;
     if !(1..=1_000_000_000_000).contains(&iterations) {
@@ -52,40 +157,28 @@ pub fn compute_probe(threads: usize, iterations: u64) -> Result<f64> {
             allowed: "1 to 1e12",
         });
     }
-    let start = Barrier::new(threads);
-    let elapsed = std::thread::scope(|scope| {
-        let others: Vec<_> = (1..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    start.wait();
-                    black_box(spin(iterations));
-                })
-            })
-            .collect();
-        start.wait();
-        let t0 = Instant::now();
-        black_box(spin(iterations));
-        for other in others {
-            // A probe thread cannot panic (pure arithmetic); join only waits for it.
-            let _ = other.join();
-        }
-        t0.elapsed().as_secs_f64()
-    });
-    Ok(elapsed)
+    timed_on_threads(
+        threads,
+        || Some(()),
+        |_| {
+            black_box(spin(iterations));
+        },
+    )
 }
 
-/// Runs a streaming update `y += s x` over two arrays of `megabytes` MB together (far
-/// larger than the caches for the default of the benchmark) `passes` times, on each of
-/// `threads` threads at once, each with arrays of its own (allocated and touched
-/// before the threads are released), and returns the wall time in seconds from their
-/// release to the last one's end. Each pass moves `3 * megabytes / 2` MB a thread (two
-/// reads and a write of every element). `threads * t(1) / t(threads)` is the
-/// bandwidth ceiling of the moment: how much of its memory traffic the machine lets
-/// the threads add up.
+/// Runs a streaming update `y += s x` over two arrays of `megabytes` MB together `passes`
+/// times, on each of `threads` threads at once, each with arrays of its own (allocated
+/// and filled before the threads are released, freed after the time is taken), and
+/// returns the wall time in seconds from their release to the last one's end. Each pass
+/// moves `3 * megabytes / 2` MB a thread (two reads and a write of every element).
+/// `threads * t(1) / t(threads)` is the bandwidth ceiling of the moment: how much of
+/// their memory traffic the machine lets the threads add up.
 ///
 /// # Errors
-/// [`SphError::InvalidParameter`] for `threads` outside 1 to 1024, `megabytes` outside
-/// 1 to 4096 or `passes` outside 1 to 1e6.
+/// [`SphError::InvalidParameter`] for `threads` outside 1 to 1024, `megabytes` outside 1
+/// to 4096, `threads * megabytes` above 16,384 or `passes` outside 1 to 1e6;
+/// [`SphError::InvalidInput`] where the arrays cannot be allocated or a thread cannot be
+/// started.
 pub fn memory_probe(threads: usize, megabytes: usize, passes: usize) -> Result<f64> {
     check_threads(threads)?;
     if !(1..=4096).contains(&megabytes) {
@@ -93,6 +186,13 @@ pub fn memory_probe(threads: usize, megabytes: usize, passes: usize) -> Result<f
             name: "megabytes",
             value: megabytes as f64,
             allowed: "1 to 4096",
+        });
+    }
+    if threads * megabytes > MEMORY_PROBE_LIMIT_MB {
+        return Err(SphError::InvalidParameter {
+            name: "megabytes",
+            value: megabytes as f64,
+            allowed: "at most 16384 MB for all threads together (threads * megabytes)",
         });
     }
     if !(1..=1_000_000).contains(&passes) {
@@ -103,40 +203,27 @@ pub fn memory_probe(threads: usize, megabytes: usize, passes: usize) -> Result<f
         });
     }
     let len = megabytes * 1_000_000 / 16;
-    let start = Barrier::new(threads);
-    let stream = |x: &[f64], y: &mut [f64]| {
-        let s = black_box(1.000_000_1);
-        for _ in 0..passes {
-            for (y, x) in y.iter_mut().zip(x) {
-                *y += s * *x;
-            }
-            black_box(&mut *y);
-        }
-    };
     // Both filled with non-zero values, so that their pages are mapped before the
     // release (a zeroed vector may come from fresh pages that fault on first write).
-    let arrays = || (vec![1.0_f64; len], vec![0.5_f64; len]);
-    let elapsed = std::thread::scope(|scope| {
-        let others: Vec<_> = (1..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    let (x, mut y) = arrays();
-                    start.wait();
-                    stream(&x, &mut y);
-                })
-            })
-            .collect();
-        let (x, mut y) = arrays();
-        start.wait();
-        let t0 = Instant::now();
-        stream(&x, &mut y);
-        for other in others {
-            // A probe thread cannot panic (a loop over its own arrays); join only waits.
-            let _ = other.join();
-        }
-        t0.elapsed().as_secs_f64()
-    });
-    Ok(elapsed)
+    let filled = |value: f64| {
+        let mut v = Vec::new();
+        v.try_reserve_exact(len).ok()?;
+        v.resize(len, value);
+        Some(v)
+    };
+    timed_on_threads(
+        threads,
+        || Some((filled(1.0)?, filled(0.5)?)),
+        |(x, y)| {
+            let s = black_box(1.000_000_1);
+            for _ in 0..passes {
+                for (y, x) in y.iter_mut().zip(x.iter()) {
+                    *y += s * *x;
+                }
+                black_box(&mut *y);
+            }
+        },
+    )
 }
 
 fn check_threads(threads: usize) -> Result<()> {
@@ -175,6 +262,7 @@ mod tests {
             (0, 1, 1, "threads"),
             (1, 0, 1, "megabytes"),
             (1, 4097, 1, "megabytes"),
+            (8, 4096, 1, "megabytes"),
             (1, 1, 0, "passes"),
         ] {
             match memory_probe(threads, megabytes, passes) {
