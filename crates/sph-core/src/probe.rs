@@ -1,5 +1,5 @@
-//! A compute probe for benchmarks: how much parallel arithmetic the machine gives at the
-//! moment.
+//! Probes for benchmarks: how much parallel arithmetic and memory bandwidth the machine
+//! gives at the moment.
 //!
 //! On a shared or virtual machine two threads need not get two cores' worth of
 //! arithmetic: the host may run both virtual processors on the two hardware threads of
@@ -33,8 +33,9 @@ fn spin(iterations: u64) -> f64 {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::*;
-        // SAFETY: SSE2 is part of the x86-64 baseline. Twelve registers of two chains
-        // each, written out so that the compiler keeps them in registers.
+        // SAFETY: SSE2 is part of the x86-64 baseline. Twelve vectors of two chains each,
+        // which the compiler keeps in registers (a loop over 24 numbers it kept in
+        // memory).
         unsafe {
             let (mv, cv) = (_mm_set1_pd(m), _mm_set1_pd(c));
             let mut a: [__m128d; CHAINS / 2] =
@@ -150,13 +151,7 @@ fn timed_on_threads<T: Send>(
 /// 1 to 1e12; [`SphError::InvalidInput`] where a thread cannot be started.
 pub fn compute_probe(threads: usize, iterations: u64) -> Result<f64> {
     check_threads(threads)?;
-    if !(1..=1_000_000_000_000).contains(&iterations) {
-        return Err(SphError::InvalidParameter {
-            name: "iterations",
-            value: iterations as f64,
-            allowed: "1 to 1e12",
-        });
-    }
+    check("iterations", iterations, 1_000_000_000_000, "1 to 1e12")?;
     timed_on_threads(
         threads,
         || Some(()),
@@ -181,13 +176,7 @@ pub fn compute_probe(threads: usize, iterations: u64) -> Result<f64> {
 /// started.
 pub fn memory_probe(threads: usize, megabytes: usize, passes: usize) -> Result<f64> {
     check_threads(threads)?;
-    if !(1..=4096).contains(&megabytes) {
-        return Err(SphError::InvalidParameter {
-            name: "megabytes",
-            value: megabytes as f64,
-            allowed: "1 to 4096",
-        });
-    }
+    check("megabytes", megabytes as u64, 4096, "1 to 4096")?;
     if threads * megabytes > MEMORY_PROBE_LIMIT_MB {
         return Err(SphError::InvalidParameter {
             name: "megabytes",
@@ -195,13 +184,7 @@ pub fn memory_probe(threads: usize, megabytes: usize, passes: usize) -> Result<f
             allowed: "at most 16384 MB for all threads together (threads * megabytes)",
         });
     }
-    if !(1..=1_000_000).contains(&passes) {
-        return Err(SphError::InvalidParameter {
-            name: "passes",
-            value: passes as f64,
-            allowed: "1 to 1e6",
-        });
-    }
+    check("passes", passes as u64, 1_000_000, "1 to 1e6")?;
     let len = megabytes * 1_000_000 / 16;
     // Both filled with non-zero values, so that their pages are mapped before the
     // release (a zeroed vector may come from fresh pages that fault on first write).
@@ -227,13 +210,19 @@ pub fn memory_probe(threads: usize, megabytes: usize, passes: usize) -> Result<f
 }
 
 fn check_threads(threads: usize) -> Result<()> {
-    if (1..=1024).contains(&threads) {
+    check("threads", threads as u64, 1024, "1 to 1024")
+}
+
+/// `value` of the parameter `name` in 1 to `most`, or the error that names it and
+/// `allowed` (the range in words).
+fn check(name: &'static str, value: u64, most: u64, allowed: &'static str) -> Result<()> {
+    if (1..=most).contains(&value) {
         Ok(())
     } else {
         Err(SphError::InvalidParameter {
-            name: "threads",
-            value: threads as f64,
-            allowed: "1 to 1024",
+            name,
+            value: value as f64,
+            allowed,
         })
     }
 }
