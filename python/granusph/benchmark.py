@@ -42,7 +42,25 @@ SCALING_CASES_QUICK = ((2, 1_000),)
 #: it, read at least this fraction of the thread count (1.9x for two threads).
 WHOLE_MACHINE = 0.95
 
-_probe_iterations: dict = {}
+_probe_sizes: dict = {}
+
+
+def _ceiling(threads: int, seconds: float, key: tuple, probe, first: int, least: int,
+             most: int) -> float:
+    """``threads * t(1) / t(threads)``, with ``probe(k, size)`` the wall time of a probe
+    of ``size`` (iterations or passes) on ``k`` threads at once. ``size`` is calibrated
+    once for each ``key`` from a one-thread run of ``first``, so that a run takes about
+    ``seconds`` (s), and kept within ``least`` to ``most``."""
+    if not isinstance(threads, int) or not 1 <= threads <= 1024:
+        raise ValueError(f"`threads` must be an integer from 1 to 1024, got {threads!r}")
+    if not 0 < seconds <= 60:
+        raise ValueError(f"`seconds` must lie in (0, 60] s, got {seconds!r}")
+    size = _probe_sizes.get(key)
+    if size is None:
+        t = probe(1, first)
+        size = min(most, max(least, int(first * seconds / max(t, 1e-9))))
+        _probe_sizes[key] = size
+    return threads * probe(1, size) / probe(threads, size)
 
 
 def compute_ceiling(threads: int = 2, *, seconds: float = 0.2) -> float:
@@ -55,22 +73,8 @@ def compute_ceiling(threads: int = 2, *, seconds: float = 0.2) -> float:
     anything from 0.8 to 2.0 within minutes)."""
     from . import _core
 
-    if not isinstance(threads, int) or not 1 <= threads <= 1024:
-        raise ValueError(f"`threads` must be an integer from 1 to 1024, got {threads!r}")
-    if not 0 < seconds <= 60:
-        raise ValueError(f"`seconds` must lie in (0, 60] s, got {seconds!r}")
-    iterations = _probe_iterations.get(seconds)
-    if iterations is None:
-        trial = 1_000_000
-        t = _core.compute_probe(1, trial)
-        iterations = min(10**12, max(1_000, int(trial * seconds / max(t, 1e-9))))
-        _probe_iterations[seconds] = iterations
-    one = _core.compute_probe(1, iterations)
-    many = _core.compute_probe(threads, iterations)
-    return threads * one / many
-
-
-_memory_passes: dict = {}
+    return _ceiling(threads, seconds, ("compute", seconds), _core.compute_probe,
+                    first=1_000_000, least=1_000, most=10**12)
 
 
 def memory_ceiling(threads: int = 2, *, megabytes: int = 256, seconds: float = 0.2) -> float:
@@ -83,24 +87,14 @@ def memory_ceiling(threads: int = 2, *, megabytes: int = 256, seconds: float = 0
     virtual machine reads about 1.0 to 1.9)."""
     from . import _core
 
-    if not isinstance(threads, int) or not 1 <= threads <= 1024:
-        raise ValueError(f"`threads` must be an integer from 1 to 1024, got {threads!r}")
     if not isinstance(megabytes, int) or not 1 <= megabytes <= 4096:
         raise ValueError(f"`megabytes` must be an integer from 1 to 4096, got {megabytes!r}")
-    if threads * megabytes > 16_384:
+    if isinstance(threads, int) and threads * megabytes > 16_384:
         raise ValueError(f"`megabytes` times `threads` must be at most 16384 MB, got "
                          f"{megabytes} x {threads}")
-    if not 0 < seconds <= 60:
-        raise ValueError(f"`seconds` must lie in (0, 60] s, got {seconds!r}")
-    key = (megabytes, seconds)
-    passes = _memory_passes.get(key)
-    if passes is None:
-        t = _core.memory_probe(1, megabytes, 2) / 2
-        passes = min(1_000_000, max(1, int(seconds / max(t, 1e-9))))
-        _memory_passes[key] = passes
-    one = _core.memory_probe(1, megabytes, passes)
-    many = _core.memory_probe(threads, megabytes, passes)
-    return threads * one / many
+    return _ceiling(threads, seconds, ("memory", megabytes, seconds),
+                    lambda k, passes: _core.memory_probe(k, megabytes, passes),
+                    first=2, least=1, most=1_000_000)
 
 
 def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
