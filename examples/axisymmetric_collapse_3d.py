@@ -6,7 +6,7 @@ law. ``--match mohr_coulomb`` replaces the seed's compression cone by the Mohrâ€
 surface, which the axisymmetric flow needs (docs/validation.md, section 2).
 
 Run: python3 examples/axisymmetric_collapse_3d.py [--aspect 1] [--dx 0.02]
-     [--match compression_cone|mohr_coulomb|...]
+     [--match compression_cone|mohr_coulomb|...] [--store-kernel-gradients]
 """
 
 import argparse
@@ -25,9 +25,14 @@ def main(argv=None):
                         help="yield surface: a Druckerâ€“Prager cone or mohr_coulomb")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--until", type=float, default=None, help="end time (s)")
+    parser.add_argument("--store-kernel-gradients", action="store_true",
+                        help="store each pair's kernel-gradient factor for the step (about "
+                        "1.1 KiB a particle more, a step about 1.1x faster, the same result)")
     args = parser.parse_args(argv)
+    options = {"store_kernel_gradients": True} if args.store_kernel_gradients else {}
     r = validation.run_column_3d(args.aspect, args.friction_angle, particle_spacing=args.dx,
-                                 match=args.match, threads=args.threads, until=args.until)
+                                 match=args.match, threads=args.threads, until=args.until,
+                                 **options)
     print(f"axisymmetric collapse: a = {args.aspect}, phi = {args.friction_angle} deg, "
           f"match = {r['match']}, dx = {args.dx} m (quarter cylinder)")
     print(f"{'particles':>10} {'steps':>8} {'wall (s)':>9} {'threads':>7} {'p-steps/s':>10}")

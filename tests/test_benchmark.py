@@ -35,6 +35,18 @@ def test_bench_writes_throughput_and_speed_against_error(tmp_path, capsys):
     assert "99% mass/d0" in printed and "p-steps/s" in printed and "memory probe" in printed
 
 
+def test_bench_times_the_3d_cases_with_stored_kernel_gradients_on_request(tmp_path):
+    """``--store-kernel-gradients`` reaches the 3D cases' simulations (each case runs in
+    a process of its own) and is recorded in their rows; 2D always stores them."""
+    for flag in (False, True):
+        out = tmp_path / f"bench-{flag}.json"
+        benchmark.main(["--quick", "--threads", "1", "--seconds", "0.02", "--sizes", "1000",
+                        "--scaling-rounds", "0", "--no-accuracy", "--output", str(out)]
+                       + (["--store-kernel-gradients"] if flag else []))
+        rows = json.loads(out.read_text())["throughput"]
+        assert [(r["dim"], r["stored_kernel_gradients"]) for r in rows] == [(2, True), (3, flag)]
+
+
 def test_scaling_case_steps_both_copies_alike_and_summarises_its_rounds():
     r = benchmark.scaling_case(2, 200, rounds=3, seconds=0.02, probe_seconds=0.01,
                                probe_megabytes=8)

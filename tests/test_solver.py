@@ -334,6 +334,28 @@ def test_results_do_not_depend_on_the_simd_path():
     assert digests[0] == digests[1] == digests[2] and len(digests[0]) == 64
 
 
+def test_stored_kernel_gradients_change_no_bit():
+    """``store_kernel_gradients=True`` (3D: each pair's kernel-gradient factor stored by
+    the start-of-step partition instead of computed in both pair passes) gives the same
+    3D collapses bit for bit: the quarter cylinder between two mirror planes (whose
+    image pairs still compute theirs) and the whole cylinder, wall forces included. In
+    2D, which always stores them, the option is accepted and changes nothing."""
+    cases = [(lambda store: scenes.axisymmetric_collapse(
+                  aspect=1.0, particle_spacing=0.05, quarter=quarter, threads=2,
+                  store_kernel_gradients=store), 300) for quarter in (True, False)]
+    cases.append((lambda store: scenes.column_collapse(
+        aspect=2.0, particle_spacing=0.04, threads=2, store_kernel_gradients=store), 600))
+    for make, steps in cases:
+        runs = []
+        for store in (False, True):
+            sim = make(store)
+            sim.step(steps)
+            assert sim.kinetic_energy() > 0.0
+            runs.append((sim.positions, sim.cauchy_stress, sim.velocities, sim.wall_forces()))
+        for a, b in zip(*runs):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_cell_order_storage_is_invisible_in_the_arrays():
     """Particles added in a shuffled order come back in that order, and the cell-order
     storage changes a collapse only by amplified round-off (1e-9 m, 5e-8 dx)."""

@@ -46,6 +46,7 @@ class Simulation:
                 symmetry_planes: Optional[Sequence[Tuple[int, float]]] = None,
                 artificial_viscosity: Tuple[float, float] = (0.0, 0.0),
                 gravity_ramp: float = 0.0,
+                store_kernel_gradients: bool = False,
                 threads: Optional[int] = None) -> "Simulation": ...
     dim: int
     time: float

@@ -188,7 +188,7 @@ def _scaling_table(cases, threads, rounds, seconds) -> list:
     return rows
 
 
-def _scene(dim: int, particles: int, threads: int):
+def _scene(dim: int, particles: int, threads: int, store_kernel_gradients: bool = False):
     from . import scenes
     from .material import DruckerPrager
     from .simulation import Simulation
@@ -202,17 +202,19 @@ def _scene(dim: int, particles: int, threads: int):
     r_cells = max(3, int(round((4 * particles / math.pi) ** (1.0 / 3.0))))
     dx = 0.2 / r_cells
     return scenes.axisymmetric_collapse(aspect=1.0, r0=0.2, particle_spacing=dx, quarter=True,
-                                        threads=threads)
+                                        threads=threads,
+                                        store_kernel_gradients=store_kernel_gradients)
 
 
 def measure_case(dim: int, particles: int, threads: int, *, seconds: float = 1.0,
-                 repeats: int = 3) -> dict:
+                 repeats: int = 3, store_kernel_gradients: bool = False) -> dict:
     """Times one case in this process: median particle-steps/s over ``repeats`` runs of
     about ``seconds`` each, after the set-up and a first step. The memory per particle
     is the growth of the peak resident set over the interpreter's, per sediment particle
-    (walls, neighbour lists and scratch included)."""
+    (walls, neighbour lists and scratch included). ``store_kernel_gradients``: the
+    :class:`Simulation` option, for the 3D cases (2D always stores them)."""
     baseline_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    sim = _scene(dim, particles, threads)
+    sim = _scene(dim, particles, threads, store_kernel_gradients)
     sim.step(5)
     t0 = time.perf_counter()
     sim.step(5)
@@ -227,6 +229,7 @@ def measure_case(dim: int, particles: int, threads: int, *, seconds: float = 1.0
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return dict(dim=dim, particles=int(sim.n_sediment), walls=int(sim.n_walls),
                 threads=int(sim.threads), steps=steps * repeats,
+                stored_kernel_gradients=dim == 2 or store_kernel_gradients,
                 particle_steps_per_s=rate, ns_per_particle_step=1e9 / rate,
                 peak_memory_mib=peak_kib / 1024.0,
                 memory_per_particle_kib=(peak_kib - baseline_kib) / sim.n_sediment)
@@ -286,6 +289,9 @@ def main(argv=None) -> list:
                         help="rounds of the scaling table (two threads against one, each "
                         "round bracketed by the compute and memory probes; default 5, 0 "
                         "skips it)")
+    parser.add_argument("--store-kernel-gradients", action="store_true",
+                        help="3D cases with Simulation(store_kernel_gradients=True): about "
+                        "1.1 KiB a particle more, for a faster step (2D always stores them)")
     parser.add_argument("--case", nargs=3, type=int, metavar=("DIM", "N", "THREADS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -293,7 +299,8 @@ def main(argv=None) -> list:
         parser.error(f"argument --scaling-rounds: {args.scaling_rounds} must be >= 0")
     if args.case:
         dim, n, threads = args.case
-        print(json.dumps(measure_case(dim, n, threads, seconds=args.seconds)))
+        print(json.dumps(measure_case(dim, n, threads, seconds=args.seconds,
+                                      store_kernel_gradients=args.store_kernel_gradients)))
         return []
     rows = []
     print(f"{'dim':>3} {'particles':>10} {'threads':>7} {'p-steps/s':>11} {'ns/p-step':>10} "
@@ -306,7 +313,8 @@ def main(argv=None) -> list:
             # A fresh process per case, so that the peak memory is the case's own.
             done = subprocess.run(
                 [sys.executable, "-m", "granusph.benchmark", "--case", str(dim), str(n),
-                 str(threads), "--seconds", str(args.seconds)],
+                 str(threads), "--seconds", str(args.seconds)]
+                + (["--store-kernel-gradients"] if args.store_kernel_gradients else []),
                 check=True, capture_output=True, text=True)
             row = json.loads(done.stdout.strip().splitlines()[-1])
             rows.append(row)

@@ -24,7 +24,8 @@ def _bench(args) -> int:
 
     benchmark.main(["--output", args.output, "--scaling-rounds", str(args.scaling_rounds)]
                    + (["--quick"] if args.quick else [])
-                   + (["--no-accuracy"] if args.no_accuracy else []))
+                   + (["--no-accuracy"] if args.no_accuracy else [])
+                   + (["--store-kernel-gradients"] if args.store_kernel_gradients else []))
     return 0
 
 
@@ -57,6 +58,9 @@ def main(argv=None) -> int:
                    help="rounds of the scaling table (two threads against one on the large "
                    "cases, each round bracketed by compute and memory probes of the "
                    "machine; default 5, 0 skips it)")
+    b.add_argument("--store-kernel-gradients", action="store_true",
+                   help="time the 3D cases with Simulation(store_kernel_gradients=True), "
+                   "which costs about 1.1 KiB a particle more")
     b.add_argument("--output", default="granusph-bench.json", help="JSON output file")
     b.set_defaults(func=_bench)
     args = parser.parse_args(argv)

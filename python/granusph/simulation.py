@@ -70,6 +70,13 @@ class Simulation(_core.Simulation):
         approaching pairs, ``c = sqrt(E / rho_0)``; off by default (the seed used none).
     gravity_ramp : float, default 0
         Seconds over which gravity ramps up from zero (equilibration); 0: none.
+    store_kernel_gradients : bool, default False
+        3D: store each listed neighbour pair's kernel-gradient factor at the start of a
+        step (8 bytes a pair, about 1.1 KiB a particle more at ``h = 1.5 dx``) instead of
+        computing it in both the deformation-gradient and the momentum pass: a 3D step
+        about 1.1x faster. Results are the same bit for bit either way. Off by default to
+        keep 3D at about 1.4 KiB a particle; 2D always stores them (its pairs cost 8
+        bytes, which it repays in every pass).
     threads : int, optional
         Worker threads of this simulation (its own pool); default
         ``GRANUSPH_NUM_THREADS`` or all cores. Results do not depend on it.

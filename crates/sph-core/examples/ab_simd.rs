@@ -14,7 +14,7 @@ mod support;
 use sph_core::neighbors::{set_simd_cap, SimdLevel};
 use sph_core::simulation::Pass;
 use std::time::Instant;
-use support::collapse;
+use support::{collapse, SceneFlags};
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -37,7 +37,7 @@ fn run<const D: usize>(
     what: &str,
     levels: (&str, &str),
 ) {
-    let mut sim = collapse::<D>(n, threads, false, true, false);
+    let mut sim = collapse::<D>(n, threads, SceneFlags::default());
     sim.step(200).unwrap();
     let (mut off, mut on) = (Vec::new(), Vec::new());
     let steps = if what == "step" { 5 } else { 1 };

@@ -6,6 +6,7 @@
 //! `shuffled` adds the particles in a random order instead of the lattice's,
 //! `unordered` turns off the cell-order storage, `symmetric` cuts the scene by mirror
 //! planes (a half column in 2D, a quarter cylinder in 3D, as the examples run them),
+//! `stored` stores the 3D kernel-gradient factors (`Config::store_kernel_gradients`),
 //! `warm=N` runs N steps of the collapse
 //! before the timing instead of 10, so that the sand is flowing: the elastic states
 //! are then no longer aligned with the lattice axes, as they are at rest;
@@ -18,26 +19,18 @@ mod support;
 
 use sph_core::simulation::Pass;
 use std::time::Instant;
-use support::collapse;
+use support::{collapse, SceneFlags};
 
 /// The scene and timing flags of the command line (see the module's documentation).
 struct Flags {
-    shuffle: bool,
-    reorder: bool,
-    symmetric: bool,
+    scene: SceneFlags,
     warm: u64,
     pass: Option<Pass>,
 }
 
 fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>, flags: &Flags) {
-    let Flags {
-        shuffle,
-        reorder,
-        symmetric,
-        warm,
-        pass,
-    } = *flags;
-    let mut sim = collapse::<D>(n, threads, shuffle, reorder, symmetric);
+    let Flags { scene, warm, pass } = *flags;
+    let mut sim = collapse::<D>(n, threads, scene);
     sim.step(warm).unwrap();
     let start = Instant::now();
     match pass {
@@ -51,11 +44,12 @@ fn run<const D: usize>(n: usize, steps: u64, threads: Option<usize>, flags: &Fla
     let secs = start.elapsed().as_secs_f64();
     let p_steps = sim.sediment.len() as f64 * steps as f64;
     println!(
-        "{D}D, {} particles{}{}{}, {steps} {}, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
+        "{D}D, {} particles{}{}{}{}, {steps} {}, {} threads: {:.3} s, {:.3e} particle-steps/s, {:.0} ns/particle-step",
         sim.sediment.len(),
-        if symmetric { " (mirror planes)" } else { "" },
-        if shuffle { " (shuffled)" } else { "" },
-        if reorder { "" } else { " (unordered)" },
+        if scene.symmetric { " (mirror planes)" } else { "" },
+        if scene.shuffle { " (shuffled)" } else { "" },
+        if scene.unordered { " (unordered)" } else { "" },
+        if scene.store_kernel_gradients { " (stored factors)" } else { "" },
         pass.map_or("steps".to_string(), |p| format!("{p:?} passes")),
         sim.threads(),
         secs,
@@ -72,9 +66,13 @@ fn main() {
     let steps: u64 = arg(2, "200").parse().expect("steps");
     let threads: Option<usize> = args.get(3).map(|t| t.parse().expect("threads"));
     let flags = args.get(4).cloned().unwrap_or_default();
-    let shuffle = flags.split(',').any(|f| f == "shuffled");
-    let reorder = !flags.split(',').any(|f| f == "unordered");
-    let symmetric = flags.split(',').any(|f| f == "symmetric");
+    let has = |name: &str| flags.split(',').any(|f| f == name);
+    let scene = SceneFlags {
+        shuffle: has("shuffled"),
+        unordered: has("unordered"),
+        symmetric: has("symmetric"),
+        store_kernel_gradients: has("stored"),
+    };
     let warm: u64 = flags
         .split(',')
         .find_map(|f| f.strip_prefix("warm="))
@@ -89,13 +87,7 @@ fn main() {
             "momentum" => Pass::Momentum,
             other => panic!("pass= must be neighbors, geometry, stress or momentum, got `{other}`"),
         });
-    let flags = Flags {
-        shuffle,
-        reorder,
-        symmetric,
-        warm,
-        pass,
-    };
+    let flags = Flags { scene, warm, pass };
     match dim {
         2 => run::<2>(n, steps, threads, &flags),
         3 => run::<3>(n, steps, threads, &flags),

@@ -14,6 +14,7 @@ use crate::kernel::{Kernel, WendlandC6};
 use crate::material::{planar, spatial, DruckerPrager, LaneInput, LaneOutput, ReturnBranch};
 use crate::math::{Mat3, MatD, Real, SymTensor, Vec3, VecD};
 use crate::neighbors::{ActivePairs, SceneNeighbors};
+use crate::pair_sums::Pairs;
 use crate::particles::{Sediment, Walls};
 use crate::symmetry::{self, Image, SymmetryPlane};
 use rayon::prelude::*;
@@ -79,6 +80,13 @@ pub struct Config<const D: usize> {
     /// Duration (s) over which gravity ramps up linearly from zero, for equilibration;
     /// 0 (default): full gravity from the start.
     pub gravity_ramp: Real,
+    /// 3D: store each listed pair's kernel-gradient factor `F(r_ij)` at the start of the
+    /// step, for the deformation-gradient and momentum passes, instead of computing it
+    /// in both. 8 bytes a listed neighbour: about 1.1 KiB a particle more at `h = 1.5
+    /// dx`, for a step about 1.1x faster (docs/performance.md). The results are the same
+    /// bit for bit either way. 2D always stores them. `false` (default) keeps a 3D scene
+    /// within about 1.4 KiB a particle.
+    pub store_kernel_gradients: bool,
 }
 
 impl<const D: usize> Config<D> {
@@ -101,6 +109,7 @@ impl<const D: usize> Config<D> {
             symmetry_planes: Vec::new(),
             artificial_viscosity: (0.0, 0.0),
             gravity_ramp: 0.0,
+            store_kernel_gradients: false,
         }
     }
 
@@ -975,6 +984,7 @@ impl<const D: usize> Simulation<D> {
     /// not five times (what small scenes pay for most).
     fn start_of_step(&mut self, step: Option<(Real, &[VecD<D>])>) {
         let n = self.sediment.len();
+        let cache = self.cache_gradients();
         self.volume.resize(n, 0.0);
         // Sized by `prepare` (which every change of the particle count calls again).
         debug_assert_eq!(self.displacement.len(), n);
@@ -996,8 +1006,8 @@ impl<const D: usize> Simulation<D> {
         let (shepard, mirrored) = (&mut w.shepard, &mut w.mirrored_displacement);
         let images = &self.images;
         let (sediment_pairs, wall_pairs) = (&mut self.sediment_pairs, &mut self.wall_pairs);
-        sediment_pairs.reserve(sediment_sediment, Self::CACHE_GRADIENTS);
-        wall_pairs.reserve(sediment_wall, Self::CACHE_GRADIENTS);
+        sediment_pairs.reserve(sediment_sediment, cache);
+        wall_pairs.reserve(sediment_wall, cache);
         let image_pairs = &mut self.image_pairs;
         let image_lists = &mut sediment_image[..if D == 3 { images.len() } else { 0 }];
         image_pairs.resize_with(image_lists.len(), ActivePairs::default);
@@ -1040,7 +1050,7 @@ impl<const D: usize> Simulation<D> {
                             |i| position[i],
                             position,
                             kernel,
-                            Self::CACHE_GRADIENTS,
+                            cache,
                         )
                     },
                     || {
@@ -1049,7 +1059,7 @@ impl<const D: usize> Simulation<D> {
                             |i| position[i],
                             wall_position,
                             kernel,
-                            Self::CACHE_GRADIENTS,
+                            cache,
                         );
                         // The image pairs (3D): `|x_i - image(x_j)| = |preimage(x_i) -
                         // x_j|`, the distance the image pair sums form.
@@ -1072,9 +1082,13 @@ impl<const D: usize> Simulation<D> {
         );
     }
 
-    /// Whether the pairs' kernel-gradient factors are stored (2D: 8 bytes a pair) or
-    /// recomputed (3D, where storing them would cost about 0.9 KiB a particle).
-    const CACHE_GRADIENTS: bool = D == 2;
+    /// Whether the sediment and wall pairs' kernel-gradient factors are stored by the
+    /// start-of-step partition (2D always; 3D with `store_kernel_gradients`) or
+    /// computed where they are used. The image pairs' are always computed.
+    #[inline(always)]
+    fn cache_gradients(&self) -> bool {
+        D == 2 || self.config.store_kernel_gradients
+    }
 
     /// Calls `visit(j, grad_i W_ij)` for the sediment neighbours of `i` inside the support.
     #[inline(always)]
@@ -1113,7 +1127,7 @@ impl<const D: usize> Simulation<D> {
         // Every index of the list is below list.targets(): the loops below read `to`
         // (and the visitors their per-neighbour data, checked likewise) unchecked.
         assert!(to.len() >= list.targets());
-        if Self::CACHE_GRADIENTS {
+        if self.cache_gradients() {
             let (index, factor) = pairs.with_factors(list, i);
             for (&j, f) in index.iter().zip(factor) {
                 // SAFETY: j < list.targets() <= to.len() (asserted above).
@@ -1329,9 +1343,15 @@ impl<const D: usize> Simulation<D> {
 
     /// `sum_j V_j (P_i + P_j) . grad W_ij / rho_i` over sediment, wall and image
     /// neighbours; the wall terms, as forces on particle i (`m_i` times them), are also
-    /// written into `wall_force` by wall group.
+    /// written into `wall_force` by wall group. `STORED`: the partition stored the
+    /// sediment and wall pairs' kernel-gradient factors (3D; 2D always reads them).
     #[inline(always)]
-    fn acceleration_of(&self, wide: bool, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
+    fn acceleration_of<const STORED: bool>(
+        &self,
+        wide: bool,
+        i: usize,
+        wall_force: &mut [VecD<D>],
+    ) -> VecD<D> {
         let sed = &self.sediment;
         let volume = &self.volume;
         let wall_p = &self.walls.piola_stress;
@@ -1353,41 +1373,30 @@ impl<const D: usize> Simulation<D> {
             let xi = std::array::from_fn(|a| sed.position[i][a]);
             let pi = std::array::from_fn(|c| pi.as_slice()[c]);
             let n = &self.neighbors;
-            let sums = |xi, pi, index: &[u32], walls: bool, piola: &[Real]| {
-                // SAFETY: every index is below its list's targets, and so below the
-                // lengths checked above (check_gather_lengths), as is i (an image list
-                // indexes the sediment); the pairs lie inside the support at `xi` (the
-                // start-of-step partition put them there, at the preimage for an image);
-                // `wide` only with AVX2.
-                unsafe {
-                    crate::pair_sums::momentum(
-                        wide,
-                        xi,
-                        pi,
-                        index,
-                        self.pair_geometry(walls),
-                        piola,
-                    )
-                }
+            let sediment_pairs =
+                self.pairs_3d::<STORED>(&self.sediment_pairs, &n.sediment_sediment, i);
+            let wall_pairs = self.pairs_3d::<STORED>(&self.wall_pairs, &n.sediment_wall, i);
+            // SAFETY (each call of `momentum_3d`): every index is below its list's targets, and
+            // so below the lengths checked above (check_gather_lengths), as is i (an image
+            // list indexes the sediment); the pairs lie inside the support at `xi` (the
+            // start-of-step partition put them there, at the preimage for an image); the
+            // stored factors are one a pair; `wide` only with AVX2.
+            let part = unsafe {
+                self.momentum_3d(
+                    wide,
+                    (xi, pi),
+                    sediment_pairs,
+                    false,
+                    crate::math::flat(&sed.piola_stress),
+                )
             };
-            let part = sums(
-                xi,
-                pi,
-                self.sediment_pairs.of(&n.sediment_sediment, i),
-                false,
-                crate::math::flat(&sed.piola_stress),
-            );
             for a in 0..D {
                 sum[a] = part[a];
             }
             if wall_force.len() == 1 {
-                let part = sums(
-                    xi,
-                    pi,
-                    self.wall_pairs.of(&n.sediment_wall, i),
-                    true,
-                    crate::math::flat(wall_p),
-                );
+                let part = unsafe {
+                    self.momentum_3d(wide, (xi, pi), wall_pairs, true, crate::math::flat(wall_p))
+                };
                 for a in 0..D {
                     sum[a] += part[a];
                     wall_force[0][a] = part[a];
@@ -1400,13 +1409,18 @@ impl<const D: usize> Simulation<D> {
             self.for_each_image_group(i, |image, index| {
                 let y = image.preimage(&sed.position[i]);
                 let pi = image.tensor(&sed.piola_stress[i]);
-                let part = sums(
-                    std::array::from_fn(|a| y[a]),
-                    std::array::from_fn(|c| pi.as_slice()[c]),
-                    index,
-                    false,
-                    crate::math::flat(&sed.piola_stress),
-                );
+                let part = unsafe {
+                    self.momentum_3d(
+                        wide,
+                        (
+                            std::array::from_fn(|a| y[a]),
+                            std::array::from_fn(|c| pi.as_slice()[c]),
+                        ),
+                        Pairs::computed(index),
+                        false,
+                        crate::math::flat(&sed.piola_stress),
+                    )
+                };
                 sum += image.vector(&VecD::<D>::from_column_slice(&part));
             });
         } else {
@@ -1429,6 +1443,70 @@ impl<const D: usize> Simulation<D> {
             sum / sed.density[i] + self.viscous_acceleration(i, alpha, beta, wall_force)
         } else {
             sum / sed.density[i]
+        }
+    }
+
+    /// [`crate::pair_sums::momentum`] of the particle at `xi` with stress `pi` over its
+    /// sediment neighbours `pairs`, or with `walls` its wall ones (their stresses in
+    /// `piola`).
+    ///
+    /// # Safety
+    /// As [`crate::pair_sums::momentum`].
+    #[inline(always)]
+    unsafe fn momentum_3d(
+        &self,
+        wide: bool,
+        (xi, pi): ([Real; 3], [Real; 9]),
+        pairs: Pairs<'_>,
+        walls: bool,
+        piola: &[Real],
+    ) -> [Real; 3] {
+        // SAFETY: as the caller promised.
+        unsafe { crate::pair_sums::momentum(wide, xi, pi, pairs, self.pair_geometry(walls), piola) }
+    }
+
+    /// [`crate::pair_sums::deformation`] of the particle at `xi` with displacement `dui`
+    /// over its sediment neighbours `pairs`, or with `walls` its wall ones (their
+    /// displacements in `displacement`).
+    ///
+    /// # Safety
+    /// As [`crate::pair_sums::deformation`].
+    #[inline(always)]
+    unsafe fn deformation_3d(
+        &self,
+        wide: bool,
+        (xi, dui): ([Real; 3], [Real; 3]),
+        pairs: Pairs<'_>,
+        walls: bool,
+        displacement: &[Real],
+    ) -> [Real; 9] {
+        // SAFETY: as the caller promised.
+        unsafe {
+            crate::pair_sums::deformation(
+                wide,
+                xi,
+                dui,
+                pairs,
+                self.pair_geometry(walls),
+                displacement,
+            )
+        }
+    }
+
+    /// The in-support pairs of particle `i` in `list` (partitioned by `pairs`) for the
+    /// 3D pair sums, with their factors if `STORED`.
+    #[inline(always)]
+    fn pairs_3d<'a, const STORED: bool>(
+        &'a self,
+        pairs: &'a ActivePairs<D>,
+        list: &'a crate::neighbors::NeighborList,
+        i: usize,
+    ) -> Pairs<'a> {
+        if STORED {
+            let (index, factor) = pairs.with_factors(list, i);
+            Pairs::stored(index, factor)
+        } else {
+            Pairs::computed(pairs.of(list, i))
         }
     }
 
@@ -1456,20 +1534,35 @@ impl<const D: usize> Simulation<D> {
         i: usize,
         wall_force: &mut [VecD<D>],
     ) -> VecD<D> {
+        let stored = self.cache_gradients();
         #[cfg(target_arch = "x86_64")]
         if wide {
             // SAFETY: `wide` is `wide_pair_loops()`, which checked that the processor
             // has AVX2.
-            return unsafe { self.acceleration_of_avx2(i, wall_force) };
+            return unsafe {
+                if stored {
+                    self.acceleration_of_avx2::<true>(i, wall_force)
+                } else {
+                    self.acceleration_of_avx2::<false>(i, wall_force)
+                }
+            };
         }
-        self.acceleration_of(wide, i, wall_force)
+        if stored {
+            self.acceleration_of::<true>(wide, i, wall_force)
+        } else {
+            self.acceleration_of::<false>(wide, i, wall_force)
+        }
     }
 
     /// [`Self::acceleration_of`] compiled for AVX2 (not FMA): the same result bit for bit.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn acceleration_of_avx2(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
-        self.acceleration_of(true, i, wall_force)
+    unsafe fn acceleration_of_avx2<const STORED: bool>(
+        &self,
+        i: usize,
+        wall_force: &mut [VecD<D>],
+    ) -> VecD<D> {
+        self.acceleration_of::<STORED>(true, i, wall_force)
     }
 
     /// Monaghan artificial viscosity `-sum_j m_j Pi_ij grad W_ij` (off by default). Walls
@@ -1548,12 +1641,13 @@ impl<const D: usize> Simulation<D> {
     /// Relative deformation gradients `f_i = 1 + sum_j V_j (du_j - du_i) (x) grad W_ij`
     /// (Eq. 24) for the sediment displacements in `self.displacement` and the walls'
     /// mirrored displacements, at the current positions.
+    /// `STORED` as in [`Self::acceleration_of`].
     #[inline(always)]
-    fn deformation_gradient_of(&self, wide: bool, i: usize) -> Mat3 {
+    fn deformation_gradient_of<const STORED: bool>(&self, wide: bool, i: usize) -> Mat3 {
         // The correction's test is taken out of the pair loops (as a constant of two
         // copies of them), which the compiler does not do on its own.
         if self.config.gradient_correction {
-            let (grad, moment) = self.deformation_sums::<true>(wide, i);
+            let (grad, moment) = self.deformation_sums::<true, STORED>(wide, i);
             // Corrected gradient M^-T grad W: exact for linear fields where the
             // neighbourhood spans the space; elsewhere the plain sum (see
             // CORRECTION_MIN_SINGULAR_VALUE).
@@ -1572,7 +1666,7 @@ impl<const D: usize> Simulation<D> {
                 _ => padded(&grad),
             }
         } else {
-            padded(&self.deformation_sums::<false>(wide, i).0)
+            padded(&self.deformation_sums::<false, STORED>(wide, i).0)
         }
     }
 
@@ -1580,27 +1674,43 @@ impl<const D: usize> Simulation<D> {
     /// ([`wide_pair_loops`]).
     #[inline(always)]
     fn deformation_gradient_dispatched(&self, wide: bool, i: usize) -> Mat3 {
+        let stored = self.cache_gradients();
         #[cfg(target_arch = "x86_64")]
         if wide {
             // SAFETY: `wide` is `wide_pair_loops()`, which checked that the processor
             // has AVX2.
-            return unsafe { self.deformation_gradient_avx2(i) };
+            return unsafe {
+                if stored {
+                    self.deformation_gradient_avx2::<true>(i)
+                } else {
+                    self.deformation_gradient_avx2::<false>(i)
+                }
+            };
         }
-        self.deformation_gradient_of(wide, i)
+        if stored {
+            self.deformation_gradient_of::<true>(wide, i)
+        } else {
+            self.deformation_gradient_of::<false>(wide, i)
+        }
     }
 
     /// [`Self::deformation_gradient_of`] compiled for AVX2 (not FMA): the same result bit
     /// for bit.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn deformation_gradient_avx2(&self, i: usize) -> Mat3 {
-        self.deformation_gradient_of(true, i)
+    unsafe fn deformation_gradient_avx2<const STORED: bool>(&self, i: usize) -> Mat3 {
+        self.deformation_gradient_of::<STORED>(true, i)
     }
 
     /// `sum_j V_j (du_j - du_i) (x) grad W_ij` and, with `CORRECT`, the moment
     /// `sum_j V_j (x_j - x_i) (x) grad W_ij`, over sediment, wall and image neighbours.
+    /// `STORED` as in [`Self::acceleration_of`].
     #[inline(always)]
-    fn deformation_sums<const CORRECT: bool>(&self, wide: bool, i: usize) -> (MatD<D>, MatD<D>) {
+    fn deformation_sums<const CORRECT: bool, const STORED: bool>(
+        &self,
+        wide: bool,
+        i: usize,
+    ) -> (MatD<D>, MatD<D>) {
         let sed = &self.sediment;
         let walls = &self.walls;
         let du = &self.displacement;
@@ -1618,41 +1728,36 @@ impl<const D: usize> Simulation<D> {
             // Four pairs at a time, the kernel gradients in the same loop (`pair_sums`):
             // another order of the same terms.
             let n = &self.neighbors;
+            let sediment_pairs =
+                self.pairs_3d::<STORED>(&self.sediment_pairs, &n.sediment_sediment, i);
+            let wall_pairs = self.pairs_3d::<STORED>(&self.wall_pairs, &n.sediment_wall, i);
             let (x3, du3) = (
                 std::array::from_fn(|a| xi[a]),
                 std::array::from_fn(|a| dui[a]),
             );
-            let sums = |xi, dui, index: &[u32], walls: bool, displacement: &[Real]| {
-                // SAFETY: every index is below its list's targets, and so below the
-                // lengths checked above (check_gather_lengths), as is i (an image list
-                // indexes the sediment); the pairs lie inside the support at `xi` (the
-                // start-of-step partition put them there, at the preimage for an image);
-                // `wide` only with AVX2.
-                unsafe {
-                    crate::pair_sums::deformation(
-                        wide,
-                        xi,
-                        dui,
-                        index,
-                        self.pair_geometry(walls),
-                        displacement,
-                    )
-                }
+            // SAFETY (each call of `deformation_3d`): every index is below its list's
+            // targets, and so below the lengths checked above (check_gather_lengths), as
+            // is i (an image list indexes the sediment); the pairs lie inside the support
+            // at `xi` (the start-of-step partition put them there, at the preimage for an
+            // image); the stored factors are one a pair; `wide` only with AVX2.
+            let sediment = unsafe {
+                self.deformation_3d(
+                    wide,
+                    (x3, du3),
+                    sediment_pairs,
+                    false,
+                    crate::math::flat(du),
+                )
             };
-            let sediment = sums(
-                x3,
-                du3,
-                self.sediment_pairs.of(&n.sediment_sediment, i),
-                false,
-                crate::math::flat(du),
-            );
-            let wall = sums(
-                x3,
-                du3,
-                self.wall_pairs.of(&n.sediment_wall, i),
-                true,
-                crate::math::flat(&walls.mirrored_displacement),
-            );
+            let wall = unsafe {
+                self.deformation_3d(
+                    wide,
+                    (x3, du3),
+                    wall_pairs,
+                    true,
+                    crate::math::flat(&walls.mirrored_displacement),
+                )
+            };
             for (c, g) in grad.as_mut_slice().iter_mut().enumerate() {
                 *g = sediment[c] + wall[c];
             }
@@ -1661,13 +1766,18 @@ impl<const D: usize> Simulation<D> {
             self.for_each_image_group(i, |image, index| {
                 let y = image.preimage(&xi);
                 let dy = image.vector(&dui);
-                let part = sums(
-                    std::array::from_fn(|a| y[a]),
-                    std::array::from_fn(|a| dy[a]),
-                    index,
-                    false,
-                    crate::math::flat(du),
-                );
+                let part = unsafe {
+                    self.deformation_3d(
+                        wide,
+                        (
+                            std::array::from_fn(|a| y[a]),
+                            std::array::from_fn(|a| dy[a]),
+                        ),
+                        Pairs::computed(index),
+                        false,
+                        crate::math::flat(du),
+                    )
+                };
                 grad += image.tensor(&MatD::<D>::from_column_slice(&part));
             });
         } else {
@@ -2388,7 +2498,12 @@ mod tests {
 
     /// A small 3D block of 6 x 6 x 8 particles on a floor, collapsing.
     fn block_3d(threads: usize) -> Simulation<3> {
-        let dx = 0.02;
+        block_3d_with(threads, Config::new(0.02))
+    }
+
+    /// [`block_3d`] with the settings `config` (spacing 0.02 m).
+    fn block_3d_with(threads: usize, config: Config<3>) -> Simulation<3> {
+        let dx = config.particle_spacing;
         let grid = |n: [usize; 3], z0: f64| -> Vec<VecD<3>> {
             (0..n[0] * n[1] * n[2])
                 .map(|k| {
@@ -2398,7 +2513,7 @@ mod tests {
                 })
                 .collect()
         };
-        let mut sim = Simulation::<3>::new(Config::new(dx), Some(threads)).unwrap();
+        let mut sim = Simulation::<3>::new(config, Some(threads)).unwrap();
         let floor: Vec<VecD<3>> = grid([16, 16, 3], -3.0 * dx)
             .into_iter()
             .map(|x| x - VecD::<3>::new(5.0 * dx, 5.0 * dx, 0.0))
@@ -2526,6 +2641,57 @@ mod tests {
                 "the {level:?} and baseline paths differ in 3D"
             );
         }
+    }
+
+    /// The stored kernel-gradient factors of 3D (`store_kernel_gradients`) are the
+    /// factors the pair sums would compute: the same bits with and without them, on
+    /// the vector paths and the baseline, for a block on a floor (one wall group: the
+    /// four-lane wall sums), the same block beside a second wall group (the pair-by-pair
+    /// wall sums) and a quarter block between two mirror planes (image pairs, whose
+    /// factors are always computed).
+    #[test]
+    fn stored_kernel_gradients_change_no_bit_in_3d() {
+        use crate::neighbors::SimdLevel;
+        let dx = 0.02;
+        let run = |store: bool, scene: usize| {
+            let mut sim = match scene {
+                0 | 1 => {
+                    let mut config = Config::new(dx);
+                    config.store_kernel_gradients = store;
+                    let mut sim = block_3d_with(2, config);
+                    if scene == 1 {
+                        // A wall of its own group at x = -dx, beside the block.
+                        let side: Vec<VecD<3>> = (0..3 * 6 * 8)
+                            .map(|k| {
+                                let (a, b, c) = (k % 3, (k / 3) % 6, k / 18);
+                                VecD::<3>::new(-(a as f64) - 0.5, b as f64 + 0.5, c as f64 + 0.5)
+                                    * dx
+                            })
+                            .collect();
+                        sim.add_wall(&side, WallMotion::fixed()).unwrap();
+                    }
+                    sim
+                }
+                _ => {
+                    let mut sim = centred_block(true, 4, 6);
+                    sim.config.store_kernel_gradients = store;
+                    sim
+                }
+            };
+            sim.step(60).unwrap();
+            assert!(sim.kinetic_energy() > 0.0);
+            state_bits(&sim)
+        };
+        for level in [SimdLevel::Baseline, SimdLevel::Avx2] {
+            crate::neighbors::set_simd_cap(level);
+            for scene in 0..3 {
+                assert!(
+                    run(true, scene) == run(false, scene),
+                    "scene {scene}, {level:?}: the stored factors change the results"
+                );
+            }
+        }
+        crate::neighbors::set_simd_enabled(true);
     }
 
     #[test]

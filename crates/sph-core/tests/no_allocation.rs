@@ -57,19 +57,33 @@ fn allocations_over<const D: usize>(
 fn steps_allocate_nothing_once_sized() {
     for threads in [1, 2] {
         // Near rest (the first steps of a 2D column on its floor): not one allocation.
-        let mut sim = support::collapse::<2>(800, Some(threads), false, true, true);
+        let symmetric = support::SceneFlags {
+            symmetric: true,
+            ..Default::default()
+        };
+        let mut sim = support::collapse::<2>(800, Some(threads), symmetric);
         let (count, _) = allocations_over(&mut sim, 10, 300);
         assert_eq!(
             count, 0,
             "2D at rest, {threads} threads: {count} allocations in 300 steps"
         );
         // Flowing: a 2D column against a mirror plane and a 3D quarter cylinder between
-        // two, through neighbour rebuilds.
-        let mut two = support::collapse::<2>(800, Some(threads), false, true, true);
-        let mut three = support::collapse::<3>(800, Some(threads), false, true, true);
+        // two, with its kernel-gradient factors computed and stored, through neighbour
+        // rebuilds.
+        let stored = support::SceneFlags {
+            store_kernel_gradients: true,
+            ..symmetric
+        };
+        let mut two = support::collapse::<2>(800, Some(threads), symmetric);
+        let mut three = support::collapse::<3>(800, Some(threads), symmetric);
+        let mut three_stored = support::collapse::<3>(800, Some(threads), stored);
         let runs = [
             ("2D", allocations_over(&mut two, 1500, 1500)),
             ("3D", allocations_over(&mut three, 2000, 2000)),
+            (
+                "3D, stored factors",
+                allocations_over(&mut three_stored, 2000, 2000),
+            ),
         ];
         for (dim, (count, rebuilds)) in runs {
             assert!(rebuilds >= 10, "{dim}: only {rebuilds} neighbour rebuilds");

@@ -75,6 +75,7 @@ struct Options {
     symmetry_planes: Vec<(usize, f64)>,
     artificial_viscosity: (f64, f64),
     gravity_ramp: f64,
+    store_kernel_gradients: bool,
     threads: Option<usize>,
 }
 
@@ -103,6 +104,7 @@ fn build<const D: usize>(o: Options) -> Result<Simulation<D>> {
     }
     c.artificial_viscosity = o.artificial_viscosity;
     c.gravity_ramp = o.gravity_ramp;
+    c.store_kernel_gradients = o.store_kernel_gradients;
     c.symmetry_planes = o
         .symmetry_planes
         .iter()
@@ -120,7 +122,7 @@ pub struct PySimulation {
 #[pymethods]
 impl PySimulation {
     #[new]
-    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, reorder=true, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, threads=None))]
+    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, reorder=true, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, store_kernel_gradients=false, threads=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dim: i64,
@@ -137,6 +139,7 @@ impl PySimulation {
         symmetry_planes: Option<Vec<(usize, f64)>>,
         artificial_viscosity: (f64, f64),
         gravity_ramp: f64,
+        store_kernel_gradients: bool,
         threads: Option<i64>,
     ) -> PyResult<Self> {
         let threads = match threads {
@@ -164,6 +167,7 @@ impl PySimulation {
             symmetry_planes: symmetry_planes.unwrap_or_default(),
             artificial_viscosity,
             gravity_ramp,
+            store_kernel_gradients,
             threads,
         };
         let inner = match dim {

@@ -37,25 +37,44 @@ pub fn lattice<const D: usize>(lo: [f64; D], n: [usize; D], dx: f64) -> Vec<VecD
         .collect()
 }
 
+/// How [`collapse`] sets up its scene; the default is the lattice's order, stored in
+/// cell order, the whole scene, kernel-gradient factors as the dimension's default.
+#[allow(dead_code)]
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SceneFlags {
+    /// Add the particles in a fixed pseudo-random order (what long runs drift towards
+    /// as particles mix).
+    pub shuffle: bool,
+    /// Turn off the cell-order storage (`Config::reorder`).
+    pub unordered: bool,
+    /// Cut the scene by mirror planes `x[d] = 0` for every horizontal axis, as the
+    /// examples run their scenes: in 2D the column stands against its plane (a half
+    /// column), in 3D the cylinder (of about `4 n` particles whole) is cut to its quarter
+    /// of positive `x` and `y`.
+    pub symmetric: bool,
+    /// `Config::store_kernel_gradients` (3D).
+    pub store_kernel_gradients: bool,
+}
+
 /// The profiling scene: an aspect-2 column (2D, plane-strain match) or an aspect-1
 /// cylinder (3D, compression cone) of about `n` particles at dx = 0.01 m on a floor of
-/// three layers, stress at rest; with `shuffle` the particles are added in a fixed
-/// pseudo-random order (what long runs drift towards as particles mix). With
-/// `symmetric`, mirror planes `x[d] = 0` for every horizontal axis, as the examples run
-/// their scenes: in 2D the column stands against its plane (a half column), in 3D the
-/// cylinder (of about `4 n` particles whole) is cut to its quarter of positive `x` and
-/// `y`.
+/// three layers, stress at rest, set up as `flags` say.
 #[allow(dead_code)]
 pub fn collapse<const D: usize>(
     n: usize,
     threads: Option<usize>,
-    shuffle: bool,
-    reorder: bool,
-    symmetric: bool,
+    flags: SceneFlags,
 ) -> Simulation<D> {
+    let SceneFlags {
+        shuffle,
+        unordered,
+        symmetric,
+        store_kernel_gradients,
+    } = flags;
     let dx = 0.01;
     let mut config = Config::new(dx);
-    config.reorder = reorder;
+    config.reorder = !unordered;
+    config.store_kernel_gradients = store_kernel_gradients;
     let n = if symmetric && D == 3 { 4 * n } else { n };
     if symmetric {
         config.symmetry_planes = (0..D - 1)

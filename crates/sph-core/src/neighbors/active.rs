@@ -15,9 +15,10 @@
 //! The lists of a scene hold their core first: the pairs closer than `H - skin` at the
 //! build ([`NeighborList::core`]), which stay inside the support until the next build,
 //! since a build comes before any particle has moved more than half the skin. The
-//! partition leaves them in place untested (in 2D it still forms their squared
-//! distances, for the factors) and partitions only the rest: with a skin of 0.1 H, about
-//! two thirds of a 2D list and half of a 3D one are core.
+//! partition leaves them in place untested (where it stores factors it still forms their
+//! squared distances, or in 3D with AVX2 the factors of all in-support pairs once the
+//! rest is partitioned) and partitions only the rest: with a skin of 0.1 H, about two
+//! thirds of a 2D list and half of a 3D one are core.
 
 use super::NeighborList;
 use crate::kernel::{Kernel, WendlandC6};
@@ -179,10 +180,15 @@ impl<const D: usize> ActivePairs<D> {
 
     /// Neighbours of particle `i` inside the support and their cached kernel-gradient
     /// factors `F(r_ij)` (empty factors unless the update cached them).
-    #[inline]
+    #[inline(always)]
     pub fn with_factors<'a>(&'a self, list: &'a NeighborList, i: usize) -> (&'a [u32], &'a [Real]) {
         let r = list.range(i).start..self.end[i] as usize;
-        (&list.indices()[r.clone()], &self.factor[r])
+        let factor = if self.factor.is_empty() {
+            &[]
+        } else {
+            &self.factor[r.clone()]
+        };
+        (&list.indices()[r], factor)
     }
 
     /// Number of in-support pairs.
@@ -199,9 +205,10 @@ impl<const D: usize> ActivePairs<D> {
 /// [`super::simd::factors_from_squared_distances`]), the outside ones into `stash`
 /// and, past its capacity, `spill`. The first `core` slots are in support and stay
 /// where they are (only their squared distances are formed, for the factors); the rest
-/// is tested. Returns (in-support count, stashed count). With `wide` (3D, no factors, a
-/// processor with AVX2) the tested part's groups of four go through
-/// [`avx2::groups_3d`] first; the partition is the same either way.
+/// is tested. Returns (in-support count, stashed count). With `wide` (3D, a processor
+/// with AVX2) the tested part's groups of four go through [`avx2::groups_3d`] first,
+/// and the factors, if stored, are computed from the positions after the partition
+/// ([`avx2::factors_3d`]); the partition and the factors are the same either way.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn partition<const D: usize>(
@@ -223,7 +230,10 @@ fn partition<const D: usize>(
         "core of {core} in a list of {}",
         slots.len()
     );
-    if cache {
+    // 3D with AVX2: the factors from the positions after the partition, four at a time.
+    let wide_factors = cfg!(target_arch = "x86_64") && wide && D == 3 && cache;
+    let squares = cache && !wide_factors;
+    if squares {
         for (f, &j) in factors[..core].iter_mut().zip(&slots[..core]) {
             // SAFETY: j < to.len() (the caller's assertion on the list's targets).
             let r2 = (xi - unsafe { *to.get_unchecked(j as usize) }).norm_squared();
@@ -239,15 +249,35 @@ fn partition<const D: usize>(
     let (k, outside) = partition_tested(
         wide,
         &mut slots[core..],
-        if cache { &mut factors[core..] } else { &mut [] },
+        if squares {
+            &mut factors[core..]
+        } else {
+            &mut []
+        },
         &xi,
         to,
         h2,
         stash,
         spill,
     );
-    if cache {
+    if squares {
         super::simd::factors_from_squared_distances(&mut factors[..core + k], kernel);
+    }
+    #[cfg(target_arch = "x86_64")]
+    if wide_factors {
+        let xi: [Real; 3] = std::array::from_fn(|a| xi[a]);
+        // SAFETY: `wide` only where the processor has AVX2; every index of the list is
+        // below to.len() (the caller's assertion), `to` holds three numbers a point
+        // (D == 3), and `factors` one a slot.
+        unsafe {
+            avx2::factors_3d(
+                &slots[..core + k],
+                &xi,
+                crate::math::flat(to),
+                &mut factors[..core + k],
+                kernel,
+            )
+        };
     }
     (core + k, outside)
 }
@@ -342,7 +372,9 @@ fn partition_tested<const D: usize>(
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::STASH;
+    use crate::kernel::WendlandC6;
     use crate::math::Real;
+    use crate::pair_sums::avx2::{gradient_factors, separations};
     use std::arch::x86_64::*;
     use std::mem::MaybeUninit;
 
@@ -369,6 +401,44 @@ mod avx2 {
         }
         table
     };
+
+    /// The kernel-gradient factors of the neighbours `slots` (all inside the support)
+    /// of the particle at `xi` into `factors`, one a slot: [`WendlandC6::gradient_factor_inside`]
+    /// of `sqrt(r²)`, `r²` formed as the scalar loop forms it, four at a time, the rest
+    /// one by one; the same bits as the squared distances followed by
+    /// [`super::super::simd::factors_from_squared_distances`].
+    ///
+    /// # Safety
+    /// The processor must have AVX2; every index of `slots` must be below `to.len() /
+    /// 3`, and `factors` as long as `slots`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn factors_3d(
+        slots: &[u32],
+        xi: &[Real; 3],
+        to: &[Real],
+        factors: &mut [Real],
+        kernel: &WendlandC6,
+    ) {
+        debug_assert_eq!(slots.len(), factors.len());
+        let xv = xi.map(|c| _mm256_set1_pd(c));
+        let mut groups = slots.chunks_exact(4);
+        let mut at = 0;
+        for group in &mut groups {
+            let j = [0, 1, 2, 3].map(|l| group[l] as usize);
+            // SAFETY: the indices are below to.len() / 3, and at + 4 <= factors.len()
+            // (the caller's promises).
+            unsafe {
+                let (_, r2) = separations(&xv, to.as_ptr(), j);
+                _mm256_storeu_pd(factors.as_mut_ptr().add(at), gradient_factors(kernel, r2));
+            }
+            at += 4;
+        }
+        for (f, &j) in factors[at..].iter_mut().zip(groups.remainder()) {
+            let x = &to[3 * j as usize..3 * j as usize + 3];
+            let d = [xi[0] - x[0], xi[1] - x[1], xi[2] - x[2]];
+            *f = kernel.gradient_factor_inside(((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2]).sqrt());
+        }
+    }
 
     /// The partition of the groups of four at the front of a 3D list `slots` (of the
     /// particle at `xi`; `to` three numbers a point): each neighbour's `r²` as the
@@ -401,12 +471,7 @@ mod avx2 {
             unsafe {
                 let group = _mm_castsi128_ps(_mm_loadu_si128(s.add(slot) as *const __m128i));
                 let j = [0, 1, 2, 3].map(|l| *s.add(slot + l) as usize);
-                let x = crate::pair_sums::avx2::three(to.as_ptr(), j);
-                let d = [0, 1, 2].map(|a| _mm256_sub_pd(xv[a], x[a]));
-                let r2 = _mm256_add_pd(
-                    _mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])),
-                    _mm256_mul_pd(d[2], d[2]),
-                );
+                let (_, r2) = separations(&xv, to.as_ptr(), j);
                 let inside = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(r2, h2)) as usize;
                 let front = _mm_loadu_si128(FRONT[inside].as_ptr() as *const __m128i);
                 let back = _mm_loadu_si128(FRONT[inside ^ 15].as_ptr() as *const __m128i);
