@@ -179,16 +179,12 @@ impl<const D: usize> ActivePairs<D> {
     }
 
     /// Neighbours of particle `i` inside the support and their cached kernel-gradient
-    /// factors `F(r_ij)` (empty factors unless the update cached them).
-    #[inline(always)]
+    /// factors `F(r_ij)`; only where the update cached them (it panics otherwise, unless
+    /// the particle has no neighbours).
+    #[inline]
     pub fn with_factors<'a>(&'a self, list: &'a NeighborList, i: usize) -> (&'a [u32], &'a [Real]) {
         let r = list.range(i).start..self.end[i] as usize;
-        let factor = if self.factor.is_empty() {
-            &[]
-        } else {
-            &self.factor[r.clone()]
-        };
-        (&list.indices()[r], factor)
+        (&list.indices()[r.clone()], &self.factor[r])
     }
 
     /// Number of in-support pairs.
