@@ -15,6 +15,10 @@ use sph_core::simulation::{Config, InitialStress, Simulation};
 use sph_core::symmetry::SymmetryPlane;
 use sph_core::{Result, SphError};
 
+// The 3D simulation's fixed part is a few hundred bytes larger than the 2D one's (its
+// buffers live on the heap); one lives in each Python object, so boxing would save
+// nothing worth an indirection.
+#[allow(clippy::large_enum_variant)]
 enum Inner {
     D2(Simulation<2>),
     D3(Simulation<3>),

@@ -367,36 +367,13 @@ fn partition_tested<const D: usize>(
 /// The 3D partition four neighbours at a time in AVX2.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
+    use super::super::simd::FRONT;
     use super::STASH;
     use crate::kernel::WendlandC6;
     use crate::math::Real;
     use crate::pair_sums::avx2::{gradient_factors, separations};
     use std::arch::x86_64::*;
     use std::mem::MaybeUninit;
-
-    /// For each mask of four lanes, the lanes whose bit is set, in order, then the
-    /// others: the permutation that moves a group's in-support neighbours to its front.
-    const FRONT: [[i32; 4]; 16] = {
-        let mut table = [[0; 4]; 16];
-        let mut mask = 0;
-        while mask < 16 {
-            let mut k = 0;
-            let mut set: i32 = 1;
-            while set >= 0 {
-                let mut lane = 0;
-                while lane < 4 {
-                    if ((mask >> lane) & 1) as i32 == set {
-                        table[mask][k] = lane;
-                        k += 1;
-                    }
-                    lane += 1;
-                }
-                set -= 1;
-            }
-            mask += 1;
-        }
-        table
-    };
 
     /// The kernel-gradient factors of the neighbours `slots` (all inside the support)
     /// of the particle at `xi` into `factors`, one a slot: [`WendlandC6::gradient_factor_inside`]

@@ -24,11 +24,19 @@ pub struct CellGrid<const D: usize> {
     /// `cell_start[c]..cell_start[c+1]` indexes `sorted` for cell `c` of the block
     /// (row-major in the block, which keeps the box's row-major order of its cells).
     cell_start: Vec<u32>,
-    /// Point indices in cell order (ascending index within a cell).
+    /// Point indices in cell order (ascending index within a cell), then [`PAD`] zeros.
     sorted: Vec<u32>,
-    /// The points in cell order, so that a search streams contiguous memory.
-    sorted_points: Vec<VecD<D>>,
+    /// Number of points.
+    count: usize,
+    /// The points in cell order, one array a coordinate (each followed by [`PAD`] NaNs),
+    /// so that a search streams contiguous memory and reads four candidates' coordinates
+    /// with one load; empty after [`Self::rebuild_order`].
+    coords: [Vec<Real>; D],
 }
+
+/// Entries past the last point in the grid's index and coordinate arrays, so that a
+/// search may read a group of four candidates that starts at any point.
+pub(crate) const PAD: usize = 3;
 
 impl<const D: usize> Default for CellGrid<D> {
     /// An empty grid (no points; one cell).
@@ -41,8 +49,9 @@ impl<const D: usize> Default for CellGrid<D> {
             block_lo: [0; D],
             block_dims: [1; D],
             cell_start: Vec::new(),
-            sorted: Vec::new(),
-            sorted_points: Vec::new(),
+            sorted: vec![0; PAD],
+            count: 0,
+            coords: std::array::from_fn(|_| Vec::new()),
         }
     }
 }
@@ -85,10 +94,13 @@ impl<const D: usize> CellGrid<D> {
         reach: usize,
         domain: (VecD<D>, VecD<D>),
     ) {
-        // rebuild_order leaves sorted_points empty.
+        // rebuild_order leaves the coordinates empty.
         self.rebuild_order(points, radius, reach, domain);
-        self.sorted_points
-            .extend(self.sorted.iter().map(|&i| points[i as usize]));
+        let order = &self.sorted[..self.count];
+        for (a, coords) in self.coords.iter_mut().enumerate() {
+            coords.extend(order.iter().map(|&i| points[i as usize][a]));
+            coords.extend([Real::NAN; PAD]);
+        }
     }
 
     /// [`Self::rebuild`] without the copy of the points in cell order: enough for
@@ -100,7 +112,13 @@ impl<const D: usize> CellGrid<D> {
         reach: usize,
         domain: (VecD<D>, VecD<D>),
     ) {
-        self.sorted_points.clear();
+        for coords in &mut self.coords {
+            coords.clear();
+        }
+        assert!(
+            points.len() < u32::MAX as usize,
+            "a grid holds fewer than 2^32 - 1 points"
+        );
         let reach = reach.max(1);
         let (lo, hi) = domain;
         let mut cell = radius / reach as Real;
@@ -127,7 +145,7 @@ impl<const D: usize> CellGrid<D> {
         self.dims = dims;
         let (mut first, mut last) = ([usize::MAX; D], [0usize; D]);
         for p in points {
-            let c = self.coords(p);
+            let c = self.cell_coords(p);
             for d in 0..D {
                 first[d] = first[d].min(c[d]);
                 last[d] = last[d].max(c[d]);
@@ -154,7 +172,8 @@ impl<const D: usize> CellGrid<D> {
             self.cell_start[c + 1] += self.cell_start[c];
         }
         self.sorted.clear();
-        self.sorted.resize(points.len(), 0);
+        self.sorted.resize(points.len() + PAD, 0);
+        self.count = points.len();
         for (i, p) in points.iter().enumerate() {
             let c = self.cell_of(p);
             let slot = &mut self.cell_start[c];
@@ -167,32 +186,40 @@ impl<const D: usize> CellGrid<D> {
 
     /// Number of points in the grid.
     pub fn len(&self) -> usize {
-        self.sorted.len()
+        self.count
     }
 
     /// Whether the grid holds no points.
     pub fn is_empty(&self) -> bool {
-        self.sorted.is_empty()
+        self.count == 0
     }
 
     /// Point indices in cell order (cells in row-major order, ascending index within a
     /// cell).
     pub fn order(&self) -> &[u32] {
-        &self.sorted
+        &self.sorted[..self.count]
+    }
+
+    /// The point indices in cell order and the points' coordinates in that order, one
+    /// array a coordinate, each followed by [`PAD`] entries (zeros and NaNs) that
+    /// belong to no point; the coordinates are empty unless the grid was built by
+    /// [`Self::rebuild`].
+    pub(crate) fn cell_ordered(&self) -> (&[u32], &[Vec<Real>; D]) {
+        (&self.sorted, &self.coords)
     }
 
     #[inline]
-    fn coords(&self, p: &VecD<D>) -> [usize; D] {
-        let mut c = [0usize; D];
-        for d in 0..D {
-            let f = ((p[d] - self.origin[d]) * self.inv_cell).floor();
-            c[d] = if f.is_nan() || f < 0.0 {
-                0
-            } else {
-                (f as usize).min(self.dims[d] - 1)
-            };
-        }
-        c
+    fn cell_coords(&self, p: &VecD<D>) -> [usize; D] {
+        std::array::from_fn(|d| self.axis_cell(d, p[d]))
+    }
+
+    /// The cell coordinate along axis `d` of a point at `x` there: monotone in `x`
+    /// (clamped into the box's border cells).
+    #[inline]
+    fn axis_cell(&self, d: usize, x: Real) -> usize {
+        // The cast truncates toward zero, which is the floor for the non-negative
+        // values it keeps, and saturates: negative values and NaN give 0.
+        (((x - self.origin[d]) * self.inv_cell) as usize).min(self.dims[d] - 1)
     }
 
     /// Index in `cell_start` of the cell at box coordinates `c`, which must lie in the
@@ -208,17 +235,30 @@ impl<const D: usize> CellGrid<D> {
 
     #[inline]
     fn cell_of(&self, p: &VecD<D>) -> usize {
-        self.linear(&self.coords(p))
+        self.linear(&self.cell_coords(p))
     }
 
     /// Calls `visit(j, x_j)` for every point `j` in the cells around `p` (candidates, not
     /// yet filtered by distance), in a fixed order.
     #[inline]
     pub fn for_each_candidate(&self, p: &VecD<D>, mut visit: impl FnMut(usize, &VecD<D>)) {
-        if self.sorted_points.is_empty() {
+        self.for_each_row(p, |rows| {
+            for k in rows {
+                let x = VecD::<D>::from_fn(|a, _| self.coords[a][k]);
+                visit(self.sorted[k] as usize, &x);
+            }
+        });
+    }
+
+    /// Calls `visit(range)` for each run of candidates around `p`, as positions in
+    /// [`Self::cell_ordered`]'s arrays: the rows of cells of the stencil, in the order
+    /// of [`Self::for_each_candidate`]. Nothing where the grid holds no coordinates.
+    #[inline]
+    pub(crate) fn for_each_row(&self, p: &VecD<D>, mut visit: impl FnMut(std::ops::Range<usize>)) {
+        if self.coords[0].is_empty() {
             return;
         }
-        let c = self.coords(p);
+        let c = self.cell_coords(p);
         let mut lo = [0usize; D];
         let mut hi = [0usize; D];
         // The stencil around the query's cell, within the block (the cells outside it
@@ -240,8 +280,8 @@ impl<const D: usize> CellGrid<D> {
                 self.cell_start[first] as usize,
                 self.cell_start[last + 1] as usize,
             );
-            for (&j, x) in self.sorted[s..e].iter().zip(&self.sorted_points[s..e]) {
-                visit(j as usize, x);
+            if s < e {
+                visit(s..e);
             }
             // Advance the outer axes.
             let mut d = 1;

@@ -10,6 +10,7 @@ mod active;
 pub(crate) mod simd;
 pub use simd::{set_simd_cap, set_simd_enabled, simd_level, SimdLevel};
 mod grid;
+mod search;
 
 pub use active::ActivePairs;
 pub use grid::CellGrid;
@@ -125,16 +126,20 @@ impl NeighborList {
     ) {
         let r2 = radius * radius;
         let core2 = core_radius.max(0.0).powi(2);
+        assert!(
+            queries.len() <= u32::MAX as usize,
+            "too many queries for one list"
+        );
         self.targets = grid.len();
-        let visit = |i: usize, found: &mut dyn FnMut(u32, bool)| {
-            let xi = &queries[i];
-            grid.for_each_candidate(xi, |j, xj| {
-                let d2 = (xj - xi).norm_squared();
-                if !(same_set && j == i) && d2 < r2 {
-                    found(j as u32, d2 < core2);
-                }
-            });
+        let query = |i: usize| search::Query {
+            point: queries[i],
+            // No grid point has the index u32::MAX (a grid holds fewer points).
+            skip: if same_set { i as u32 } else { u32::MAX },
+            r2,
+            core2,
         };
+        // The candidates four at a time where the processor has AVX2 (the same lists).
+        let wide = search::wide();
         // Counts go into offsets[i + 1] (and the core counts into core[i]), then a prefix
         // sum turns them into offsets.
         self.offsets.resize(queries.len() + 1, 0);
@@ -150,12 +155,8 @@ impl NeighborList {
             .for_each(|(c, counts)| {
                 for (k, n) in counts.iter_mut().enumerate() {
                     let i = c * BUILD_CHUNK + k;
-                    let (mut count, mut inner) = (0, 0);
-                    visit(i, &mut |_, is_core| {
-                        count += 1;
-                        inner += is_core as u32;
-                    });
-                    *n = count;
+                    let (count, inner) = search::count(wide, grid, &query(i));
+                    *n = count as usize;
                     if with_core {
                         // SAFETY: i < queries.len() == core.len(), and only this query
                         // writes its count.
@@ -180,22 +181,10 @@ impl NeighborList {
             .into_par_iter()
             .with_min_len(BUILD_CHUNK)
             .for_each(|i| {
-                let inner = core_count(core, i);
-                let (mut k_core, mut k) = (offsets[i], offsets[i] + inner);
-                visit(i, &mut |j, is_core| {
-                    // SAFETY: the core neighbours go to query i's slots offsets[i]..
-                    // offsets[i] + inner and the others to the rest up to offsets[i + 1]
-                    // (the filling pass finds the same neighbours as the counting pass),
-                    // which no other query writes.
-                    if is_core {
-                        unsafe { out.write(k_core, j) };
-                        k_core += 1;
-                    } else {
-                        unsafe { out.write(k, j) };
-                        k += 1;
-                    }
-                });
-                debug_assert_eq!((k_core, k), (offsets[i] + inner, offsets[i + 1]));
+                // SAFETY: query i's own slots, which no other query reads or writes.
+                let slots = unsafe { out.slice(offsets[i]..offsets[i + 1]) };
+                // The fill finds what the count found (it panics otherwise).
+                search::fill(wide, grid, &query(i), slots, core_count(core, i));
             });
     }
 }

@@ -8,6 +8,8 @@
 //!   copies, selected by the same level.
 //! - The 3D start-of-step partition of the neighbour lists (`active`) tests four
 //!   neighbours at a time in AVX2, the scalar loop taking the rest.
+//! - A list build (`search`, in 2D and 3D) tests the candidates of each stencil row
+//!   four at a time in AVX2, from the grid's coordinates stored one array an axis.
 //! - The per-particle pair sums of the deformation-gradient and momentum passes
 //!   (`Simulation`'s `deformation_gradient_of` and `acceleration_of`, their pair loops
 //!   inlined) have AVX2 copies, taken at the AVX2 and AVX-512 levels; in 3D their
@@ -100,6 +102,32 @@ fn detected() -> SimdLevel {
 fn detected() -> SimdLevel {
     SimdLevel::Baseline
 }
+
+#[cfg(target_arch = "x86_64")]
+/// For each mask of four lanes, the lanes whose bit is set, in order, then the
+/// others: the permutation that moves a group's chosen lanes to its front, in order
+/// (the 3D partition's in-support neighbours, a list build's found points).
+pub(crate) const FRONT: [[i32; 4]; 16] = {
+    let mut table = [[0; 4]; 16];
+    let mut mask = 0;
+    while mask < 16 {
+        let mut k = 0;
+        let mut set: i32 = 1;
+        while set >= 0 {
+            let mut lane = 0;
+            while lane < 4 {
+                if ((mask >> lane) & 1) as i32 == set {
+                    table[mask][k] = lane;
+                    k += 1;
+                }
+                lane += 1;
+            }
+            set -= 1;
+        }
+        mask += 1;
+    }
+    table
+};
 
 /// Replaces each in-support squared distance `r²` of `values` by the kernel-gradient
 /// factor `F(sqrt(r²))` ([`WendlandC6::gradient_factor_inside`]): a loop without
