@@ -21,8 +21,14 @@ pub(super) struct Query<const D: usize> {
 /// the processor counts bits in one instruction (POPCNT, which every processor with
 /// AVX2 has).
 pub(super) fn wide() -> bool {
+    super::simd::simd_level() >= super::simd::SimdLevel::Avx2 && can_run_wide()
+}
+
+/// Whether the processor has what the AVX2 copies use (AVX2 and POPCNT), whatever
+/// the level's cap.
+fn can_run_wide() -> bool {
     #[cfg(target_arch = "x86_64")]
-    return super::simd::simd_level() >= super::simd::SimdLevel::Avx2
+    return std::arch::is_x86_feature_detected!("avx2")
         && std::arch::is_x86_feature_detected!("popcnt");
     #[cfg(not(target_arch = "x86_64"))]
     false
@@ -30,9 +36,13 @@ pub(super) fn wide() -> bool {
 
 /// The number of grid points strictly within the search radius of `q` (less the one it
 /// skips), and how many of them lie strictly within the core radius. `wide`: the AVX2
-/// copy, only where [`wide`] says so.
+/// copy, which the caller may ask for only where [`wide`] says so.
 #[inline]
 pub(super) fn count<const D: usize>(wide: bool, grid: &CellGrid<D>, q: &Query<D>) -> (u32, u32) {
+    debug_assert!(
+        !wide || can_run_wide(),
+        "the AVX2 copy on a processor without it"
+    );
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: `wide` only where the processor has AVX2 and POPCNT.
@@ -58,6 +68,10 @@ pub(super) fn fill<const D: usize>(
     out: &mut [u32],
     core: usize,
 ) {
+    debug_assert!(
+        !wide || can_run_wide(),
+        "the AVX2 copy on a processor without it"
+    );
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: `wide` only where the processor has AVX2 and POPCNT.
@@ -356,11 +370,7 @@ mod tests {
 
     /// Whether the AVX2 copies can run here (whatever the level's cap).
     fn avx2() -> bool {
-        #[cfg(target_arch = "x86_64")]
-        return std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("popcnt");
-        #[cfg(not(target_arch = "x86_64"))]
-        false
+        can_run_wide()
     }
 
     /// A fill into a list of another length than the count's stops with a panic in
