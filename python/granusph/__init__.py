@@ -9,6 +9,7 @@ from . import errors, measure, scenes
 from ._core import MAX_SAFE_CFL, __version__
 from .element_tests import StressPath, plot_stress_path, simple_shear, triaxial_compression
 from .errors import (
+    ConvergenceError,
     DeformationError,
     GranusphError,
     InputError,
@@ -39,4 +40,5 @@ __all__ = [
     "DeformationError",
     "InputError",
     "InstabilityError",
+    "ConvergenceError",
 ]

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import resource
 import statistics
 import subprocess
@@ -297,6 +298,18 @@ def main(argv=None) -> list:
     args = parser.parse_args(argv)
     if args.scaling_rounds < 0:
         parser.error(f"argument --scaling-rounds: {args.scaling_rounds} must be >= 0")
+    if not args.threads:
+        parser.error("argument --threads: give at least one thread count")
+    bad = [t for t in args.threads + ([args.case[2]] if args.case else []) if not 1 <= t <= 1024]
+    if bad:
+        parser.error(f"argument --threads: {bad[0]} is not a thread count, must be in [1, 1024]")
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        parser.error(f"argument --seconds: {args.seconds} must be > 0 (wall time per repeat)")
+    if not args.case:
+        folder = os.path.dirname(os.path.abspath(args.output))
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+            parser.error(f"argument --output: cannot write {args.output!r} (the folder "
+                         f"{folder!r} does not exist or is not writable)")
     if args.case:
         dim, n, threads = args.case
         print(json.dumps(measure_case(dim, n, threads, seconds=args.seconds,
@@ -315,7 +328,10 @@ def main(argv=None) -> list:
                 [sys.executable, "-m", "granusph.benchmark", "--case", str(dim), str(n),
                  str(threads), "--seconds", str(args.seconds)]
                 + (["--store-kernel-gradients"] if args.store_kernel_gradients else []),
-                check=True, capture_output=True, text=True)
+                capture_output=True, text=True)
+            if done.returncode != 0:
+                raise RuntimeError(f"the benchmark case dim={dim}, N={n}, threads={threads} "
+                                   f"failed:\n{done.stderr.strip()}")
             row = json.loads(done.stdout.strip().splitlines()[-1])
             rows.append(row)
             print(f"{row['dim']:>3} {row['particles']:>10} {row['threads']:>7} "

@@ -25,7 +25,8 @@ def _bench(args) -> int:
     benchmark.main(["--output", args.output, "--scaling-rounds", str(args.scaling_rounds)]
                    + (["--quick"] if args.quick else [])
                    + (["--no-accuracy"] if args.no_accuracy else [])
-                   + (["--store-kernel-gradients"] if args.store_kernel_gradients else []))
+                   + (["--store-kernel-gradients"] if args.store_kernel_gradients else [])
+                   + (["--threads", *map(str, args.threads)] if args.threads else []))
     return 0
 
 
@@ -63,7 +64,13 @@ def main(argv=None) -> int:
                    "which costs about 1.1 KiB a particle more")
     b.add_argument("--output", default="granusph-bench.json", help="JSON output file")
     b.set_defaults(func=_bench)
+    b.add_argument("--threads", type=int, nargs="+", default=None, metavar="T",
+                   help="thread counts of the throughput table (default 1 2)")
     args = parser.parse_args(argv)
+    threads = args.threads if isinstance(args.threads, list) else [args.threads]
+    for t in (t for t in threads if t is not None):
+        if not 1 <= t <= 1024:
+            parser.error(f"argument --threads: {t} is not a thread count, must be in [1, 1024]")
     if args.command == "validate" and args.ensemble < 1:
         parser.error(f"argument --ensemble: {args.ensemble} is not an ensemble size, must be >= 1")
     if args.command == "bench" and args.scaling_rounds < 0:

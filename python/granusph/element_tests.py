@@ -14,8 +14,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .errors import InputError, ParameterError
+from .errors import ConvergenceError, InputError, ParameterError
 from .material import DruckerPrager
+from .simulation import _count
 
 __all__ = ["StressPath", "triaxial_compression", "simple_shear", "plot_stress_path"]
 
@@ -83,7 +84,8 @@ def _solve_stretch(residual: Callable[[float], float], guess: float, scale: floa
         if slope == 0.0 or not np.isfinite(slope):
             break
         x -= r / slope
-    raise RuntimeError("the element-test driver could not hold the prescribed stress")
+    raise ConvergenceError("the element-test driver could not hold the prescribed stress "
+                           "(Newton on the free stretch did not converge in 60 iterations)")
 
 
 def _check_driver(name: str, value: float, lo: float, allowed: str):
@@ -92,9 +94,7 @@ def _check_driver(name: str, value: float, lo: float, allowed: str):
 
 
 def _check_increments(increments) -> int:
-    if int(increments) < 1:
-        raise ParameterError(f"invalid parameter `increments` = {increments}: must be >= 1")
-    return int(increments)
+    return _count("increments", increments, minimum=1, unit="load increments")
 
 
 def triaxial_compression(

@@ -14,6 +14,7 @@ __all__ = [
     "DeformationError",
     "InputError",
     "InstabilityError",
+    "ConvergenceError",
 ]
 
 
@@ -39,6 +40,10 @@ class DeformationError(GranusphError, ValueError):
 
 class InputError(GranusphError, ValueError):
     """Inconsistent input: wrong array shapes, an empty scene, an unknown option."""
+
+
+class ConvergenceError(GranusphError, RuntimeError):
+    """An iterative driver (the element tests' stress control) did not converge."""
 
 
 class InstabilityError(GranusphError, RuntimeError):

@@ -6,6 +6,26 @@ import numpy as np
 
 from .errors import ParameterError
 
+
+def _finite(name, value):
+    v = float(value)
+    if not np.isfinite(v):
+        raise ParameterError(f"invalid parameter `{name}` = {value}: must be finite (m)")
+    return v
+
+
+def _origin(name, origin, dim):
+    """A 2D origin (a number, x) or a 3D one (a number for both, or (x, y)), in m."""
+    o = np.asarray(origin, dtype=float)
+    if dim == 3 and o.ndim == 0:
+        o = np.array([o, o])
+    want = () if dim == 2 else (2,)
+    if o.shape != want or not np.all(np.isfinite(o)):
+        allowed = "a finite number (x, m)" if dim == 2 else "a finite number or (x, y) (m)"
+        raise ParameterError(f"invalid parameter `{name}` = {origin!r}: must be {allowed} "
+                             f"in a {dim}D scene")
+    return o
+
 __all__ = [
     "DEFAULT_DEPOSIT_THRESHOLD",
     "deposit_mask",
@@ -127,6 +147,7 @@ def runout(sim, *, origin: float = 0.0, threshold: float = DEFAULT_DEPOSIT_THRES
     (the mean of both) or ``"max"``; ``"auto"`` (default) takes ``"right"`` against a
     symmetry plane normal to x and ``"mean"`` otherwise.
     """
+    origin = _finite("origin", origin)
     if side == "auto":
         side = "right" if any(axis == 0 for axis, _ in sim.symmetry_planes) else "mean"
     x = sim.positions[:, 0] - origin
@@ -148,6 +169,10 @@ def runout(sim, *, origin: float = 0.0, threshold: float = DEFAULT_DEPOSIT_THRES
 def radial_runout(sim, *, center=(0.0, 0.0), threshold: float = DEFAULT_DEPOSIT_THRESHOLD) -> float:
     """Runout ``r_inf`` (m) of a 3D axisymmetric deposit: the largest horizontal distance
     from the axis at ``center`` to a deposit particle, plus ``dx/2``."""
+    if sim.dim != 3:
+        raise ParameterError("radial_runout measures a 3D axisymmetric deposit; this scene is "
+                             f"{sim.dim}D (use runout)")
+    center = _origin("center", center, 3)
     pos = sim.positions
     r = np.hypot(pos[:, 0] - center[0], pos[:, 1] - center[1])
     keep = deposit_mask(sim, threshold=threshold)
@@ -160,8 +185,9 @@ def final_height(sim, *, origin=0.0) -> float:
     The vertical axis is the last one."""
     pos = sim.positions
     dx = sim.particle_spacing
+    origin = _origin("origin", origin, pos.shape[1])
     if pos.shape[1] == 3:
-        cx, cy = (origin, origin) if np.isscalar(origin) else origin
+        cx, cy = origin
         near = np.hypot(pos[:, 0] - cx, pos[:, 1] - cy) <= dx
     else:
         near = np.abs(pos[:, 0] - origin) <= dx
@@ -185,8 +211,9 @@ def mass_extent(sim, *, fraction: float = 0.9, origin=0.0) -> float:
     if not (0.0 < fraction < 1.0):
         raise ParameterError(f"invalid parameter `fraction` = {fraction}: must be in (0, 1)")
     pos = sim.positions
+    origin = _origin("origin", origin, pos.shape[1])
     if pos.shape[1] == 3:
-        cx, cy = (origin, origin) if np.isscalar(origin) else origin
+        cx, cy = origin
         d = np.hypot(pos[:, 0] - cx, pos[:, 1] - cy)
     else:
         d = np.abs(pos[:, 0] - origin)
@@ -215,10 +242,17 @@ def impact_force(sim, sensor, normal, *, width: float = 1.0) -> float:
     sensor = np.asarray(sensor, bool)
     if sensor.shape != (stress.shape[0],):
         raise ParameterError(f"`sensor` must have one flag per wall particle ({stress.shape[0]})")
+    dim = stress.shape[1]
     n = np.asarray(normal, float)
-    n = n / np.linalg.norm(n)
+    length = np.linalg.norm(n) if n.shape == (dim,) else 0.0
+    if not (np.isfinite(length) and length > 0.0):
+        raise ParameterError(f"invalid parameter `normal` = {normal!r}: must be a finite, "
+                             f"non-zero vector of {dim} components")
+    if not (np.isfinite(width) and width > 0):
+        raise ParameterError(f"invalid parameter `width` = {width}: must be > 0 (m)")
+    n = n / length
     dx = sim.particle_spacing
-    area = width * dx if stress.shape[1] == 2 else dx * dx
+    area = width * dx if dim == 2 else dx * dx
     normal_stress = np.einsum("bij,i,j->b", stress[sensor], n, n)
     return float(-normal_stress.sum() * area)
 

@@ -36,6 +36,26 @@ def _positive(name, value, unit="m"):
         raise ParameterError(f"invalid parameter `{name}` = {value}: must be > 0 ({unit})")
 
 
+#: Most lattice points a builder makes (about 2.4 GB of 3D coordinates): a spacing far
+#: too small for the box is refused before anything is allocated.
+MAX_LATTICE_POINTS = 10**8
+
+
+def _layers(layers) -> int:
+    if isinstance(layers, (bool, np.bool_)) or not isinstance(layers, (int, np.integer)) \
+            or layers < 1:
+        raise ParameterError(f"invalid parameter `layers` = {layers!r}: must be a whole "
+                             "number >= 1")
+    return int(layers)
+
+
+def _at_least_two(name, length, dx_name, dx):
+    """A scene dimension must span at least two particle spacings."""
+    if length < 2 * dx:
+        raise ParameterError(f"invalid parameter `{dx_name}` = {dx}: must be at most half of "
+                             f"`{name}` ({length} m), so that the scene spans two particles")
+
+
 def _axis(lo: float, hi: float, dx: float) -> np.ndarray:
     n = int(round((hi - lo) / dx))
     return lo + (np.arange(n) + 0.5) * dx
@@ -48,8 +68,17 @@ def block(lower: Sequence[float], upper: Sequence[float], dx: float) -> np.ndarr
     """
     _positive("dx", dx)
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    if lower.shape != upper.shape or lower.ndim != 1 or np.any(upper <= lower):
+    if lower.shape != upper.shape or lower.ndim != 1 or lower.size not in (2, 3):
+        raise ParameterError(f"`lower` and `upper` must be corners of 2 or 3 coordinates (m), "
+                             f"got shapes {lower.shape} and {upper.shape}")
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise ParameterError("`lower` and `upper` must be finite (m)")
+    if np.any(upper <= lower):
         raise ParameterError("`lower` and `upper` must be corners with upper > lower")
+    count = float(np.prod(np.round((upper - lower) / dx)))
+    if count > MAX_LATTICE_POINTS:
+        raise ParameterError(f"invalid parameter `dx` = {dx}: the box would hold {count:.3g} "
+                             f"lattice points, more than {MAX_LATTICE_POINTS:.0e}")
     axes = [_axis(a, b, dx) for a, b in zip(lower, upper)]
     grid = np.meshgrid(*axes, indexing="ij")
     return np.stack([g.ravel() for g in grid], axis=1)
@@ -61,6 +90,9 @@ def cylinder(center: Sequence[float], radius: float, height: float, dx: float,
     ``height`` (m) standing on ``z = base``, shape (N, 3)."""
     _positive("radius", radius)
     _positive("height", height)
+    if np.shape(center) != (2,):
+        raise ParameterError(f"invalid parameter `center` = {center!r}: must be the axis's "
+                             "(x, y) (m)")
     cx, cy = center
     pts = block([cx - radius, cy - radius, base], [cx + radius, cy + radius, base + height], dx)
     keep = (pts[:, 0] - cx) ** 2 + (pts[:, 1] - cy) ** 2 < radius**2
@@ -98,6 +130,8 @@ def _add_sand(sim: Simulation, lattice: np.ndarray, material, initial_stress,
 
 def wall_layers(smoothing_length: float, dx: float) -> int:
     """Layers of wall particles that fill the kernel support: ``ceil(2h / dx)``."""
+    _positive("smoothing_length", smoothing_length)
+    _positive("dx", dx)
     return int(math.ceil(2.0 * smoothing_length / dx - 1e-9))
 
 
@@ -107,10 +141,18 @@ def box(lower: Sequence[float], upper: Sequence[float], dx: float, layers: int, 
     outside each face. The last axis is vertical; with ``open_top`` there is no lid.
     ``sides`` (one flag per horizontal axis) drops the side walls of an axis with False,
     leaving a floor that extends ``layers`` cells past the box."""
+    _positive("dx", dx)
+    layers = _layers(layers)
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    if lower.ndim != 1:
+        raise ParameterError(f"`lower` and `upper` must be corners of 2 or 3 coordinates (m), "
+                             f"got shapes {lower.shape} and {upper.shape}")
     dim = lower.size
     pad = layers * dx
     sides = [True] * (dim - 1) if sides is None else list(sides)
+    if len(sides) != dim - 1:
+        raise ParameterError(f"invalid parameter `sides` = {sides!r}: must have one flag per "
+                             f"horizontal axis ({dim - 1})")
     outer_lo = lower - pad
     outer_hi = upper + pad
     if open_top:
@@ -128,6 +170,11 @@ def box(lower: Sequence[float], upper: Sequence[float], dx: float, layers: int, 
 def floor(x_min: float, x_max: float, dx: float, layers: int, *, top: float = 0.0) -> np.ndarray:
     """A 2D floor: ``layers`` rows of wall particles below ``y = top`` spanning
     ``[x_min, x_max]`` (m) and ``layers`` cells beyond each end."""
+    if not (np.isfinite(x_min) and np.isfinite(x_max) and x_min < x_max):
+        raise ParameterError(f"invalid parameters `x_min` = {x_min}, `x_max` = {x_max}: must "
+                             "be finite with x_min < x_max (m)")
+    if not np.isfinite(top):
+        raise ParameterError(f"invalid parameter `top` = {top}: must be finite (m)")
     return box([x_min, top], [x_max, top + dx], dx, layers, sides=[False])
 
 
@@ -211,6 +258,13 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     _positive("d0", d0)
     _positive("particle_spacing", particle_spacing)
     dx = particle_spacing
+    _at_least_two("d0", d0, "particle_spacing", dx)
+    _at_least_two("aspect * d0", aspect * d0, "particle_spacing", dx)
+    if floor_length is not None:
+        _positive("floor_length", floor_length)
+        if floor_length < d0:
+            raise ParameterError(f"invalid parameter `floor_length` = {floor_length}: must be "
+                                 f"at least the column's half-width `d0` = {d0} (m)")
     material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
                      cohesion, match)
     if half:
@@ -255,8 +309,16 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     _positive("r0", r0)
     _positive("particle_spacing", particle_spacing)
     dx = particle_spacing
+    _at_least_two("r0", r0, "particle_spacing", dx)
+    _at_least_two("aspect * r0", aspect * r0, "particle_spacing", dx)
+    if floor_radius is not None:
+        _positive("floor_radius", floor_radius)
+        if floor_radius < r0:
+            raise ParameterError(f"invalid parameter `floor_radius` = {floor_radius}: must be "
+                                 f"at least the cylinder's radius `r0` = {r0} (m)")
+    # The scene records the material the sediment gets (match=None: the 3D default).
     material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
-                     cohesion, match)
+                     cohesion, match).for_dimension(3)
     if quarter:
         simulation_options.setdefault("symmetry_planes", [(0, 0.0), (1, 0.0)])
     sim = Simulation(3, particle_spacing=dx, **simulation_options)
@@ -315,6 +377,12 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
         raise ParameterError(f"invalid parameter `slope` = {slope}: must be in [0, 90) degrees")
     _check_noise(position_noise)
     dx = particle_spacing
+    _at_least_two("block_length", block_length, "particle_spacing", dx)
+    _at_least_two("block_height", block_height, "particle_spacing", dx)
+    if block_length >= flume_length:
+        raise ParameterError(f"invalid parameter `block_length` = {block_length}: must be "
+                             f"shorter than `flume_length` = {flume_length} (m), which ends "
+                             "at the impact wall")
     theta = math.radians(slope)
     g = 9.81
     simulation_options.setdefault("gravity", (g * math.sin(theta), -g * math.cos(theta)))

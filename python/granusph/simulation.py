@@ -23,6 +23,15 @@ def _points(name: str, a, dim: int) -> np.ndarray:
     return arr
 
 
+def _count(name: str, n, minimum: int = 0, unit: str = "steps") -> int:
+    """A whole number ``n >= minimum``: an integer, or a float with no fraction."""
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(n) or n != int(n) or n < minimum:
+        raise ParameterError(f"invalid parameter `{name}` = {n!r}: must be a whole number "
+                             f">= {minimum} ({unit})")
+    return int(n)
+
+
 class Simulation(_core.Simulation):
     """An SPH simulation of dry granular flow (updated Lagrangian, Hencky–Drucker–Prager).
 
@@ -133,6 +142,12 @@ class Simulation(_core.Simulation):
                              f"got {stress.shape}")
         return self._add_sediment(pos, material, "prescribed", np.ascontiguousarray(stress))
 
+    def deformation_gradients(self, displacements) -> np.ndarray:
+        """The deformation gradients, shape (N, 3, 3), that a sediment displacement field
+        ``displacements`` (N, dim) (m, in insertion order) would produce at the current
+        positions, walls held still: a diagnostic of the discrete operator, not a step."""
+        return super().deformation_gradients(_points("displacements", displacements, self.dim))
+
     def set_velocities(self, velocities) -> None:
         """Set the sediment velocities, shape (N, dim) (m/s)."""
         self._set_velocities(_points("velocities", velocities, self.dim))
@@ -157,14 +172,19 @@ class Simulation(_core.Simulation):
             times, disp = motion
         except (TypeError, ValueError):
             raise InputError("`motion` must be None or a (times, displacements) pair") from None
-        times = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
-        disp = _points("motion displacements", np.reshape(disp, (-1, self.dim)), self.dim)
+        times = np.ascontiguousarray(times, dtype=np.float64)
+        disp = np.ascontiguousarray(disp, dtype=np.float64)
+        if times.ndim != 1 or disp.shape != (times.size, self.dim):
+            raise InputError(
+                f"`motion` must be (times of shape (K,), displacements of shape (K, "
+                f"{self.dim})), got times of shape {times.shape} and displacements of "
+                f"shape {disp.shape}")
         return self._add_wall(pos, times, disp)
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps (GIL released). Raises :class:`InstabilityError` at the
         first non-finite value, naming the particle, the step and the quantity."""
-        self._step(int(n))
+        self._step(_count("n", n))
 
     def run(self, until: float, *, progress: bool = True, chunk_seconds: float = 0.5,
             callback=None) -> None:
@@ -174,8 +194,18 @@ class Simulation(_core.Simulation):
         Ctrl-C is honoured between chunks. ``progress`` prints a line per chunk to
         stderr; ``callback(sim)`` is called after each chunk.
         """
-        if not np.isfinite(until):
-            raise ParameterError(f"invalid parameter `until` = {until}: must be finite (s)")
+        if isinstance(until, (bool, np.bool_)) or not isinstance(until, (int, float, np.number)) \
+                or not np.isfinite(until):
+            raise ParameterError(f"invalid parameter `until` = {until!r}: must be a finite "
+                                 "number (s)")
+        if isinstance(chunk_seconds, (bool, np.bool_)) \
+                or not isinstance(chunk_seconds, (int, float, np.number)) \
+                or not (np.isfinite(chunk_seconds) and chunk_seconds > 0):
+            raise ParameterError(f"invalid parameter `chunk_seconds` = {chunk_seconds!r}: "
+                                 "must be > 0 (s of wall time)")
+        if callback is not None and not callable(callback):
+            raise ParameterError(f"invalid parameter `callback` = {callback!r}: must be None "
+                                 "or a function of the simulation")
         dt = self.dt
         remaining = int(math.ceil((until - self.time) / dt - 1e-9))
         chunk = 16

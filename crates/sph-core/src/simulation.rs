@@ -346,29 +346,44 @@ fn to_3d<const D: usize>(v: &VecD<D>) -> Vec3 {
     out
 }
 
+/// Most worker threads a simulation takes (the probes' limit too); a pool of many
+/// thousands takes seconds to start and gains nothing.
+pub const MAX_THREADS: usize = 1024;
+
+/// `GRANUSPH_NUM_THREADS`, if set: a thread count from 1 to [`MAX_THREADS`].
+fn threads_from_environment() -> Result<Option<usize>> {
+    let Ok(text) = std::env::var("GRANUSPH_NUM_THREADS") else {
+        return Ok(None);
+    };
+    match text.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_THREADS).contains(&n) => Ok(Some(n)),
+        _ => Err(SphError::InvalidInput(format!(
+            "the environment variable GRANUSPH_NUM_THREADS = {text:?} must be a thread count \
+             from 1 to {MAX_THREADS} (or unset, for all cores)"
+        ))),
+    }
+}
+
 impl<const D: usize> Simulation<D> {
     /// A new, empty simulation. `threads = None` uses `GRANUSPH_NUM_THREADS` or all cores.
     pub fn new(config: Config<D>, threads: Option<usize>) -> Result<Self> {
         check("dim", D as f64, D == 2 || D == 3, "2 or 3")?;
         config.validate()?;
         let threads = match threads {
-            Some(0) => {
+            Some(n) if n == 0 || n > MAX_THREADS => {
                 return Err(SphError::InvalidParameter {
                     name: "threads",
-                    value: 0.0,
-                    allowed: ">= 1, or None for all cores",
+                    value: n as f64,
+                    allowed: "1 to 1024, or None for all cores",
                 })
             }
             Some(n) => n,
-            None => std::env::var("GRANUSPH_NUM_THREADS")
-                .ok()
-                .and_then(|s| s.parse::<usize>().ok())
-                .filter(|&n| n > 0)
-                .unwrap_or_else(|| {
-                    std::thread::available_parallelism()
-                        .map(|n| n.get())
-                        .unwrap_or(1)
-                }),
+            None => threads_from_environment()?.unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+                    .min(MAX_THREADS)
+            }),
         };
         // Two mirrors normal to one axis bound a slice; reflecting by both is a
         // translation, which the sums leave out (symmetry.rs): exact while they lie at
@@ -2446,19 +2461,16 @@ unsafe fn gather<T: Copy>(data: &[T], j: usize) -> T {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::material::{DruckerPragerMatch, MaterialParams};
+    use crate::material::DruckerPragerMatch;
 
+    /// The seed's sand (cases.md §1) with the plane-strain cone.
     fn sand() -> DruckerPrager {
-        DruckerPrager::new(MaterialParams {
-            density: 2016.0,
-            youngs_modulus: 20.16e6,
-            poisson_ratio: 0.3,
-            friction_angle: 37.0,
-            dilation_angle: 0.0,
-            cohesion: 0.0,
-            dp_match: DruckerPragerMatch::PlaneStrain,
-        })
-        .unwrap()
+        crate::material::drucker_prager::tests::sand(
+            DruckerPragerMatch::PlaneStrain,
+            37.0,
+            0.0,
+            0.0,
+        )
     }
 
     fn lattice(nx: usize, ny: usize, dx: f64, y0: f64) -> Vec<VecD<2>> {
@@ -2799,6 +2811,18 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst < 1e-9, "largest position difference {worst:e} m");
         assert!(ordered.kinetic_energy() > 0.0);
+    }
+
+    #[test]
+    fn thread_counts_out_of_range_are_refused() {
+        for threads in [0, MAX_THREADS + 1] {
+            let err = Simulation::<2>::new(Config::new(0.02), Some(threads))
+                .err()
+                .expect("refused")
+                .to_string();
+            assert!(err.contains("`threads`") && err.contains("1024"), "{err}");
+        }
+        assert!(Simulation::<2>::new(Config::new(0.02), Some(2)).is_ok());
     }
 
     #[test]

@@ -140,23 +140,44 @@ impl PySimulation {
         skin: f64,
         reorder: bool,
         domain: Option<(Vec<f64>, Vec<f64>)>,
-        symmetry_planes: Option<Vec<(usize, f64)>>,
+        symmetry_planes: Option<Vec<(i64, f64)>>,
         artificial_viscosity: (f64, f64),
         gravity_ramp: f64,
         store_kernel_gradients: bool,
         threads: Option<i64>,
     ) -> PyResult<Self> {
         let threads = match threads {
-            Some(t) if t < 1 => {
+            Some(t) if t < 1 || t > sph_core::simulation::MAX_THREADS as i64 => {
                 return Err(SphError::InvalidParameter {
                     name: "threads",
                     value: t as f64,
-                    allowed: ">= 1, or None for all cores",
+                    allowed: "1 to 1024, or None for all cores",
                 })
                 .py()
             }
             t => t.map(|t| t as usize),
         };
+        // The core's configuration calls it `skin_fraction`: named here as passed.
+        if !(0.0..=1.0).contains(&skin) {
+            return Err(SphError::InvalidParameter {
+                name: "skin",
+                value: skin,
+                allowed: "in [0, 1] (a fraction of the kernel support)",
+            })
+            .py();
+        }
+        let mut planes = Vec::new();
+        for (axis, position) in symmetry_planes.unwrap_or_default() {
+            if axis < 0 {
+                return Err(SphError::InvalidParameter {
+                    name: "symmetry_planes axis",
+                    value: axis as f64,
+                    allowed: "0 to dim - 1",
+                })
+                .py();
+            }
+            planes.push((axis as usize, position));
+        }
         let o = Options {
             particle_spacing,
             smoothing_length,
@@ -168,7 +189,7 @@ impl PySimulation {
             skin,
             reorder,
             domain,
-            symmetry_planes: symmetry_planes.unwrap_or_default(),
+            symmetry_planes: planes,
             artificial_viscosity,
             gravity_ramp,
             store_kernel_gradients,

@@ -225,6 +225,14 @@ impl DruckerPrager {
                 "the initial stress has a non-finite entry".into(),
             ));
         }
+        let asymmetry = (tau - tau.transpose()).norm();
+        if asymmetry > 1e-10 * tau.norm() {
+            return Err(SphError::InvalidInput(format!(
+                "the initial stress must be symmetric, got a skew part of norm {asymmetry:e} Pa \
+                 (the stress's own norm is {:e} Pa)",
+                tau.norm()
+            )));
+        }
         let sym = 0.5 * (tau + tau.transpose());
         let spec = spectral(&sym, plane_strain);
         let v = spec.values;
@@ -233,28 +241,32 @@ impl DruckerPrager {
             self.shear_modulus(),
             [v[0], v[1], v[2]],
         );
-        Ok(spec.compose(strain.map(|e| (2.0 * e).exp())))
+        let stretch = strain.map(|e| (2.0 * e).exp());
+        // A stress many times the elastic moduli asks for a logarithmic strain whose
+        // exponential overflows (or underflows to a singular `be`).
+        if !stretch
+            .iter()
+            .all(|&l| l.is_finite() && l >= Real::MIN_POSITIVE)
+        {
+            return Err(SphError::InvalidInput(format!(
+                "the initial stress (principal values {:e}, {:e}, {:e} Pa) is out of the \
+                 material's elastic range: its elastic stretch overflows (bulk modulus {:e} Pa)",
+                v[0],
+                v[1],
+                v[2],
+                self.bulk_modulus()
+            )));
+        }
+        Ok(spec.compose(stretch))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::material::{DruckerPragerMatch, MaterialParams};
+    use crate::material::drucker_prager::tests::sand as material;
+    use crate::material::DruckerPragerMatch;
     use proptest::prelude::*;
-
-    fn material(dp_match: DruckerPragerMatch, phi: f64, psi: f64, c: f64) -> DruckerPrager {
-        DruckerPrager::new(MaterialParams {
-            density: 2016.0,
-            youngs_modulus: 20.16e6,
-            poisson_ratio: 0.3,
-            friction_angle: phi,
-            dilation_angle: psi,
-            cohesion: c,
-            dp_match,
-        })
-        .unwrap()
-    }
 
     /// Stress magnitude against which round-off is judged: the state's own stress plus the
     /// stress of a strain of 1e-6 (round-off in `be` near the identity is ~1e-16 in strain).
@@ -413,6 +425,25 @@ mod tests {
         let be = mat.elastic_state_from_stress(&tau, true).unwrap();
         let u = mat.update(&Mat3::identity(), &be, true).unwrap();
         assert!(rel(&u.kirchhoff_stress, &tau) < 1e-12);
+    }
+
+    #[test]
+    fn stresses_out_of_the_elastic_range_or_asymmetric_are_refused() {
+        let mat = material(DruckerPragerMatch::PlaneStrain, 37.0, 0.0, 0.0);
+        for scale in [1e12, -1e11] {
+            let err = mat
+                .elastic_state_from_stress(&(Mat3::identity() * scale), true)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("elastic range"), "{err}");
+        }
+        let mut tau = Mat3::identity() * -1e4;
+        tau[(0, 1)] = 500.0;
+        let err = mat.elastic_state_from_stress(&tau, true).unwrap_err();
+        assert!(err.to_string().contains("symmetric"), "{err}");
+        // Round-off asymmetry is taken (and symmetrised), as before.
+        tau[(1, 0)] = 500.0 * (1.0 + 1e-14);
+        assert!(mat.elastic_state_from_stress(&tau, true).is_ok());
     }
 
     #[test]

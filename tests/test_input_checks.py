@@ -1,0 +1,268 @@
+"""Bad arguments to the scene builders, the measurements, the stepping calls and the
+command line raise a clear error naming the parameter, before any work starts."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import granusph
+from granusph import ConvergenceError, InputError, ParameterError, measure, scenes
+
+SAND = dict(density=2016.0, youngs_modulus=20.16e6, poisson_ratio=0.3, friction_angle=37.0)
+
+
+def small_scene(dim=2):
+    sim = granusph.Simulation(dim, particle_spacing=0.1)
+    lower, upper = [0.0] * dim, [0.3] * dim
+    sim.add_wall(scenes.box(lower, upper, 0.1, 3))
+    sim.add_sediment(scenes.block(lower, upper, 0.1), granusph.DruckerPrager(**SAND))
+    return sim
+
+
+# ---- Simulation: stepping and its arguments ----------------------------------------
+
+@pytest.mark.parametrize("kwargs,name", [
+    (dict(callback=5), "callback"),
+    (dict(chunk_seconds=float("nan")), "chunk_seconds"),
+    (dict(chunk_seconds=0.0), "chunk_seconds"),
+    (dict(chunk_seconds=-1.0), "chunk_seconds"),
+])
+def test_run_checks_its_arguments_before_stepping(kwargs, name):
+    sim = small_scene()
+    with pytest.raises(ParameterError, match=f"`{name}`"):
+        sim.run(0.01, progress=False, **kwargs)
+    assert sim.step_count == 0
+
+
+@pytest.mark.parametrize("until", ["0.01", None, float("inf"), True])
+def test_run_until_must_be_a_finite_number(until):
+    sim = small_scene()
+    with pytest.raises(ParameterError, match="`until`"):
+        sim.run(until, progress=False)
+    assert sim.step_count == 0
+
+
+@pytest.mark.parametrize("n", [2.7, "3", float("nan"), -1, True])
+def test_step_takes_a_whole_number(n):
+    sim = small_scene()
+    with pytest.raises(ParameterError, match="`n`"):
+        sim.step(n)
+    assert sim.step_count == 0
+
+
+def test_step_accepts_integral_floats_and_numpy_integers():
+    sim = small_scene()
+    sim.step(2.0)
+    sim.step(np.int64(3))
+    assert sim.step_count == 5
+
+
+@pytest.mark.parametrize("motion", [
+    ([0.0, 1.0, 2.0], [[0.0, 1.0, 2.0], [0.0, 0.0, 0.0]]),  # displacements transposed
+    ([0.0, 1.0], [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),  # 3 components in 2D
+    (5.0, 6.0),  # scalars
+    ([[0.0, 1.0]], [[0.0, 0.0], [1.0, 0.0]]),  # times not one-dimensional
+])
+def test_wall_motion_shapes_are_checked_not_reshaped(motion):
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    with pytest.raises(InputError, match="`motion`"):
+        sim.add_wall([[0.0, 0.0]], motion=motion)
+
+
+def test_wall_motion_of_the_right_shape_is_taken():
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    assert sim.add_wall([[0.0, 0.0]], motion=([0.0, 1.0], [[0.0, 0.0], [1.0, 0.0]])) == 0
+
+
+def test_deformation_gradients_take_lists_and_check_their_shape():
+    sim = small_scene()
+    n = len(sim.positions)
+    f = sim.deformation_gradients([[0.0, 0.0]] * n)
+    assert f.shape == (n, 3, 3)
+    np.testing.assert_allclose(f, np.broadcast_to(np.eye(3), (n, 3, 3)), atol=1e-12)
+    with pytest.raises(InputError, match="`displacements`"):
+        sim.deformation_gradients(np.zeros((n, 3)))
+
+
+@pytest.mark.parametrize("threads", [1025, 5000])
+def test_thread_count_is_capped(threads):
+    with pytest.raises(ParameterError, match="`threads`") as info:
+        granusph.Simulation(2, particle_spacing=0.1, threads=threads)
+    assert "1024" in str(info.value)
+
+
+def test_bad_thread_count_in_the_environment_is_an_error():
+    code = ("import granusph\n"
+            "try:\n"
+            "    granusph.Simulation(2, particle_spacing=0.1)\n"
+            "except granusph.GranusphError as e:\n"
+            "    print('error:', e)\n")
+    for value in ["5000", "0", "many"]:
+        env = {**os.environ, "GRANUSPH_NUM_THREADS": value}
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, timeout=60).stdout
+        assert "error:" in out and "GRANUSPH_NUM_THREADS" in out, (value, out)
+
+
+def test_skin_is_named_as_passed():
+    with pytest.raises(ParameterError, match="`skin`") as info:
+        granusph.Simulation(2, particle_spacing=0.1, skin=2.0)
+    assert info.value.parameter == "skin"
+
+
+def test_negative_symmetry_axis_is_a_parameter_error():
+    with pytest.raises(ParameterError, match="symmetry_planes"):
+        granusph.Simulation(2, particle_spacing=0.1, symmetry_planes=[(-1, 0.0)])
+
+
+# ---- Initial stress ------------------------------------------------------------------
+
+@pytest.mark.parametrize("scale", [1e12, -1e11])
+def test_an_initial_stress_beyond_the_elastic_range_is_refused(scale):
+    material = granusph.DruckerPrager(**SAND)
+    with pytest.raises(InputError, match="initial stress"):
+        material.elastic_state_from_stress(scale * np.eye(3))
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    with pytest.raises(InputError, match="initial stress"):
+        sim.add_sediment(scenes.block([0, 0], [0.3, 0.3], 0.1), material,
+                         initial_stress=scale * np.eye(3))
+
+
+def test_an_asymmetric_initial_stress_is_refused():
+    tau = -1e4 * np.eye(3)
+    tau[0, 1] = 500.0
+    with pytest.raises(InputError, match="symmetric"):
+        granusph.DruckerPrager(**SAND).elastic_state_from_stress(tau)
+
+
+def test_an_ordinary_initial_stress_round_trips():
+    tau = np.diag([-2e4, -1e4, -1.5e4])
+    tau[0, 1] = tau[1, 0] = 300.0
+    material = granusph.DruckerPrager(**SAND)
+    be = material.elastic_state_from_stress(tau)
+    assert np.all(np.linalg.eigvalsh(be) > 0)
+
+
+# ---- Scene builders ------------------------------------------------------------------
+
+@pytest.mark.parametrize("call,name", [
+    (lambda: scenes.column_collapse(particle_spacing=0.3), "particle_spacing"),
+    (lambda: scenes.column_collapse(aspect=0.1, particle_spacing=0.02), "particle_spacing"),
+    (lambda: scenes.column_collapse(floor_length=0.01), "floor_length"),
+    (lambda: scenes.column_collapse(floor_length=-1.0), "floor_length"),
+    (lambda: scenes.column_collapse(floor_length=float("nan")), "floor_length"),
+    (lambda: scenes.axisymmetric_collapse(particle_spacing=0.2), "particle_spacing"),
+    (lambda: scenes.axisymmetric_collapse(floor_radius=0.05), "floor_radius"),
+    (lambda: scenes.flume_impact(particle_spacing=0.05, block_length=3.0), "block_length"),
+    (lambda: scenes.flume_impact(particle_spacing=0.5), "particle_spacing"),
+])
+def test_scene_geometry_is_checked(call, name):
+    with pytest.raises(ParameterError, match=f"`{name}`"):
+        call()
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda: scenes.floor(0, 1, 0.1, 0), "layers"),
+    (lambda: scenes.floor(0, 1, 0.1, -2), "layers"),
+    (lambda: scenes.floor(0, 1, 0.1, 2.5), "layers"),
+    (lambda: scenes.floor(1, 0, 0.1, 2), "x_min"),
+    (lambda: scenes.box([0, 0], [1, 1], 0.1, -1), "layers"),
+    (lambda: scenes.box(0, 1, 0.1, 2), "lower"),
+    (lambda: scenes.box([0, 0, 0], [1, 1, 1], 0.1, 2, sides=[True]), "sides"),
+    (lambda: scenes.wall_layers(0.15, 0), "dx"),
+    (lambda: scenes.wall_layers(-1, 0.1), "smoothing_length"),
+    (lambda: scenes.block([0, float("nan")], [1, 1], 0.1), "lower"),
+    (lambda: scenes.block([0, 0], [1, float("inf")], 0.1), "lower"),
+    (lambda: scenes.block([0, 0], [1, 1], 1e-9), "dx"),
+    (lambda: scenes.cylinder((0, 0, 0), 0.2, 0.2, 0.05), "center"),
+])
+def test_lattice_builders_check_their_arguments(call, name):
+    with pytest.raises(ParameterError, match=f"`{name}`"):
+        call()
+
+
+def test_the_seed_scenes_still_build():
+    assert len(scenes.column_collapse(aspect=0.5, particle_spacing=0.05).positions) > 0
+    assert len(scenes.axisymmetric_collapse(particle_spacing=0.05).positions) > 0
+    assert len(scenes.flume_impact(particle_spacing=0.05).positions) > 0
+
+
+# ---- Measurements --------------------------------------------------------------------
+
+def test_radial_runout_refuses_a_2d_scene():
+    with pytest.raises(ParameterError, match="3D"):
+        measure.radial_runout(small_scene())
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda s: measure.final_height(s, origin=(0.0, 0.0)), "origin"),
+    (lambda s: measure.mass_extent(s, origin=(1.0, 2.0)), "origin"),
+    (lambda s: measure.runout(s, origin=float("nan")), "origin"),
+    (lambda s: measure.impact_force(s, np.ones(len(s.wall_positions), bool), [0.0, 0.0]),
+     "normal"),
+    (lambda s: measure.impact_force(s, np.ones(len(s.wall_positions), bool), [1.0]),
+     "normal"),
+    (lambda s: measure.impact_force(s, np.ones(len(s.wall_positions), bool), [1.0, 0.0],
+                                    width=-1.0), "width"),
+])
+def test_measurements_check_their_arguments(call, name):
+    with pytest.raises(ParameterError, match=f"`{name}`"):
+        call(small_scene())
+
+
+def test_3d_origins_take_a_number_or_a_pair():
+    sim = small_scene(3)
+    assert measure.final_height(sim, origin=0.15) == measure.final_height(sim, origin=(0.15, 0.15))
+    with pytest.raises(ParameterError, match="`origin`"):
+        measure.mass_extent(sim, origin=(0.0, 0.0, 0.0))
+
+
+# ---- Element tests -------------------------------------------------------------------
+
+@pytest.mark.parametrize("increments", [float("nan"), 2.9, 0])
+def test_element_test_increments_are_a_whole_number(increments):
+    with pytest.raises(ParameterError, match="`increments`"):
+        granusph.triaxial_compression(granusph.DruckerPrager(**SAND), confining_pressure=1e5,
+                                      increments=increments)
+
+
+def test_element_test_driver_failure_is_a_granusph_error():
+    # A shear strain of 50 in one increment: Newton on the free stretch cannot follow it.
+    with pytest.raises(ConvergenceError) as info:
+        granusph.simple_shear(granusph.DruckerPrager(**SAND), normal_stress=1e4,
+                              shear_strain=50.0, increments=1)
+    assert isinstance(info.value, RuntimeError) and isinstance(info.value, granusph.GranusphError)
+
+
+# ---- Command line --------------------------------------------------------------------
+
+def run_module(*args):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_python_dash_m_granusph_runs_the_command_line():
+    done = run_module("granusph", "--help")
+    assert done.returncode == 0 and "validate" in done.stdout and "bench" in done.stdout
+
+
+@pytest.mark.parametrize("args,text", [
+    (["granusph", "validate", "--threads", "0"], "--threads"),
+    (["granusph", "bench", "--threads", "0"], "--threads"),
+    (["granusph", "bench", "--output", "/nonexistent/folder/x.json"], "--output"),
+    (["granusph.benchmark", "--threads"], "--threads"),
+    (["granusph.benchmark", "--seconds", "0"], "--seconds"),
+])
+def test_command_line_refuses_bad_arguments_before_any_work(args, text):
+    done = run_module(*args)
+    assert done.returncode == 2, done
+    assert text in done.stderr and "Traceback" not in done.stderr
+
+
+
+def test_a_scene_records_the_material_its_sediment_got():
+    sim = scenes.axisymmetric_collapse(particle_spacing=0.05, match=None)
+    assert sim.scene["material"].match == "compression_cone"
