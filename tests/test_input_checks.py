@@ -266,3 +266,12 @@ def test_command_line_refuses_bad_arguments_before_any_work(args, text):
 def test_a_scene_records_the_material_its_sediment_got():
     sim = scenes.axisymmetric_collapse(particle_spacing=0.05, match=None)
     assert sim.scene["material"].match == "compression_cone"
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda m: granusph.triaxial_compression(m, confining_pressure=1e12), "confining_pressure"),
+    (lambda m: granusph.simple_shear(m, normal_stress=1e12), "normal_stress"),
+])
+def test_an_element_test_start_out_of_the_elastic_range_names_its_parameter(call, name):
+    with pytest.raises(ParameterError, match=f"`{name}`.*elastic range"):
+        call(granusph.DruckerPrager(**SAND))

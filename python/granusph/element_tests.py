@@ -93,6 +93,15 @@ def _check_driver(name: str, value: float, lo: float, allowed: str):
         raise ParameterError(f"invalid parameter `{name}` = {value}: must be {allowed}")
 
 
+def _start(material, sigma0, name: str, value: float, plane_strain: bool = False):
+    """The elastic state of the test's starting stress, set by the parameter ``name``."""
+    try:
+        return material.elastic_state_from_stress(sigma0, plane_strain=plane_strain)
+    except InputError as e:
+        raise ParameterError(f"invalid parameter `{name}` = {value}: the starting stress is "
+                             f"out of the material's elastic range ({e})") from None
+
+
 def _check_increments(increments) -> int:
     return _count("increments", increments, minimum=1, unit="load increments")
 
@@ -133,7 +142,7 @@ def triaxial_compression(
     d_eps = axial_strain / increments
 
     sigma0 = -sigma_c * np.eye(3)
-    be = material.elastic_state_from_stress(sigma0)
+    be = _start(material, sigma0, "confining_pressure", confining_pressure)
     log_j = 0.0
     record = _Recorder()
     record.add(sigma0, 0.0, 0.0, 0.0, False)
@@ -189,7 +198,7 @@ def simple_shear(
     k0 = material.earth_pressure_at_rest
 
     sigma0 = -sigma_n * np.diag([k0, 1.0, k0])
-    be = material.elastic_state_from_stress(sigma0, plane_strain=True)
+    be = _start(material, sigma0, "normal_stress", normal_stress, plane_strain=True)
     log_j = 0.0
     log_height = 0.0
     record = _Recorder()
