@@ -77,6 +77,28 @@ def confined_column(width=0.2, height=0.4):
     return sim, (floor, left, right), height
 
 
+@pytest.mark.parametrize("slope", [30.0, 45.0, 65.0])
+def test_geostatic_start_on_a_slope_follows_gravity(slope):
+    """The flume's block (built in the bed's frame, gravity inclined): each particle's
+    vertical stress along gravity is rho g times its depth below the block's top face
+    along gravity, to within half a spacing (the lattice's resolution), wherever the
+    vertical through it leaves the block through that face (the particles whose
+    vertical meets the back wall first take their depth below the highest sand on it).
+    Rounding the horizontal offset a component at a time once put whole diagonals of
+    particles into other columns' bins: depths off by 7 to 10 spacings."""
+    dx = 0.02
+    sim = scenes.flume_impact(particle_spacing=dx, slope=slope)
+    th = np.radians(slope)
+    down = np.array([np.sin(th), -np.cos(th), 0.0])
+    x, stress = sim.positions, sim.cauchy_stress
+    depth = -np.einsum("i,nij,j->n", down, stress, down) / (1379.0 * 9.81)
+    t_top = (sim.scene["block_height"] - x[:, 1]) / np.cos(th)
+    t_back = x[:, 0] / np.sin(th)
+    through_top = t_top < t_back
+    assert through_top.sum() > 100
+    assert np.abs(depth - t_top)[through_top].max() <= 0.5 * dx
+
+
 def test_confined_geostatic_column_stays_at_rest():
     """Walls on both sides and below, released from its geostatic state: after 0.5 s the
     vertical stress is rho g (h0 - y) within 3% in every row but the top one, the

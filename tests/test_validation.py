@@ -331,6 +331,38 @@ def test_resolution_studies_are_plotted(tmp_path):
         assert (tmp_path / name).stat().st_size > 5000
 
 
+def test_a_case_that_stops_unstable_is_rerun_with_viscosity_and_marked(tmp_path, monkeypatch):
+    """A run of the suite that stops unstable without options is run again with the
+    hard cases' viscosity, and the result and results.md say so with the diagnosis; one
+    that had the viscosity already is not retried."""
+    real = validation.run_flume
+    calls = []
+
+    def unstable_without_viscosity(*args, **kw):
+        calls.append(kw.get("artificial_viscosity"))
+        if "artificial_viscosity" not in kw:
+            raise granusph.InstabilityError("simulation went unstable at step 7, particle 3")
+        return real(*args, **kw)
+
+    monkeypatch.setattr(validation, "run_flume", unstable_without_viscosity)
+    case = dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.05)
+    results = validation.run_suite([case], tmp_path, echo=lambda *_: None)
+    assert calls == [None, validation.RERUN_VISCOSITY]
+    rerun = results[0]["rerun_with_viscosity"]
+    assert tuple(rerun["viscosity"]) == validation.RERUN_VISCOSITY
+    assert rerun["reason"] == "simulation went unstable at step 7, particle 3"
+    md = (tmp_path / "results.md").read_text()
+    assert "Rerun with artificial viscosity" in md and "step 7, particle 3" in md
+
+    def always_unstable(*args, **kw):
+        raise granusph.InstabilityError("unstable anyway")
+
+    monkeypatch.setattr(validation, "run_flume", always_unstable)
+    with pytest.raises(granusph.InstabilityError, match="unstable anyway"):
+        validation.run_suite([dict(case, artificial_viscosity=(0.1, 0.0))], tmp_path,
+                             echo=lambda *_: None)
+
+
 def test_a_particle_crossing_a_symmetry_plane_is_replaced_by_its_image():
     """Sediment thrown across a mirror plane comes back as the twin from the other side:
     reflected position and velocity, and counted."""

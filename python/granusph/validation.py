@@ -19,7 +19,7 @@ import numpy as np
 
 from . import measure, scenes
 from ._core import MAX_CFL, MAX_SAFE_CFL
-from .errors import ParameterError
+from .errors import InstabilityError, ParameterError
 
 __all__ = [
     "TABLE_1",
@@ -421,6 +421,15 @@ def _markdown(results: List[Dict]) -> str:
                 f"{r['peak_force_instantaneous']:.1f} | "
                 f"{r['peak_force_eq41']:.1f} | {r['impulse_error']:.2%} | "
                 f"{r.get('impulse_error_exact', float('nan')):.1e} | {r['wedge_particles']} |")
+    reruns = [r for r in results if "rerun_with_viscosity" in r]
+    if reruns:
+        lines += ["", "Rerun with artificial viscosity, after stopping unstable without it:"]
+        for r in reruns:
+            what = (f"flume phi = {r['friction_angle']:g}" if r["case"] == "flume" else
+                    f"{r['case']} a = {r['aspect']:g}, phi = {r['friction_angle']:g}")
+            rerun = r["rerun_with_viscosity"]
+            lines.append(f"- {what}, dx = {r['particle_spacing']:g} m: viscosity "
+                         f"{tuple(rerun['viscosity'])}; without it: {rerun['reason']}")
     return "\n".join(lines) + "\n"
 
 
@@ -651,13 +660,38 @@ def full_cases() -> List[Dict]:
     return cases
 
 
+#: The artificial viscosity (Monaghan alpha, beta) with which the suite reruns a case
+#: that stopped unstable without options: the value the hard cases that need it use
+#: (docs/stability.md).
+RERUN_VISCOSITY = (0.05, 0.0)
+
+
+def _run_case(runner, spec: Dict, threads: Optional[int], echo) -> Dict:
+    """``runner(**spec)``; a run without options that stops unstable is rerun with
+    :data:`RERUN_VISCOSITY`, and the result says so (``rerun_with_viscosity``: the
+    viscosity and the diagnosis of the stop)."""
+    try:
+        return runner(threads=threads, **spec)
+    except InstabilityError as stop:
+        if "artificial_viscosity" in spec:
+            raise
+        echo(f"{runner.__name__}({spec}) stopped: {stop}; rerunning it with "
+             f"artificial_viscosity={RERUN_VISCOSITY}")
+        result = runner(threads=threads, artificial_viscosity=RERUN_VISCOSITY, **spec)
+        result["rerun_with_viscosity"] = dict(viscosity=list(RERUN_VISCOSITY),
+                                              reason=str(stop))
+        return result
+
+
 def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
               ensemble: int = 1, processes: int = 1, echo=print) -> List[Dict]:
     """Runs ``cases`` (dicts with ``kind`` and the runner's keywords) and writes
     ``results.json``, ``results.md`` and the plots into ``output``. With ``ensemble``
     N >= 2 each column case is an ensemble of N perturbed runs (:func:`run_ensemble`,
     its members in ``processes`` worker processes) and reports means with their one-run
-    standard deviations; the flume runs once."""
+    standard deviations; the flume runs once. A single run that stops unstable is run
+    again with :data:`RERUN_VISCOSITY` and marked (``rerun_with_viscosity``, and a note
+    under the tables of ``results.md``)."""
     if not (isinstance(ensemble, int) and ensemble >= 1):
         raise ParameterError(f"invalid parameter `ensemble` = {ensemble!r}: must be an "
                              "integer >= 1")
@@ -674,7 +708,7 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
             result = run_ensemble(kind, ensemble, processes=processes, threads=threads,
                                   **spec)
         else:
-            result = runners[kind](threads=threads, **spec)
+            result = _run_case(runners[kind], spec, threads, echo)
         if study:
             result["study"] = study
         results.append(result)

@@ -346,6 +346,65 @@ fn to_3d<const D: usize>(v: &VecD<D>) -> Vec3 {
     out
 }
 
+/// The height `-down . x` of the highest of `points` within a horizontal distance (normal
+/// to the unit vector `down`) of `dx/2` of each point, itself included. Cells of `dx/2`
+/// over the horizontal offsets, each scanned from its highest point down to the first
+/// one within reach: on a lattice column that is the column's top at once.
+fn line_tops<const D: usize>(points: &[VecD<D>], down: &VecD<D>, dx: Real) -> Vec<Real> {
+    let reach = 0.5 * dx;
+    let height = |x: &VecD<D>| -down.dot(x);
+    let horizontal = |x: &VecD<D>| x - down * down.dot(x);
+    let cell = |h: &VecD<D>| -> [i64; 3] {
+        let mut k = [0i64; 3];
+        for d in 0..D {
+            k[d] = (h[d] / reach).floor() as i64;
+        }
+        k
+    };
+    let mut cells: HashMap<[i64; 3], Vec<(Real, VecD<D>)>> = HashMap::new();
+    for x in points {
+        let h = horizontal(x);
+        cells.entry(cell(&h)).or_default().push((height(x), h));
+    }
+    for members in cells.values_mut() {
+        members.sort_by(|a, b| b.0.total_cmp(&a.0));
+    }
+    let offsets: Vec<[i64; 3]> = (0..3i64.pow(D as u32))
+        .map(|n| {
+            let mut o = [0i64; 3];
+            let mut rest = n;
+            for o in o.iter_mut().take(D) {
+                *o = rest % 3 - 1;
+                rest /= 3;
+            }
+            o
+        })
+        .collect();
+    points
+        .iter()
+        .map(|x| {
+            let (own, h) = (height(x), horizontal(x));
+            let k = cell(&h);
+            let mut top = own;
+            for o in &offsets {
+                let key = std::array::from_fn(|d| k[d] + o[d]);
+                let Some(members) = cells.get(&key) else {
+                    continue;
+                };
+                // The cell's highest point within reach; none above `top` is left once
+                // the scan passes it.
+                for (z, hj) in members.iter().take_while(|(z, _)| *z > top) {
+                    if (hj - h).norm_squared() < reach * reach {
+                        top = *z;
+                        break;
+                    }
+                }
+            }
+            top
+        })
+        .collect()
+}
+
 /// Most worker threads a simulation takes (the probes' limit too); a pool of many
 /// thousands takes seconds to start and gains nothing.
 pub const MAX_THREADS: usize = 1024;
@@ -592,7 +651,11 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Geostatic stress of a block: each particle's depth below the top of its own
-    /// vertical column of particles (plus `dx/2`), vertical along gravity.
+    /// vertical line of particles (plus `dx/2`), vertical along gravity. The line is the
+    /// particles whose horizontal offset from it (normal to gravity) is under `dx/2`: on
+    /// a lattice under gravity along an axis, exactly its column of particles; under
+    /// inclined gravity, the particles nearest the vertical through it, from every
+    /// lattice line within that distance (for a 45° slope only its own diagonal).
     fn geostatic_stress(&self, positions: &[VecD<D>], material: &DruckerPrager) -> Vec<Mat3> {
         let g = self.config.gravity;
         let g_norm = g.norm();
@@ -601,27 +664,15 @@ impl<const D: usize> Simulation<D> {
         }
         let down = g / g_norm;
         let dx = self.config.particle_spacing;
-        let height = |x: &VecD<D>| -down.dot(x);
-        let key = |x: &VecD<D>| -> [i64; 3] {
-            let horizontal = x - down * down.dot(x);
-            let mut k = [0i64; 3];
-            for d in 0..D {
-                k[d] = (horizontal[d] / dx).round() as i64;
-            }
-            k
-        };
-        let mut top: HashMap<[i64; 3], Real> = HashMap::new();
-        for x in positions {
-            let e = top.entry(key(x)).or_insert(Real::NEG_INFINITY);
-            *e = e.max(height(x));
-        }
+        let top = line_tops(positions, &down, dx);
         let k0 = material.earth_pressure_at_rest();
         let e = to_3d(&down);
         let shape = (Mat3::identity() - e * e.transpose()) * k0 + e * e.transpose();
         positions
             .iter()
-            .map(|x| {
-                let depth = top[&key(x)] + 0.5 * dx - height(x);
+            .zip(&top)
+            .map(|(x, top)| {
+                let depth = top + 0.5 * dx - (-down.dot(x));
                 shape * (-material.density() * g_norm * depth)
             })
             .collect()
@@ -2811,6 +2862,61 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst < 1e-9, "largest position difference {worst:e} m");
         assert!(ordered.kinetic_energy() > 0.0);
+    }
+
+    /// A block of `nx` by `ny` lattice points in the frame rotated by `theta` (its sides
+    /// along and across a bed inclined at `theta`), with gravity `g (sin, -cos)` in that
+    /// frame: the line tops against the depth to the top face along gravity.
+    fn inclined_block_depth_errors(theta_deg: f64, nx: usize, ny: usize) -> (f64, usize) {
+        let dx = 0.01;
+        let theta = theta_deg.to_radians();
+        let down = VecD::<2>::new(theta.sin(), -theta.cos());
+        let pts = lattice(nx, ny, dx, 0.0);
+        let top_face = ny as f64 * dx;
+        let tops = line_tops(&pts, &down, dx);
+        let mut worst: f64 = 0.0;
+        let mut through_top = 0;
+        for (x, top) in pts.iter().zip(&tops) {
+            // Along `-down` from x: the top face at t_top, the upper end x = 0 at t_back.
+            let t_top = (top_face - x[1]) / theta.cos();
+            let t_back = if theta > 0.0 {
+                x[0] / theta.sin()
+            } else {
+                f64::INFINITY
+            };
+            if t_top < t_back {
+                through_top += 1;
+                let depth = top + 0.5 * dx - (-down.dot(x));
+                worst = worst.max((depth - t_top).abs() / dx);
+            }
+        }
+        (worst, through_top)
+    }
+
+    #[test]
+    fn geostatic_lines_follow_gravity() {
+        // Gravity along an axis: each column's own top, exactly (the depth below it is
+        // a whole number of spacings, plus dx/2 at the top face).
+        let dx = 0.01;
+        let pts = lattice(7, 9, dx, 0.0);
+        let tops = line_tops(&pts, &VecD::<2>::new(0.0, -1.0), dx);
+        for (x, top) in pts.iter().zip(&tops) {
+            assert_eq!(*top, 8.5 * dx, "at {x}");
+        }
+        // Inclined gravity: within half a spacing of the depth to the top face along
+        // gravity (the lattice's own resolution), where rounding the horizontal offset
+        // a component at a time put whole diagonals in the wrong bins (errors of 6 to
+        // 10 spacings in the flume).
+        for theta in [30.0, 45.0, 65.0] {
+            let (worst, n) = inclined_block_depth_errors(theta, 50, 30);
+            assert!(n > 500, "{theta}: {n}");
+            assert!(worst <= 0.5, "{theta} deg: a depth off by {worst} dx");
+        }
+        // At 45 degrees a line is its own diagonal, whose top particle lies dx/2 below
+        // the face, sqrt(2) dx/2 along gravity, where the rule adds dx/2: every depth
+        // is off by (sqrt(2) - 1) dx/2 exactly, and none by more.
+        let (worst, _) = inclined_block_depth_errors(45.0, 50, 30);
+        assert!((worst - (2f64.sqrt() - 1.0) / 2.0).abs() < 1e-9, "{worst}");
     }
 
     #[test]
