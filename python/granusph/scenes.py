@@ -56,6 +56,19 @@ def _at_least_two(name, length, dx_name, dx):
                              f"`{name}` ({length} m), so that the scene spans two particles")
 
 
+def _check_footprint(dx, half_width, height, floor):
+    """A column's (name, value) half-width and height span two spacings each; its floor's
+    (name, value) half-length, unless None (the default), is at least the half-width."""
+    _at_least_two(*half_width, "particle_spacing", dx)
+    _at_least_two(*height, "particle_spacing", dx)
+    (width_name, width), (floor_name, length) = half_width, floor
+    if length is not None:
+        _positive(floor_name, length)
+        if length < width:
+            raise ParameterError(f"invalid parameter `{floor_name}` = {length}: must be at "
+                                 f"least `{width_name}` = {width} (m)")
+
+
 def _axis(lo: float, hi: float, dx: float) -> np.ndarray:
     n = int(round((hi - lo) / dx))
     return lo + (np.arange(n) + 0.5) * dx
@@ -258,13 +271,8 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     _positive("d0", d0)
     _positive("particle_spacing", particle_spacing)
     dx = particle_spacing
-    _at_least_two("d0", d0, "particle_spacing", dx)
-    _at_least_two("aspect * d0", aspect * d0, "particle_spacing", dx)
-    if floor_length is not None:
-        _positive("floor_length", floor_length)
-        if floor_length < d0:
-            raise ParameterError(f"invalid parameter `floor_length` = {floor_length}: must be "
-                                 f"at least the column's half-width `d0` = {d0} (m)")
+    _check_footprint(dx, ("d0", d0), ("aspect * d0", aspect * d0),
+                     ("floor_length", floor_length))
     material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
                      cohesion, match)
     if half:
@@ -309,13 +317,8 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     _positive("r0", r0)
     _positive("particle_spacing", particle_spacing)
     dx = particle_spacing
-    _at_least_two("r0", r0, "particle_spacing", dx)
-    _at_least_two("aspect * r0", aspect * r0, "particle_spacing", dx)
-    if floor_radius is not None:
-        _positive("floor_radius", floor_radius)
-        if floor_radius < r0:
-            raise ParameterError(f"invalid parameter `floor_radius` = {floor_radius}: must be "
-                                 f"at least the cylinder's radius `r0` = {r0} (m)")
+    _check_footprint(dx, ("r0", r0), ("aspect * r0", aspect * r0),
+                     ("floor_radius", floor_radius))
     # The scene records the material the sediment gets (match=None: the 3D default).
     material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
                      cohesion, match).for_dimension(3)

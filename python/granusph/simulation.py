@@ -78,7 +78,9 @@ class Simulation(_core.Simulation):
         Monaghan artificial viscosity ``Pi_ij = (-alpha c h mu + beta mu^2) / rho`` for
         approaching pairs, ``c = sqrt(E / rho_0)``; off by default (the seed used none).
     gravity_ramp : float, default 0
-        Seconds over which gravity ramps up from zero (equilibration); 0: none.
+        Seconds over which gravity ramps up from zero (equilibration); 0: none. Meant
+        for sediment added with ``initial_stress="none"``: a geostatic start already
+        balances full gravity, so under a ramp it is out of balance at first.
     store_kernel_gradients : bool, default False
         3D: store each listed neighbour pair's kernel-gradient factor at the start of a
         step (8 bytes a pair, about 1.1 KiB a particle more at ``h = 1.5 dx``) instead of
