@@ -205,8 +205,11 @@ def test_steep_flume_high_speed_impact():
 
 def test_long_flume_run_without_energy_drift():
     """100,000 steps of the flume (dx = 0.02 m): the total energy (kinetic, potential,
-    elastic) never grows by more than 1% of what has been dissipated so far. Needs the
-    artificial viscosity: without it the largest rise is 1.27% (measured)."""
+    elastic) never grows by more than 1% of what has been dissipated so far, and no
+    particle ends inside a wall (the sand that spills over the impact wall leaves the
+    reconstructed flume's end, by design). Needs the artificial viscosity: without it a
+    particle ends inside a wall (the largest energy rise then 0.05%; 1.27% with the
+    geostatic start before its correction, measured)."""
     sim = scenes.flume_impact(friction_angle=35.0, particle_spacing=DX,
                               artificial_viscosity=VISCOSITY)
     e0 = measure.total_energy(sim)
@@ -220,6 +223,7 @@ def test_long_flume_run_without_energy_drift():
         if dissipated > 0:
             worst = max(worst, (e - lowest) / dissipated)
     assert np.all(np.isfinite(sim.positions))
+    assert sim.diagnostics()["inside_walls"] == 0
     assert worst <= 0.01, worst
     assert e0 - lowest > 0
 
