@@ -275,3 +275,18 @@ def test_a_scene_records_the_material_its_sediment_got():
 def test_an_element_test_start_out_of_the_elastic_range_names_its_parameter(call, name):
     with pytest.raises(ParameterError, match=f"`{name}`.*elastic range"):
         call(granusph.DruckerPrager(**SAND))
+
+
+@pytest.mark.parametrize("driver", [
+    lambda m: granusph.triaxial_compression(m, confining_pressure=1e5),
+    lambda m: granusph.simple_shear(m, normal_stress=1e4),
+])
+def test_element_tests_take_a_material(driver):
+    with pytest.raises(InputError, match="`material`"):
+        driver("sand")
+
+
+def test_mobilised_friction_refuses_non_finite_stresses():
+    stress = np.full((2, 3, 3), np.nan)
+    with pytest.raises(ParameterError, match="`stress`"):
+        measure.mobilised_friction(stress)

@@ -14,6 +14,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from . import _core
 from .errors import ConvergenceError, InputError, ParameterError
 from .material import DruckerPrager
 from .simulation import _count
@@ -88,6 +89,11 @@ def _solve_stretch(residual: Callable[[float], float], guess: float, scale: floa
                            "(Newton on the free stretch did not converge in 60 iterations)")
 
 
+def _check_material(material):
+    if not isinstance(material, _core.DruckerPrager):
+        raise InputError(f"`material` must be a granusph.DruckerPrager, got {material!r}")
+
+
 def _check_driver(name: str, value: float, lo: float, allowed: str):
     if not (np.isfinite(value) and value > lo):
         raise ParameterError(f"invalid parameter `{name}` = {value}: must be {allowed}")
@@ -135,6 +141,7 @@ def triaxial_compression(
         At failure ``q / p`` tends to ``alpha_phi`` (for example
         ``6 sin(phi) / (3 - sin(phi))`` with the compression cone and ``c = 0``).
     """
+    _check_material(material)
     _check_driver("confining_pressure", confining_pressure, 0.0, "> 0 (Pa)")
     _check_driver("axial_strain", axial_strain, 0.0, "> 0")
     increments = _check_increments(increments)
@@ -190,6 +197,7 @@ def simple_shear(
     increments : int, default 200
         Number of increments, >= 1.
     """
+    _check_material(material)
     _check_driver("normal_stress", normal_stress, 0.0, "> 0 (Pa)")
     _check_driver("shear_strain", shear_strain, 0.0, "> 0")
     increments = _check_increments(increments)

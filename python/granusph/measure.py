@@ -307,6 +307,8 @@ def mobilised_friction(stress) -> tuple:
     s = np.asarray(stress, dtype=float)
     if s.ndim != 3 or s.shape[1:] != (3, 3):
         raise ParameterError(f"invalid parameter `stress`: shape {s.shape}, must be (N, 3, 3)")
+    if not np.all(np.isfinite(s)):
+        raise ParameterError("invalid parameter `stress`: has a non-finite entry")
     ev = np.linalg.eigvalsh(0.5 * (s + np.swapaxes(s, 1, 2)))
     s3, s2, s1 = ev[:, 0], ev[:, 1], ev[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
