@@ -105,6 +105,11 @@ def test_bad_thread_count_in_the_environment_is_an_error():
         out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                              text=True, timeout=60).stdout
         assert "error:" in out and "GRANUSPH_NUM_THREADS" in out, (value, out)
+    # Set but empty reads as unset.
+    env = {**os.environ, "GRANUSPH_NUM_THREADS": ""}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0 and "error:" not in out.stdout, out
 
 
 def test_skin_is_named_as_passed():

@@ -409,11 +409,14 @@ fn line_tops<const D: usize>(points: &[VecD<D>], down: &VecD<D>, dx: Real) -> Ve
 /// thousands takes seconds to start and gains nothing.
 pub const MAX_THREADS: usize = 1024;
 
-/// `GRANUSPH_NUM_THREADS`, if set: a thread count from 1 to [`MAX_THREADS`].
+/// `GRANUSPH_NUM_THREADS`, if set and not empty: a thread count from 1 to [`MAX_THREADS`].
 fn threads_from_environment() -> Result<Option<usize>> {
     let Ok(text) = std::env::var("GRANUSPH_NUM_THREADS") else {
         return Ok(None);
     };
+    if text.trim().is_empty() {
+        return Ok(None);
+    }
     match text.trim().parse::<usize>() {
         Ok(n) if (1..=MAX_THREADS).contains(&n) => Ok(Some(n)),
         _ => Err(SphError::InvalidInput(format!(
