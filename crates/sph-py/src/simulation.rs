@@ -168,15 +168,10 @@ impl PySimulation {
         }
         let mut planes = Vec::new();
         for (axis, position) in symmetry_planes.unwrap_or_default() {
-            if axis < 0 {
-                return Err(SphError::InvalidParameter {
-                    name: "symmetry_planes axis",
-                    value: axis as f64,
-                    allowed: "0 to dim - 1",
-                })
-                .py();
-            }
-            planes.push((axis as usize, position));
+            planes.push((
+                crate::count("symmetry_planes axis", axis, "0 to dim - 1")?,
+                position,
+            ));
         }
         let o = Options {
             particle_spacing,
