@@ -349,7 +349,10 @@ fn to_3d<const D: usize>(v: &VecD<D>) -> Vec3 {
 /// The height `-down . x` of the highest of `points` within a horizontal distance (normal
 /// to the unit vector `down`) of `dx/2` of each point, itself included. Cells of `dx/2`
 /// over the horizontal offsets, each scanned from its highest point down to the first
-/// one within reach: on a lattice column that is the column's top at once.
+/// one within reach: on a lattice column that is the column's top at once. Under
+/// inclined gravity a neighbouring cell's higher points out of reach are scanned too,
+/// so the cost grows with the lines' length there (the flume's 6,000 particles: a few
+/// milliseconds).
 fn line_tops<const D: usize>(points: &[VecD<D>], down: &VecD<D>, dx: Real) -> Vec<Real> {
     let reach = 0.5 * dx;
     let height = |x: &VecD<D>| -down.dot(x);
