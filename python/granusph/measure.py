@@ -7,13 +7,6 @@ import numpy as np
 from .errors import ParameterError
 
 
-def _finite(name, value):
-    v = float(value)
-    if not np.isfinite(v):
-        raise ParameterError(f"invalid parameter `{name}` = {value}: must be finite (m)")
-    return v
-
-
 def _origin(name, origin, dim):
     """A 2D origin (a number, x) or a 3D one (a number for both, or (x, y)), in m."""
     o = np.asarray(origin, dtype=float)
@@ -147,7 +140,7 @@ def runout(sim, *, origin: float = 0.0, threshold: float = DEFAULT_DEPOSIT_THRES
     (the mean of both) or ``"max"``; ``"auto"`` (default) takes ``"right"`` against a
     symmetry plane normal to x and ``"mean"`` otherwise.
     """
-    origin = _finite("origin", origin)
+    origin = float(_origin("origin", origin, 2))
     if side == "auto":
         side = "right" if any(axis == 0 for axis, _ in sim.symmetry_planes) else "mean"
     x = sim.positions[:, 0] - origin

@@ -23,10 +23,15 @@ def _points(name: str, a, dim: int) -> np.ndarray:
     return arr
 
 
+def _is_real(x) -> bool:
+    """A real number (Python or numpy), not a bool or a string."""
+    return isinstance(x, (int, float, np.integer, np.floating)) \
+        and not isinstance(x, (bool, np.bool_))
+
+
 def _count(name: str, n, minimum: int = 0, unit: str = "steps") -> int:
     """A whole number ``n >= minimum``: an integer, or a float with no fraction."""
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, float, np.integer, np.floating)) \
-            or not np.isfinite(n) or n != int(n) or n < minimum:
+    if not (_is_real(n) and np.isfinite(n) and n == int(n) and n >= minimum):
         raise ParameterError(f"invalid parameter `{name}` = {n!r}: must be a whole number "
                              f">= {minimum} ({unit})")
     return int(n)
@@ -196,13 +201,10 @@ class Simulation(_core.Simulation):
         Ctrl-C is honoured between chunks. ``progress`` prints a line per chunk to
         stderr; ``callback(sim)`` is called after each chunk.
         """
-        if isinstance(until, (bool, np.bool_)) or not isinstance(until, (int, float, np.number)) \
-                or not np.isfinite(until):
+        if not (_is_real(until) and np.isfinite(until)):
             raise ParameterError(f"invalid parameter `until` = {until!r}: must be a finite "
                                  "number (s)")
-        if isinstance(chunk_seconds, (bool, np.bool_)) \
-                or not isinstance(chunk_seconds, (int, float, np.number)) \
-                or not (np.isfinite(chunk_seconds) and chunk_seconds > 0):
+        if not (_is_real(chunk_seconds) and np.isfinite(chunk_seconds) and chunk_seconds > 0):
             raise ParameterError(f"invalid parameter `chunk_seconds` = {chunk_seconds!r}: "
                                  "must be > 0 (s of wall time)")
         if callback is not None and not callable(callback):
