@@ -112,6 +112,14 @@ def test_bad_thread_count_in_the_environment_is_an_error():
     assert out.returncode == 0 and "error:" not in out.stdout, out
 
 
+@pytest.mark.parametrize("kappa", [-0.1, 1.5, float("nan")])
+def test_wall_contact_out_of_range_is_refused(kappa):
+    with pytest.raises(ParameterError, match="wall_contact") as info:
+        granusph.Simulation(2, particle_spacing=0.1, wall_contact=kappa)
+    assert info.value.parameter == "wall_contact"
+    assert "[0, 1]" in str(info.value)
+
+
 def test_skin_is_named_as_passed():
     with pytest.raises(ParameterError, match="`skin`") as info:
         granusph.Simulation(2, particle_spacing=0.1, skin=2.0)

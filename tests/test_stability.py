@@ -203,15 +203,36 @@ def test_steep_flume_high_speed_impact():
     assert r["impulse_error_exact"] < 1e-9, r["impulse_error_exact"]
 
 
-def test_long_flume_run_without_energy_drift():
+#: Wall contact stiffness (a fraction of Young's modulus) where a case needs the walls to
+#: hold thin, stress-free sand (measured, stability.md).
+WALL_CONTACT = 0.1
+
+
+def test_steep_flume_with_wall_contact_keeps_the_sand_out_of_the_walls():
+    """The 65 deg flume without viscosity: one particle ends inside the bed (measured
+    with the storage order on and off); with the wall contact none does, and the walls'
+    impulse, the contact forces included, still closes the momentum balance to
+    round-off. The peak force moves by under 0.1% (measured: 1,160.8 -> 1,161.1 N)."""
+    r = validation.run_flume(35.0, particle_spacing=DX, duration=1.2, slope=65.0,
+                             wall_contact=WALL_CONTACT)
+    assert r["diagnostics"]["escaped"] == 0
+    assert r["diagnostics"]["inside_walls"] == 0
+    assert r["impulse_error"] < 0.05
+    assert r["impulse_error_exact"] < 1e-9, r["impulse_error_exact"]
+
+
+@pytest.mark.parametrize("option", [dict(artificial_viscosity=VISCOSITY),
+                                    dict(wall_contact=WALL_CONTACT)],
+                         ids=["viscosity", "wall_contact"])
+def test_long_flume_run_without_energy_drift(option):
     """100,000 steps of the flume (dx = 0.02 m): the total energy (kinetic, potential,
-    elastic) never grows by more than 1% of what has been dissipated so far, and no
-    particle ends inside a wall (the sand that spills over the impact wall leaves the
-    reconstructed flume's end, by design). Needs the artificial viscosity: without it a
-    particle ends inside a wall (the largest energy rise then 0.05%; 1.27% with the
-    geostatic start before its correction, measured)."""
-    sim = scenes.flume_impact(friction_angle=35.0, particle_spacing=DX,
-                              artificial_viscosity=VISCOSITY)
+    elastic, and the wall contact's springs) never grows by more than 1% of what has
+    been dissipated so far, and no particle ends inside a wall (the sand that spills
+    over the impact wall leaves the reconstructed flume's end, by design). Needs an
+    option: without one a particle ends inside a wall (the largest energy rise then
+    0.05%; 1.27% with the geostatic start before its correction, measured). Either the
+    artificial viscosity or the wall contact does (largest rise 0.16% with the latter)."""
+    sim = scenes.flume_impact(friction_angle=35.0, particle_spacing=DX, **option)
     e0 = measure.total_energy(sim)
     lowest = e0
     worst = 0.0
@@ -230,22 +251,24 @@ def test_long_flume_run_without_energy_drift():
 
 @pytest.fixture(scope="module")
 def coarse_3d_column():
-    """3D, a = 2, quarter cylinder at dx = 0.04 m (r0 = 5 dx), run to rest."""
-    sim = scenes.axisymmetric_collapse(aspect=2.0, particle_spacing=0.04,
-                                       artificial_viscosity=VISCOSITY)
+    """3D, a = 2, quarter cylinder at dx = 0.04 m (r0 = 5 dx), run to rest, without
+    options."""
+    sim = scenes.axisymmetric_collapse(aspect=2.0, particle_spacing=0.04)
     peak = run_to_rest(sim, 3.5 * np.sqrt(0.4 / 9.81) + 1.0)
     return sim, peak
 
 
 def test_coarse_3d_column_runs_to_rest(coarse_3d_column):
-    """Needs the artificial viscosity: without it 4 particles end inside the floor
-    (measured)."""
+    """Runs clean without options (re-measured 2026-12-18: at rest by 1e-4 of the peak
+    kinetic energy at t = 0.90 s, nothing inside the floor or escaped, with the storage
+    order on and off). When first measured, 2026-12-12, 4 particles ended inside the
+    floor without the viscosity, which this test then used."""
     sim, peak = coarse_3d_column
     assert measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-3)
     assert_healthy(sim)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the settled 3D deposit reads 0.50, the "
+@pytest.mark.xfail(strict=True, reason="measured: the settled 3D deposit reads 0.60, the "
                    "zig-zag of every deposit that has flowed (the a = 10 column above); "
                    "see docs/stability.md")
 def test_coarse_3d_deposit_stress_field_has_no_checkerboard(coarse_3d_column):

@@ -275,9 +275,11 @@ def checkerboard_index(sim, *, threshold: float = DEFAULT_DEPOSIT_THRESHOLD) -> 
 
 
 def total_energy(sim) -> float:
-    """Kinetic plus gravitational plus stored elastic energy of the sediment (J; J/m in
-    2D). Plastic flow dissipates it; it must never grow by more than round-off."""
-    return float(sim.kinetic_energy() + sim.potential_energy() + sim.elastic_energy())
+    """Kinetic plus gravitational plus stored elastic energy of the sediment, with the
+    wall contact's springs where ``wall_contact`` is on (J; J/m in 2D). Plastic flow
+    dissipates it; it must never grow by more than round-off."""
+    return float(sim.kinetic_energy() + sim.potential_energy() + sim.elastic_energy()
+                 + sim.contact_energy())
 
 
 def mobilised_friction(stress) -> tuple:

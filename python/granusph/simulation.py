@@ -93,6 +93,16 @@ class Simulation(_core.Simulation):
         about 1.1x faster. Results are the same bit for bit either way. Off by default to
         keep 3D at about 1.4 KiB a particle; 2D always stores them (its pairs cost 8
         bytes, which it repays in every pass).
+    wall_contact : float, default 0
+        Contact stiffness ``kappa`` in [0, 1] between sediment and wall particles, a
+        fraction of the sediment's Young's modulus; 0 (default) is none, as in the seed.
+        A sediment particle closer to a wall particle than ``r_c = 0.2153 H`` (the
+        distance at which the kernel gradient peaks, 0.646 dx at ``h = 1.5 dx``; closer
+        than that the kernel's own repulsion weakens as the pair closes) is pushed away by
+        a spring ``F = kappa E dx^(dim-2) (r_c - r)`` (N; N/m in 2D). The walls feel the
+        opposite force (``wall_forces``, ``wall_impulses``); the springs' energy is
+        ``contact_energy()``. Nothing changes where no particle comes that close to a
+        wall. What it changes is measured in docs/stability.md.
     threads : int, optional
         Worker threads of this simulation (its own pool); default
         ``GRANUSPH_NUM_THREADS`` or all cores. Results do not depend on it.

@@ -42,6 +42,13 @@ pub const MAX_SAFE_CFL: Real = 0.6;
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
 
+/// The largest wall-contact stiffness `kappa` ([`Config::wall_contact`]).
+pub const MAX_WALL_CONTACT: Real = 1.0;
+
+/// The wall contact's range as a fraction of the support `H`: where the kernel gradient
+/// peaks ([`crate::kernel::GRADIENT_PEAK_Q`]).
+pub const WALL_CONTACT_FRACTION: Real = crate::kernel::GRADIENT_PEAK_Q;
+
 /// Settings of a simulation (SI units).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config<const D: usize> {
@@ -87,6 +94,17 @@ pub struct Config<const D: usize> {
     /// bit for bit either way. 2D always stores them. `false` (default) keeps a 3D scene
     /// within about 1.4 KiB a particle.
     pub store_kernel_gradients: bool,
+    /// Contact stiffness between sediment and wall particles, as a fraction `kappa` of
+    /// the sediment's Young's modulus; 0 (default) is none, as in the seed paper. A
+    /// sediment particle closer than [`WALL_CONTACT_FRACTION`]` H` to a wall particle
+    /// (the distance at which the kernel gradient peaks, about 0.65 dx at `h = 1.5 dx`;
+    /// closer than that the kernel's own repulsion weakens as the pair closes) is pushed
+    /// away by a spring `F = kappa E dx^(D-2) (r_c - r)` along the pair (N; N/m in plane
+    /// strain). The walls feel the opposite force, in `wall_forces` and `wall_impulses`;
+    /// the springs' energy is [`Simulation::contact_energy`]. Values in [0, 1]: at
+    /// `kappa = 1` one contact's frequency is that of a lattice bond, well inside the
+    /// time step's limit (docs/stability.md).
+    pub wall_contact: Real,
 }
 
 impl<const D: usize> Config<D> {
@@ -110,6 +128,7 @@ impl<const D: usize> Config<D> {
             artificial_viscosity: (0.0, 0.0),
             gravity_ramp: 0.0,
             store_kernel_gradients: false,
+            wall_contact: 0.0,
         }
     }
 
@@ -148,6 +167,12 @@ impl<const D: usize> Config<D> {
             self.gravity_ramp,
             self.gravity_ramp >= 0.0,
             ">= 0 (s)",
+        )?;
+        check(
+            "wall_contact",
+            self.wall_contact,
+            (0.0..=MAX_WALL_CONTACT).contains(&self.wall_contact),
+            "in [0, 1] (a fraction of Young's modulus)",
         )?;
         check(
             "skin_fraction",
@@ -1511,11 +1536,77 @@ impl<const D: usize> Simulation<D> {
             *f *= to_force;
         }
         let (alpha, beta) = self.config.artificial_viscosity;
+        let mut a = sum / sed.density[i];
         if alpha > 0.0 || beta > 0.0 {
-            sum / sed.density[i] + self.viscous_acceleration(i, alpha, beta, wall_force)
-        } else {
-            sum / sed.density[i]
+            a += self.viscous_acceleration(i, alpha, beta, wall_force);
         }
+        if self.config.wall_contact > 0.0 {
+            a += self.wall_contact_acceleration(i, wall_force);
+        }
+        a
+    }
+
+    /// The wall contact's spring constant for sediment particle `i` (N/m; N/m per m
+    /// in plane strain): `kappa E dx^(D-2)` ([`Config::wall_contact`]).
+    #[inline]
+    fn wall_contact_stiffness(&self, i: usize) -> Real {
+        let material = &self.materials[self.sediment.material[i] as usize];
+        self.config.wall_contact
+            * material.params().youngs_modulus
+            * self.config.particle_spacing.powi(D as i32 - 2)
+    }
+
+    /// Calls `visit(w, x_i - x_w, r_c - r)` for each wall particle `w` inside the wall
+    /// contact's range `r_c` of sediment particle `i`.
+    #[inline]
+    fn for_each_wall_contact(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>, Real)) {
+        let range = WALL_CONTACT_FRACTION * self.kernel.support_radius();
+        let xi = self.sediment.position[i];
+        // The Verlet list holds every wall particle within the support at the current
+        // positions, start of step or end.
+        for &w in self.neighbors.sediment_wall.of(i) {
+            let xiw = xi - self.walls.position[w as usize];
+            let r2 = xiw.norm_squared();
+            if r2 < range * range {
+                visit(w as usize, xiw, range - r2.sqrt());
+            }
+        }
+    }
+
+    /// The wall contact's acceleration of sediment particle `i` ([`Config::wall_contact`]);
+    /// its forces are added to `wall_force` by wall group.
+    #[inline(never)]
+    fn wall_contact_acceleration(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
+        let k = self.wall_contact_stiffness(i);
+        let mut force = VecD::<D>::zeros();
+        self.for_each_wall_contact(i, |w, xiw, overlap| {
+            let r = xiw.norm();
+            // A sediment particle exactly on a wall particle has no direction to be
+            // pushed in; it is reported by the inside-wall count.
+            if r > 0.0 {
+                let f = xiw * (k * overlap / r);
+                force += f;
+                wall_force[self.walls.group[w] as usize] += f;
+            }
+        });
+        force / self.sediment.mass[i]
+    }
+
+    /// The energy stored in the wall contact's springs, `sum k (r_c - r)^2 / 2` over the
+    /// sediment–wall pairs in contact (J; J/m in 2D; 0 without [`Config::wall_contact`]).
+    /// It belongs to the total energy with the elastic energy. Builds the neighbour
+    /// lists if no step has yet.
+    pub fn contact_energy(&mut self) -> Result<Real> {
+        if self.config.wall_contact <= 0.0 {
+            return Ok(0.0);
+        }
+        self.prepare()?;
+        let mut energy = 0.0;
+        for i in 0..self.sediment.len() {
+            let k = self.wall_contact_stiffness(i);
+            self.for_each_wall_contact(i, |_, _, overlap| energy += 0.5 * k * overlap * overlap);
+        }
+        Ok(energy)
     }
 
     /// [`crate::pair_sums::momentum`] of the particle at `xi` with stress `pi` over its
@@ -2935,6 +3026,67 @@ mod tests {
             assert!(err.contains("`threads`") && err.contains("1024"), "{err}");
         }
         assert!(Simulation::<2>::new(Config::new(0.02), Some(2)).is_ok());
+    }
+
+    #[test]
+    fn wall_contact_out_of_range_is_refused() {
+        for kappa in [-0.1, 1.5, Real::NAN, Real::INFINITY] {
+            let mut config = Config::<2>::new(0.02);
+            config.wall_contact = kappa;
+            let err = Simulation::<2>::new(config, Some(1))
+                .err()
+                .expect("refused")
+                .to_string();
+            assert!(
+                err.contains("wall_contact") && err.contains("[0, 1]"),
+                "{err}"
+            );
+        }
+    }
+
+    /// A particle 0.44 dx above a wall's face and one far from the wall, without gravity,
+    /// stress-free: the contact adds exactly its spring's acceleration to the first, the
+    /// opposite force to the wall, and nothing to the second.
+    #[test]
+    fn wall_contact_pushes_sediment_out_of_walls_and_the_walls_feel_it() {
+        let dx = 0.02;
+        let near = VecD::<2>::new(4.6 * dx, 0.05 * dx);
+        let far = VecD::<2>::new(4.5 * dx, 5.0 * dx);
+        let scene = |kappa: Real| {
+            let mut config = Config::<2>::new(dx);
+            config.gravity = VecD::<2>::zeros();
+            config.wall_contact = kappa;
+            let mut sim = Simulation::<2>::new(config, Some(1)).unwrap();
+            sim.add_wall(&lattice(10, 3, dx, -3.0 * dx), WallMotion::fixed())
+                .unwrap();
+            sim.add_sediment(&[near, far], sand(), InitialStress::None)
+                .unwrap();
+            sim.prepare().unwrap();
+            sim
+        };
+        let (mut off, mut on) = (scene(0.0), scene(0.1));
+        assert_eq!(off.contact_energy().unwrap(), 0.0);
+        let wall = VecD::<2>::new(4.5 * dx, -0.5 * dx);
+        let r = (near - wall).norm();
+        let range = WALL_CONTACT_FRACTION * 3.0 * dx;
+        assert!(r < range && (r - 0.559 * dx).abs() < 0.001 * dx, "{r}");
+        let k = 0.1 * sand().params().youngs_modulus;
+        let spring = (near - wall) * (k * (range - r) / r);
+        let by_insertion = |sim: &Simulation<2>| sim.in_insertion_order(&sim.sediment.acceleration);
+        let (a_off, a_on) = (by_insertion(&off), by_insertion(&on));
+        let mass = off.sediment.mass[0];
+        let expected = spring / mass;
+        assert!(expected[1] > 5.0 * expected[0].abs());
+        assert!(
+            ((a_on[0] - a_off[0]) - expected).norm() < 1e-9 * expected.norm(),
+            "{:?} against {expected:?}",
+            a_on[0] - a_off[0]
+        );
+        assert_eq!(a_on[1], a_off[1]);
+        let force = on.wall_forces()[0] - off.wall_forces()[0];
+        assert!((force - spring).norm() < 1e-9 * spring.norm(), "{force:?}");
+        let energy = 0.5 * k * (range - r) * (range - r);
+        assert!((on.contact_energy().unwrap() - energy).abs() < 1e-12 * energy);
     }
 
     #[test]

@@ -80,6 +80,7 @@ struct Options {
     artificial_viscosity: (f64, f64),
     gravity_ramp: f64,
     store_kernel_gradients: bool,
+    wall_contact: f64,
     threads: Option<usize>,
 }
 
@@ -109,6 +110,7 @@ fn build<const D: usize>(o: Options) -> Result<Simulation<D>> {
     c.artificial_viscosity = o.artificial_viscosity;
     c.gravity_ramp = o.gravity_ramp;
     c.store_kernel_gradients = o.store_kernel_gradients;
+    c.wall_contact = o.wall_contact;
     c.symmetry_planes = o
         .symmetry_planes
         .iter()
@@ -126,7 +128,7 @@ pub struct PySimulation {
 #[pymethods]
 impl PySimulation {
     #[new]
-    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, reorder=true, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, store_kernel_gradients=false, threads=None))]
+    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, reorder=true, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, store_kernel_gradients=false, wall_contact=0.0, threads=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dim: i64,
@@ -144,6 +146,7 @@ impl PySimulation {
         artificial_viscosity: (f64, f64),
         gravity_ramp: f64,
         store_kernel_gradients: bool,
+        wall_contact: f64,
         threads: Option<i64>,
     ) -> PyResult<Self> {
         let threads = match threads {
@@ -188,6 +191,7 @@ impl PySimulation {
             artificial_viscosity,
             gravity_ramp,
             store_kernel_gradients,
+            wall_contact,
             threads,
         };
         let inner = match dim {
@@ -327,6 +331,11 @@ impl PySimulation {
     fn artificial_viscosity(&self) -> (f64, f64) {
         with_sim!(&self.inner, s => s.config().artificial_viscosity)
     }
+    /// Wall-contact stiffness kappa, a fraction of Young's modulus; 0 is none.
+    #[getter]
+    fn wall_contact(&self) -> f64 {
+        with_sim!(&self.inner, s => s.config().wall_contact)
+    }
     /// Mirror symmetry planes as (axis, position) pairs.
     #[getter]
     fn symmetry_planes(&self) -> Vec<(usize, f64)> {
@@ -442,6 +451,11 @@ impl PySimulation {
     /// Stored elastic (Hencky) energy of the sediment (J; J/m in 2D).
     fn elastic_energy(&self) -> f64 {
         with_sim!(&self.inner, s => s.elastic_energy())
+    }
+    /// Energy stored in the wall contact's springs (J; J/m in 2D); 0 without
+    /// `wall_contact`.
+    fn contact_energy(&mut self) -> PyResult<f64> {
+        with_sim!(&mut self.inner, s => s.contact_energy()).py()
     }
     /// Gravitational potential energy -sum m g.x of the sediment (J; J/m in 2D).
     fn potential_energy(&self) -> f64 {

@@ -5,7 +5,7 @@
 
 mod wendland;
 
-pub use wendland::WendlandC6;
+pub use wendland::{WendlandC6, GRADIENT_PEAK_Q};
 
 use crate::math::{Real, VecD};
 

@@ -79,6 +79,12 @@ impl WendlandC6 {
     }
 }
 
+/// `q = r/H` at which the gradient's magnitude `|F(r)| r` peaks: the root in (0, 1) of
+/// `160 q^3 + 15 q^2 - 6 q - 1` (the derivative of `q (1-q)^7 (1 + 7q + 16q^2)` over
+/// `(1-q)^6`); about 0.646 dx at `h = 1.5 dx`. Closer than this a pair's kernel gradient
+/// weakens as the pair closes.
+pub const GRADIENT_PEAK_Q: Real = 0.215_286_037_874_699_13;
+
 impl Kernel for WendlandC6 {
     #[inline]
     fn support_radius(&self) -> Real {
@@ -202,6 +208,21 @@ mod tests {
             assert_eq!(k.gradient_factor(r), 0.0);
         }
         assert!(k.value(0.0599) > 0.0);
+    }
+
+    #[test]
+    fn gradient_peak_is_where_the_gradient_is_largest() {
+        let q = GRADIENT_PEAK_Q;
+        assert!((160.0 * q * q * q + 15.0 * q * q - 6.0 * q - 1.0).abs() < 1e-14);
+        let k = WendlandC6::new(2, 1.0).unwrap();
+        let h = k.support_radius();
+        let magnitude = |q: f64| -k.gradient_factor(q * h) * q * h;
+        let peak = magnitude(q);
+        for k in 1..1000 {
+            let other = k as f64 / 1000.0;
+            assert!(magnitude(other) <= peak * (1.0 + 1e-15), "q = {other}");
+        }
+        assert!(magnitude(q - 1e-4) < peak && magnitude(q + 1e-4) < peak);
     }
 
     #[test]
