@@ -36,10 +36,11 @@ def main(argv=None):
           f"{r['peak_force_eq41']:.1f} N")
     print(f"impulse balance error {r['impulse_error']:.2%}; {r['wedge_particles']} particles "
           f"at rest against the wall")
-    if "rerun_with_viscosity" in r:
-        rerun = r["rerun_with_viscosity"]
-        print(f"run with artificial viscosity {tuple(rerun['viscosity'])}: without it the "
-              f"run stopped ({rerun['reason']}; docs/validation.md, section 3)")
+    if "rerun_with_options" in r:
+        rerun = r["rerun_with_options"]
+        options = ", ".join(f"{k}={v}" for k, v in rerun["options"].items())
+        print(f"run with {options}: without them the run stopped ({rerun['reason']}; "
+              f"docs/validation.md, section 3)")
     print(f"wrote {pathlib.Path(args.output) / 'flume'}")
     return r
 

@@ -112,12 +112,15 @@ def test_bad_thread_count_in_the_environment_is_an_error():
     assert out.returncode == 0 and "error:" not in out.stdout, out
 
 
-@pytest.mark.parametrize("kappa", [-0.1, 1.5, float("nan")])
-def test_wall_contact_out_of_range_is_refused(kappa):
-    with pytest.raises(ParameterError, match="wall_contact") as info:
-        granusph.Simulation(2, particle_spacing=0.1, wall_contact=kappa)
-    assert info.value.parameter == "wall_contact"
-    assert "[0, 1]" in str(info.value)
+@pytest.mark.parametrize("name, value, allowed", [
+    ("wall_contact", -0.1, "[0, 1]"), ("wall_contact", 1.5, "[0, 1]"),
+    ("wall_contact", float("nan"), "[0, 1]"), ("min_density_ratio", -0.1, "[0, 1)"),
+    ("min_density_ratio", 1.0, "[0, 1)"), ("min_density_ratio", float("nan"), "[0, 1)")])
+def test_hard_case_options_out_of_range_are_refused(name, value, allowed):
+    with pytest.raises(ParameterError, match=name) as info:
+        granusph.Simulation(2, particle_spacing=0.1, **{name: value})
+    assert info.value.parameter == name
+    assert allowed in str(info.value)
 
 
 def test_skin_is_named_as_passed():

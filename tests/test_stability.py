@@ -187,6 +187,36 @@ def test_block_pulled_apart_over_an_edge():
     assert min_spacing(sim.positions) > 0.25 * DX
 
 
+def test_density_floor_holds_torn_sand_at_its_floor():
+    """The block torn over the ledge (above) with ``min_density_ratio=0.5``: the sand
+    that passes through the apex dilates to 0.35 rho_0 by t = 0.8 s without the floor
+    (measured); with it no particle is below 0.5 rho_0 and some sit within 1% of it."""
+    rho0 = 2016.0
+    sim = granusph.Simulation(2, particle_spacing=DX, min_density_ratio=0.5)
+    sim.add_wall(scenes.box([-0.2, 0.3], [0.0, 0.32], DX, 3, sides=[False]))
+    sim.add_wall(scenes.floor(-0.6, 1.5, DX, 3))
+    sim.add_sediment(scenes.block([-0.2, 0.32], [0.2, 0.42], DX), sand(), initial_stress="none")
+    sim.run(0.8, progress=False)
+    assert_healthy(sim)
+    rho = sim.density
+    assert rho.min() >= 0.5 * rho0
+    assert np.sum(rho < 0.505 * rho0) >= 1
+
+
+def test_seed_flume_at_its_resolution_runs_with_the_rerun_options():
+    """The seed's 45 deg flume at its own resolution (dx = 0.01 m, phi = 35 deg) stops
+    at t = 1.65 s without options, after particles torn to the apex dilate to 2-8% of
+    rho_0 (measured; docs/stability.md, "The density floor"). With the options the
+    validation suite reruns such a case with (the density floor and the wall contact)
+    it runs past that point, clean, and the impulse balance closes."""
+    r = validation.run_flume(35.0, particle_spacing=0.01, duration=2.0,
+                             **validation.RERUN_OPTIONS)
+    assert r["diagnostics"]["inside_walls"] == 0
+    assert r["peak_force"] > 0 and r["wedge_particles"] > 0
+    assert r["impulse_error"] < 0.05
+    assert r["impulse_error_exact"] < 1e-9, r["impulse_error_exact"]
+
+
 def test_steep_flume_high_speed_impact():
     """The flume at 65 deg (dx = 0.02 m, 1.2 s): a faster impact than the seed's 45.
     Needs the artificial viscosity (or half the time step): without it, at cfl 0.2, the

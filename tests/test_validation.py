@@ -331,36 +331,38 @@ def test_resolution_studies_are_plotted(tmp_path):
         assert (tmp_path / name).stat().st_size > 5000
 
 
-def test_a_case_that_stops_unstable_is_rerun_with_viscosity_and_marked(tmp_path, monkeypatch):
+def test_a_case_that_stops_unstable_is_rerun_with_options_and_marked(tmp_path, monkeypatch):
     """A run of the suite that stops unstable without options is run again with the
-    hard cases' viscosity, and the result and results.md say so with the diagnosis; one
-    that had the viscosity already is not retried."""
+    density floor and the wall contact, and the result and results.md say so with the
+    diagnosis; one that had options already is not retried."""
     real = validation.run_flume
     calls = []
 
-    def unstable_without_viscosity(*args, **kw):
-        calls.append(kw.get("artificial_viscosity"))
-        if "artificial_viscosity" not in kw:
+    def unstable_without_options(*args, **kw):
+        options = {k: kw[k] for k in validation.RERUN_OPTIONS if k in kw}
+        calls.append(options)
+        if not options:
             raise granusph.InstabilityError("simulation went unstable at step 7, particle 3")
         return real(*args, **kw)
 
-    monkeypatch.setattr(validation, "run_flume", unstable_without_viscosity)
+    monkeypatch.setattr(validation, "run_flume", unstable_without_options)
     case = dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.05)
     results = validation.run_suite([case], tmp_path, echo=lambda *_: None)
-    assert calls == [None, validation.RERUN_VISCOSITY]
-    rerun = results[0]["rerun_with_viscosity"]
-    assert tuple(rerun["viscosity"]) == validation.RERUN_VISCOSITY
+    assert calls == [{}, validation.RERUN_OPTIONS]
+    rerun = results[0]["rerun_with_options"]
+    assert rerun["options"] == validation.RERUN_OPTIONS
     assert rerun["reason"] == "simulation went unstable at step 7, particle 3"
     md = (tmp_path / "results.md").read_text()
-    assert "Rerun with artificial viscosity" in md and "step 7, particle 3" in md
+    assert "Rerun with options" in md and "step 7, particle 3" in md
+    assert "min_density_ratio=0.25" in md
 
     def always_unstable(*args, **kw):
         raise granusph.InstabilityError("unstable anyway")
 
     monkeypatch.setattr(validation, "run_flume", always_unstable)
-    with pytest.raises(granusph.InstabilityError, match="unstable anyway"):
-        validation.run_suite([dict(case, artificial_viscosity=(0.1, 0.0))], tmp_path,
-                             echo=lambda *_: None)
+    for options in (dict(artificial_viscosity=(0.1, 0.0)), dict(wall_contact=0.5)):
+        with pytest.raises(granusph.InstabilityError, match="unstable anyway"):
+            validation.run_suite([dict(case, **options)], tmp_path, echo=lambda *_: None)
 
 
 def test_a_particle_crossing_a_symmetry_plane_is_replaced_by_its_image():

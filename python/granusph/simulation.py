@@ -103,6 +103,14 @@ class Simulation(_core.Simulation):
         opposite force (``wall_forces``, ``wall_impulses``); the springs' energy is
         ``contact_energy()``. Nothing changes where no particle comes that close to a
         wall. What it changes is measured in docs/stability.md.
+    min_density_ratio : float, default 0
+        The lowest density a sediment particle may take, as a fraction in [0, 1) of its
+        reference density ``rho_0``; 0 (default) is none, as in the seed (Eq. 26,
+        ``rho_{n+1} = rho_n / det f``, alone). A particle that Eq. 26 would take below
+        it keeps ``min_density_ratio rho_0``, so its volume ``m / rho`` in every sum stays
+        within ``1 / min_density_ratio`` of its reference volume. Particles that pass
+        through the apex again and again otherwise dilate without bound (to 2% of
+        ``rho_0`` in the 45° flume). What it changes is measured in docs/stability.md.
     threads : int, optional
         Worker threads of this simulation (its own pool); default
         ``GRANUSPH_NUM_THREADS`` or all cores. Results do not depend on it.

@@ -421,15 +421,16 @@ def _markdown(results: List[Dict]) -> str:
                 f"{r['peak_force_instantaneous']:.1f} | "
                 f"{r['peak_force_eq41']:.1f} | {r['impulse_error']:.2%} | "
                 f"{r.get('impulse_error_exact', float('nan')):.1e} | {r['wedge_particles']} |")
-    reruns = [r for r in results if "rerun_with_viscosity" in r]
+    reruns = [r for r in results if "rerun_with_options" in r]
     if reruns:
-        lines += ["", "Rerun with artificial viscosity, after stopping unstable without it:"]
+        lines += ["", "Rerun with options, after stopping unstable without them:"]
         for r in reruns:
             what = (f"flume phi = {r['friction_angle']:g}" if r["case"] == "flume" else
                     f"{r['case']} a = {r['aspect']:g}, phi = {r['friction_angle']:g}")
-            rerun = r["rerun_with_viscosity"]
-            lines.append(f"- {what}, dx = {r['particle_spacing']:g} m: viscosity "
-                         f"{tuple(rerun['viscosity'])}; without it: {rerun['reason']}")
+            rerun = r["rerun_with_options"]
+            options = ", ".join(f"{k}={v}" for k, v in rerun["options"].items())
+            lines.append(f"- {what}, dx = {r['particle_spacing']:g} m: {options}; "
+                         f"without them: {rerun['reason']}")
     return "\n".join(lines) + "\n"
 
 
@@ -660,26 +661,29 @@ def full_cases() -> List[Dict]:
     return cases
 
 
-#: The artificial viscosity (Monaghan alpha, beta) with which the suite reruns a case
-#: that stopped unstable without options: the value the hard cases that need it use
-#: (docs/stability.md).
-RERUN_VISCOSITY = (0.05, 0.0)
+#: The options with which the suite reruns a case that stopped unstable without
+#: options: the density floor and the wall contact, which change nothing where no
+#: particle dilates below a quarter of rho_0 or comes within 0.646 dx of a wall (the
+#: columns and cylinders of the suite, bit for bit), and with which the 45° flume runs
+#: at every friction angle and at both of its resolutions (docs/stability.md). The
+#: artificial viscosity also steadies it but shortens the columns' runouts.
+RERUN_OPTIONS = dict(min_density_ratio=0.25, wall_contact=0.1)
 
 
 def _run_case(runner, spec: Dict, threads: Optional[int], echo) -> Dict:
     """``runner(**spec)``; a run without options that stops unstable is rerun with
-    :data:`RERUN_VISCOSITY`, and the result says so (``rerun_with_viscosity``: the
-    viscosity and the diagnosis of the stop)."""
+    :data:`RERUN_OPTIONS`, and the result says so (``rerun_with_options``: the options
+    and the diagnosis of the stop). A run that had any of those options, or the
+    viscosity, is not retried."""
     try:
         return runner(threads=threads, **spec)
     except InstabilityError as stop:
-        if "artificial_viscosity" in spec:
+        if any(k in spec for k in (*RERUN_OPTIONS, "artificial_viscosity")):
             raise
-        echo(f"{runner.__name__}({spec}) stopped: {stop}; rerunning it with "
-             f"artificial_viscosity={RERUN_VISCOSITY}")
-        result = runner(threads=threads, artificial_viscosity=RERUN_VISCOSITY, **spec)
-        result["rerun_with_viscosity"] = dict(viscosity=list(RERUN_VISCOSITY),
-                                              reason=str(stop))
+        options = ", ".join(f"{k}={v}" for k, v in RERUN_OPTIONS.items())
+        echo(f"{runner.__name__}({spec}) stopped: {stop}; rerunning it with {options}")
+        result = runner(threads=threads, **RERUN_OPTIONS, **spec)
+        result["rerun_with_options"] = dict(options=dict(RERUN_OPTIONS), reason=str(stop))
         return result
 
 
@@ -690,7 +694,7 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
     N >= 2 each column case is an ensemble of N perturbed runs (:func:`run_ensemble`,
     its members in ``processes`` worker processes) and reports means with their one-run
     standard deviations; the flume runs once. A single run that stops unstable is run
-    again with :data:`RERUN_VISCOSITY` and marked (``rerun_with_viscosity``, and a note
+    again with :data:`RERUN_OPTIONS` and marked (``rerun_with_options``, and a note
     under the tables of ``results.md``)."""
     if not (isinstance(ensemble, int) and ensemble >= 1):
         raise ParameterError(f"invalid parameter `ensemble` = {ensemble!r}: must be an "

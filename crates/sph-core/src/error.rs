@@ -32,7 +32,7 @@ pub enum SphError {
         alpha: f64,
     },
     /// A non-finite value appeared during a step: the run is stopped with a diagnosis.
-    #[error("simulation went unstable at step {step}, particle {particle}: {quantity}")]
+    #[error("simulation went unstable at step {step}, particle {particle}: {quantity}{detail}")]
     NonFinite {
         /// Step index (counted from 0) at which the value appeared.
         step: u64,
@@ -41,6 +41,9 @@ pub enum SphError {
         /// What went wrong, and in which quantity, as a clause ("the acceleration is not
         /// finite").
         quantity: &'static str,
+        /// The particle's state at the start of that step (position, density), and a
+        /// remedy where one is known, as a clause starting with "; " (may be empty).
+        detail: String,
     },
 }
 

@@ -42,6 +42,10 @@ pub const MAX_SAFE_CFL: Real = 0.6;
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
 
+/// Below this density ratio `rho / rho_0` an unstable particle's diagnosis points to
+/// [`Config::min_density_ratio`].
+const DILATED_DENSITY_RATIO: Real = 0.25;
+
 /// The largest wall-contact stiffness `kappa` ([`Config::wall_contact`]).
 pub const MAX_WALL_CONTACT: Real = 1.0;
 
@@ -105,6 +109,12 @@ pub struct Config<const D: usize> {
     /// `kappa = 1` one contact's frequency is that of a lattice bond, well inside the
     /// time step's limit (docs/stability.md).
     pub wall_contact: Real,
+    /// The lowest density a sediment particle may take, as a fraction of its reference
+    /// density `rho_0`; 0 (default) is none, as in the seed paper (Eq. 26 alone). Where
+    /// Eq. 26 would take a particle below it, the particle keeps `min_density_ratio
+    /// rho_0`, so that its volume `m / rho` stays within `1 / min_density_ratio` of its
+    /// reference volume in every sum. Values in [0, 1).
+    pub min_density_ratio: Real,
 }
 
 impl<const D: usize> Config<D> {
@@ -129,6 +139,7 @@ impl<const D: usize> Config<D> {
             gravity_ramp: 0.0,
             store_kernel_gradients: false,
             wall_contact: 0.0,
+            min_density_ratio: 0.0,
         }
     }
 
@@ -173,6 +184,12 @@ impl<const D: usize> Config<D> {
             self.wall_contact,
             (0.0..=MAX_WALL_CONTACT).contains(&self.wall_contact),
             "in [0, 1] (a fraction of Young's modulus)",
+        )?;
+        check(
+            "min_density_ratio",
+            self.min_density_ratio,
+            (0.0..1.0).contains(&self.min_density_ratio),
+            "in [0, 1) (a fraction of the reference density)",
         )?;
         check(
             "skin_fraction",
@@ -1792,10 +1809,26 @@ impl<const D: usize> Simulation<D> {
                 STATUS_STRESS => "the stress or the density is not finite",
                 _ => "the acceleration is not finite",
             };
+            let s = &self.sediment;
+            let ratio = s.density[i] / s.reference_density[i];
+            let x: Vec<String> = s.position[i].iter().map(|c| format!("{c:.4}")).collect();
+            let mut detail = format!(
+                "; at the step's start at ({}) m, density {ratio:.3} rho_0",
+                x.join(", ")
+            );
+            if ratio < DILATED_DENSITY_RATIO && self.config.min_density_ratio == 0.0 {
+                detail += &format!(
+                    ": a particle dilated this far (repeated returns to the apex) weighs \
+                     {:.0} times its reference volume in its neighbours' sums; \
+                     `min_density_ratio` bounds that (docs/stability.md)",
+                    1.0 / ratio
+                );
+            }
             return Err(SphError::NonFinite {
                 step: self.step_count,
                 particle: self.insertion_index[i] as usize,
                 quantity,
+                detail,
             });
         }
         Ok(())
@@ -2074,7 +2107,7 @@ impl<const D: usize> Simulation<D> {
                         let (cofactor, det) = cofactors(&f);
                         let scale = s.density[i] / s.reference_density[i] / det;
                         *p = in_plane(&(u.kirchhoff_stress * cofactor * scale));
-                        *rho = s.density[i] / det;
+                        *rho = self.next_density(i, det);
                         *st = if p.iter().all(|x| x.is_finite()) && rho.is_finite() {
                             STATUS_OK
                         } else {
@@ -2086,6 +2119,20 @@ impl<const D: usize> Simulation<D> {
                 BranchTally::of(i, *branch, *st)
             })
             .reduce(BranchTally::default, BranchTally::merge)
+    }
+
+    /// Eq. 26, `rho_{n+1} = rho_n / det f`, held at or above [`Config::min_density_ratio`]
+    /// `rho_0` (a NaN stays NaN, for the status check).
+    #[inline(always)]
+    fn next_density(&self, i: usize, det: Real) -> Real {
+        let s = &self.sediment;
+        let rho = s.density[i] / det;
+        let floor = self.config.min_density_ratio * s.reference_density[i];
+        if rho < floor {
+            floor
+        } else {
+            rho
+        }
     }
 
     /// The material updates of [`Self::stress_pass`], [`planar::LANES`] particles at a
@@ -2127,7 +2174,7 @@ impl<const D: usize> Simulation<D> {
                         tau[l] = res.kirchhoff_stress(l);
                         branch[l] = res.branch(l);
                         p[l] = MatD::<D>::from_fn(|r, c| res.piola(r, c, l));
-                        rho[l] = s.density[i] / res.det(l);
+                        rho[l] = self.next_density(i, res.det(l));
                         st[l] = if p[l].iter().all(|x| x.is_finite()) && rho[l].is_finite() {
                             STATUS_OK
                         } else {
@@ -3029,19 +3076,56 @@ mod tests {
     }
 
     #[test]
-    fn wall_contact_out_of_range_is_refused() {
-        for kappa in [-0.1, 1.5, Real::NAN, Real::INFINITY] {
-            let mut config = Config::<2>::new(0.02);
-            config.wall_contact = kappa;
-            let err = Simulation::<2>::new(config, Some(1))
-                .err()
-                .expect("refused")
-                .to_string();
-            assert!(
-                err.contains("wall_contact") && err.contains("[0, 1]"),
-                "{err}"
-            );
+    fn hard_case_options_out_of_range_are_refused() {
+        type Set = fn(&mut Config<2>, Real);
+        let options: [(&str, &str, Set, [Real; 4]); 2] = [
+            (
+                "wall_contact",
+                "[0, 1]",
+                |c, v| c.wall_contact = v,
+                [-0.1, 1.5, Real::NAN, Real::INFINITY],
+            ),
+            (
+                "min_density_ratio",
+                "[0, 1)",
+                |c, v| c.min_density_ratio = v,
+                [-0.1, 1.0, Real::NAN, Real::INFINITY],
+            ),
+        ];
+        for (name, allowed, set, values) in options {
+            for value in values {
+                let mut config = Config::<2>::new(0.02);
+                set(&mut config, value);
+                let err = Simulation::<2>::new(config, Some(1))
+                    .err()
+                    .expect("refused")
+                    .to_string();
+                assert!(err.contains(name) && err.contains(allowed), "{err}");
+            }
         }
+    }
+
+    #[test]
+    fn the_density_floor_holds_eq_26_above_it_and_lets_nan_through() {
+        let dx = 0.02;
+        let make = |floor: Real| {
+            let mut config = Config::<2>::new(dx);
+            config.min_density_ratio = floor;
+            let mut sim = Simulation::<2>::new(config, Some(1)).unwrap();
+            sim.add_sediment(&lattice(2, 2, dx, 0.0), sand(), InitialStress::None)
+                .unwrap();
+            sim
+        };
+        let (off, on) = (make(0.0), make(0.25));
+        let rho0 = off.sediment.reference_density[0];
+        for det in [0.5, 1.0, 3.9] {
+            assert_eq!(on.next_density(0, det), rho0 / det);
+            assert_eq!(off.next_density(0, det), rho0 / det);
+        }
+        // Eq. 26 would give rho_0 / 10: the floor holds it at rho_0 / 4.
+        assert_eq!(on.next_density(0, 10.0), 0.25 * rho0);
+        assert_eq!(off.next_density(0, 10.0), rho0 / 10.0);
+        assert!(on.next_density(0, Real::NAN).is_nan());
     }
 
     /// A particle 0.44 dx above a wall's face and one far from the wall, without gravity,
@@ -3102,6 +3186,39 @@ mod tests {
             message.contains("sediment particle 204 lies inside a wall"),
             "{message}"
         );
+    }
+
+    /// A particle that has dilated to a tenth of rho_0 and then goes non-finite: the
+    /// diagnosis gives its place and density, and points to the density floor where
+    /// the floor is off.
+    #[test]
+    fn an_unstable_dilated_particle_is_diagnosed_with_its_density() {
+        let dx = 0.02;
+        for floor in [0.0, 0.05] {
+            let mut config = Config::<2>::new(dx);
+            config.gravity = VecD::<2>::zeros();
+            config.min_density_ratio = floor;
+            let mut sim = Simulation::<2>::new(config, Some(1)).unwrap();
+            sim.add_sediment(&lattice(3, 3, dx, 0.0), sand(), InitialStress::None)
+                .unwrap();
+            sim.prepare().unwrap();
+            // The first particle: every neighbour it throws off fails too, and the
+            // diagnosis names the first.
+            let i = sim.insertion_index.iter().position(|&k| k == 0).unwrap();
+            sim.sediment.density[i] = 0.1 * sim.sediment.reference_density[i];
+            sim.sediment.velocity[i] = VecD::<2>::new(1e300, 1e300);
+            let message = sim.step(1).unwrap_err().to_string();
+            assert!(message.contains("at step 0, particle 0"), "{message}");
+            assert!(
+                message.contains("at the step's start at (0.0100, 0.0100) m, density 0.100 rho_0"),
+                "{message}"
+            );
+            assert_eq!(
+                message.contains("`min_density_ratio` bounds that"),
+                floor == 0.0,
+                "{message}"
+            );
+        }
     }
 
     #[test]

@@ -49,6 +49,7 @@ pub fn to_py_err(e: SphError) -> PyErr {
                     step,
                     particle,
                     quantity,
+                    ..
                 } => {
                     exc.setattr("step", *step)?;
                     exc.setattr("particle", *particle)?;

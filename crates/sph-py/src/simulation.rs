@@ -81,6 +81,7 @@ struct Options {
     gravity_ramp: f64,
     store_kernel_gradients: bool,
     wall_contact: f64,
+    min_density_ratio: f64,
     threads: Option<usize>,
 }
 
@@ -111,6 +112,7 @@ fn build<const D: usize>(o: Options) -> Result<Simulation<D>> {
     c.gravity_ramp = o.gravity_ramp;
     c.store_kernel_gradients = o.store_kernel_gradients;
     c.wall_contact = o.wall_contact;
+    c.min_density_ratio = o.min_density_ratio;
     c.symmetry_planes = o
         .symmetry_planes
         .iter()
@@ -128,7 +130,7 @@ pub struct PySimulation {
 #[pymethods]
 impl PySimulation {
     #[new]
-    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, reorder=true, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, store_kernel_gradients=false, wall_contact=0.0, threads=None))]
+    #[pyo3(signature = (dim=2, *, particle_spacing, smoothing_length=None, gravity=None, cfl=0.2, dt=None, allow_large_dt=false, gradient_correction=false, skin=0.1, reorder=true, domain=None, symmetry_planes=None, artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0, store_kernel_gradients=false, wall_contact=0.0, min_density_ratio=0.0, threads=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dim: i64,
@@ -147,6 +149,7 @@ impl PySimulation {
         gravity_ramp: f64,
         store_kernel_gradients: bool,
         wall_contact: f64,
+        min_density_ratio: f64,
         threads: Option<i64>,
     ) -> PyResult<Self> {
         let threads = match threads {
@@ -192,6 +195,7 @@ impl PySimulation {
             gravity_ramp,
             store_kernel_gradients,
             wall_contact,
+            min_density_ratio,
             threads,
         };
         let inner = match dim {
@@ -335,6 +339,11 @@ impl PySimulation {
     #[getter]
     fn wall_contact(&self) -> f64 {
         with_sim!(&self.inner, s => s.config().wall_contact)
+    }
+    /// The lowest density a particle may take, a fraction of rho_0; 0 is none.
+    #[getter]
+    fn min_density_ratio(&self) -> f64 {
+        with_sim!(&self.inner, s => s.config().min_density_ratio)
     }
     /// Mirror symmetry planes as (axis, position) pairs.
     #[getter]
