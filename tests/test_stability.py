@@ -161,8 +161,9 @@ def test_column_dropped_onto_the_floor():
     """A 0.2 m x 0.2 m column released 0.4 m above the floor, stress-free: it lands at
     about 2.8 m/s, and the rebound and spreading pass many particles through the apex
     branch. Nothing blows up, leaks or collapses onto itself (no two particles closer
-    than a quarter of the spacing). Needs the artificial viscosity: without it, 2 grains
-    are thrown out of the domain (measured)."""
+    than a quarter of the spacing). Needs the artificial viscosity: without it the two
+    tips of the splash slide along the floor at 3.6 m/s (a lone grain at zero stress has
+    no frictional strength), off its ends and out of the domain (measured)."""
     sim = granusph.Simulation(2, particle_spacing=DX, artificial_viscosity=VISCOSITY)
     sim.add_wall(scenes.floor(-1.5, 1.5, DX, 3))
     sim.add_sediment(scenes.block([-0.1, 0.4], [0.1, 0.6], DX), sand(), initial_stress="none")
