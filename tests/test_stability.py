@@ -239,6 +239,48 @@ def test_steep_flume_high_speed_impact():
 WALL_CONTACT = 0.1
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_wall_contact_pushes_with_its_spring_and_the_touched_wall_group_feels_it(dim):
+    """Without gravity, a stress-free particle 0.56 dx from a wall particle of the second
+    of two wall groups, and one far from both: the contact adds exactly its spring
+    (kappa E dx^(dim-2) (r_c - r) along the pair) to the first particle's acceleration
+    times its mass, the same force to the second group's wall force and nothing to the
+    first group's, and stores the spring's energy; the far particle is untouched."""
+    dx, kappa, youngs = DX, WALL_CONTACT, 20.16e6
+    across = [[-0.1, 0.1]] if dim == 3 else []
+    lo = lambda x0: [x0, -3 * dx] + [c[0] for c in across]
+    hi = lambda x1: [x1, 0.0] + [c[1] for c in across]
+    near = np.array([0.5 * dx + 0.1 * dx, 0.05 * dx] + [0.5 * dx] * (dim - 2))
+    far = np.array([0.5 * dx, 5.0 * dx] + [0.5 * dx] * (dim - 2))
+
+    def scene(contact):
+        sim = granusph.Simulation(dim, particle_spacing=dx, gravity=[0.0] * dim,
+                                  wall_contact=contact)
+        sim.add_wall(scenes.block(lo(-0.2), hi(0.0), dx))
+        sim.add_wall(scenes.block(lo(0.0), hi(0.2), dx))
+        sim.add_sediment(np.array([near, far]), sand(), initial_stress="none")
+        sim.prepare()
+        return sim
+
+    off, on = scene(0.0), scene(kappa)
+    wall = np.array([0.5 * dx, -0.5 * dx] + [0.5 * dx] * (dim - 2))
+    r = np.linalg.norm(near - wall)
+    r_c = 0.21528603787469913 * 3.0 * dx
+    assert abs(r / dx - 0.559) < 1e-3 and r < r_c
+    spring = kappa * youngs * dx ** (dim - 2) * (r_c - r) * (near - wall) / r
+    mass = off.masses[0]
+    da = on.accelerations - off.accelerations
+    tol = 1e-9 * np.linalg.norm(spring)  # the lattice's coordinates carry round-off
+    assert np.allclose(da[0] * mass, spring, rtol=0, atol=tol)
+    assert np.array_equal(on.accelerations[1], off.accelerations[1])
+    df = on.wall_forces() - off.wall_forces()
+    assert np.array_equal(df[0], np.zeros(dim))
+    assert np.allclose(df[1], spring, rtol=0, atol=tol)
+    assert on.contact_energy() == pytest.approx(0.5 * kappa * youngs * dx ** (dim - 2) * (r_c - r) ** 2,
+                                                rel=1e-12)
+    assert off.contact_energy() == 0.0
+
+
 def test_steep_flume_with_wall_contact_keeps_the_sand_out_of_the_walls():
     """The 65 deg flume without viscosity: one particle ends inside the bed (measured
     with the storage order on and off); with the wall contact none does, and the walls'

@@ -356,13 +356,18 @@ def test_a_case_that_stops_unstable_is_rerun_with_options_and_marked(tmp_path, m
     assert "Rerun with options" in md and "step 7, particle 3" in md
     assert "min_density_ratio=0.25" in md
 
+    tries = []
+
     def always_unstable(*args, **kw):
+        tries.append(kw)
         raise granusph.InstabilityError("unstable anyway")
 
     monkeypatch.setattr(validation, "run_flume", always_unstable)
     for options in (dict(artificial_viscosity=(0.1, 0.0)), dict(wall_contact=0.5)):
+        tries.clear()
         with pytest.raises(granusph.InstabilityError, match="unstable anyway"):
             validation.run_suite([dict(case, **options)], tmp_path, echo=lambda *_: None)
+        assert len(tries) == 1, tries
 
 
 def test_a_particle_crossing_a_symmetry_plane_is_replaced_by_its_image():

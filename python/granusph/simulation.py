@@ -99,9 +99,9 @@ class Simulation(_core.Simulation):
         A sediment particle closer to a wall particle than ``r_c = 0.2153 H`` (the
         distance at which the kernel gradient peaks, 0.646 dx at ``h = 1.5 dx``; closer
         than that the kernel's own repulsion weakens as the pair closes) is pushed away by
-        a spring ``F = kappa E dx^(dim-2) (r_c - r)`` (N; N/m in 2D). The walls feel the
-        opposite force (``wall_forces``, ``wall_impulses``); the springs' energy is
-        ``contact_energy()``. Nothing changes where no particle comes that close to a
+        a spring ``F = kappa E dx^(dim-2) (r_c - r)`` (N; N/m in 2D). The springs' pushes
+        are part of the walls' force on the sediment (``wall_forces``,
+        ``wall_impulses``); their energy is ``contact_energy()``. Nothing changes where no particle comes that close to a
         wall. What it changes is measured in docs/stability.md.
     min_density_ratio : float, default 0
         The lowest density a sediment particle may take, as a fraction in [0, 1) of its

@@ -311,7 +311,8 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
 
     Two force measures are recorded: ``force_eq41`` (seed Eq. 41, from the extrapolated
     stress of the wall's first layer) and ``force_contact`` (the wall's share of the
-    momentum balance, Eq. 25's wall terms), both in N for the flume width. The impulse
+    momentum balance: Eq. 25's wall terms, with the walls' viscous terms and the wall
+    contact's springs where those options are on), both in N for the flume width. The impulse
     check compares the time integral of all wall forces plus gravity with the sand's
     momentum change: ``impulse_error`` by the trapezoidal rule on the samples (what a
     load cell read every ``sample_interval`` would give), ``impulse_error_exact`` with

@@ -104,10 +104,12 @@ pub struct Config<const D: usize> {
     /// (the distance at which the kernel gradient peaks, about 0.65 dx at `h = 1.5 dx`;
     /// closer than that the kernel's own repulsion weakens as the pair closes) is pushed
     /// away by a spring `F = kappa E dx^(D-2) (r_c - r)` along the pair (N; N/m in plane
-    /// strain). The walls feel the opposite force, in `wall_forces` and `wall_impulses`;
-    /// the springs' energy is [`Simulation::contact_energy`]. Values in [0, 1]: at
-    /// `kappa = 1` one contact's frequency is that of a lattice bond, well inside the
-    /// time step's limit (docs/stability.md).
+    /// strain). The springs' pushes are part of the walls' force on the sediment
+    /// (`wall_forces`, `wall_impulses`), whose negative the walls carry; their energy is
+    /// [`Simulation::contact_energy`]. Values in [0, 1]: one contact oscillates at
+    /// `omega dt = sqrt(kappa) alpha h / dx`, 0.3 at `kappa = 1` and the default `alpha =
+    /// 0.2` (a lattice bond's is the same), against the explicit step's limit of 2; a
+    /// large `alpha` (with `allow_large_dt`) raises it in proportion (docs/stability.md).
     pub wall_contact: Real,
     /// The lowest density a sediment particle may take, as a fraction of its reference
     /// density `rho_0`; 0 (default) is none, as in the seed paper (Eq. 26 alone). Where
@@ -2309,8 +2311,9 @@ impl<const D: usize> Simulation<D> {
     /// The force (N; N/m in plane strain) that each wall group exerts on the sediment in
     /// the accelerations of the last step: the wall terms of Eq. 25,
     /// `sum_i sum_{w in group} m_i V_w (P_i + P_w)/rho_i grad W_iw`, at the positions and
-    /// densities the step used, plus the walls' artificial-viscosity terms when that
-    /// option is on. Its negative is the reaction the wall carries.
+    /// densities the step used, plus the walls' artificial-viscosity terms and the wall
+    /// contact's springs when those options are on. Its negative is the reaction the
+    /// wall carries.
     pub fn wall_forces(&self) -> Vec<VecD<D>> {
         let mut out = vec![VecD::<D>::zeros(); self.motions.len()];
         self.add_wall_forces(&mut out, 1.0);
@@ -3136,11 +3139,11 @@ mod tests {
         let dx = 0.02;
         let near = VecD::<2>::new(4.6 * dx, 0.05 * dx);
         let far = VecD::<2>::new(4.5 * dx, 5.0 * dx);
-        let scene = |kappa: Real| {
+        let scene_on = |kappa: Real, threads: usize| {
             let mut config = Config::<2>::new(dx);
             config.gravity = VecD::<2>::zeros();
             config.wall_contact = kappa;
-            let mut sim = Simulation::<2>::new(config, Some(1)).unwrap();
+            let mut sim = Simulation::<2>::new(config, Some(threads)).unwrap();
             sim.add_wall(&lattice(10, 3, dx, -3.0 * dx), WallMotion::fixed())
                 .unwrap();
             sim.add_sediment(&[near, far], sand(), InitialStress::None)
@@ -3148,6 +3151,7 @@ mod tests {
             sim.prepare().unwrap();
             sim
         };
+        let scene = |kappa: Real| scene_on(kappa, 1);
         let (mut off, mut on) = (scene(0.0), scene(0.1));
         assert_eq!(off.contact_energy().unwrap(), 0.0);
         let wall = VecD::<2>::new(4.5 * dx, -0.5 * dx);
@@ -3171,6 +3175,16 @@ mod tests {
         assert!((force - spring).norm() < 1e-9 * spring.norm(), "{force:?}");
         let energy = 0.5 * k * (range - r) * (range - r);
         assert!((on.contact_energy().unwrap() - energy).abs() < 1e-12 * energy);
+        // Stepping on, the spring pushes the particle out of the wall's reach, the same
+        // on any thread count.
+        let mut two = scene_on(0.1, 2);
+        on.step(300).unwrap();
+        two.step(300).unwrap();
+        assert_eq!(on.sediment.position, two.sediment.position);
+        assert_eq!(on.wall_impulses(), two.wall_impulses());
+        let out = on.in_insertion_order(&on.sediment.position)[0];
+        assert!((out - wall).norm() > range, "{out:?}");
+        assert!(on.wall_impulses()[0][1] > 0.0);
     }
 
     #[test]
