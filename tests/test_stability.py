@@ -381,11 +381,14 @@ def test_halving_the_time_step_leaves_the_deposit_unchanged(deposits_at_two_time
     assert ext[1] == pytest.approx(ext[0], rel=0.01)
 
 
+@pytest.mark.parametrize("options", [{}, validation.RERUN_OPTIONS],
+                         ids=["no_options", "floor_and_contact"])
 @pytest.mark.parametrize("case", ["column", "flume"])
-def test_safe_time_step_limit_is_half_the_stable_one(case):
+def test_safe_time_step_limit_is_half_the_stable_one(case, options):
     """The largest stable CFL number is between 1.2 and 1.5 for the 2D column and the
-    flume (dx = 0.02 m): 1.2 runs 400 steps of the violent start, 1.5 blows up within
-    them and is caught with a diagnosis. The safe limit MAX_SAFE_CFL is half of 1.2."""
+    flume (dx = 0.02 m), without options and with the density floor and the wall
+    contact: 1.2 runs 400 steps of the violent start, 1.5 blows up within them and is
+    caught with a diagnosis. The safe limit MAX_SAFE_CFL is half of 1.2."""
     assert granusph.MAX_SAFE_CFL <= 0.5 * 1.2
 
     def build(alpha):
@@ -393,8 +396,9 @@ def test_safe_time_step_limit_is_half_the_stable_one(case):
         dt = alpha * 1.5 * DX / cv
         if case == "column":
             return scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True, dt=dt,
-                                          allow_large_dt=True)
-        return scenes.flume_impact(particle_spacing=DX, dt=dt, allow_large_dt=True)
+                                          allow_large_dt=True, **options)
+        return scenes.flume_impact(particle_spacing=DX, dt=dt, allow_large_dt=True,
+                                   **options)
 
     stable = build(1.2)
     stable.step(400)
