@@ -1575,10 +1575,10 @@ impl<const D: usize> Simulation<D> {
             * self.config.particle_spacing.powi(D as i32 - 2)
     }
 
-    /// Calls `visit(w, x_i - x_w, r_c - r)` for each wall particle `w` inside the wall
-    /// contact's range `r_c` of sediment particle `i`.
+    /// Calls `visit(w, x_i - x_w, r, r_c - r)` for each wall particle `w` at a distance
+    /// `r` inside the wall contact's range `r_c` of sediment particle `i`.
     #[inline]
-    fn for_each_wall_contact(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>, Real)) {
+    fn for_each_wall_contact(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>, Real, Real)) {
         let range = WALL_CONTACT_FRACTION * self.kernel.support_radius();
         let xi = self.sediment.position[i];
         // The Verlet list holds every wall particle within the support at the current
@@ -1587,7 +1587,8 @@ impl<const D: usize> Simulation<D> {
             let xiw = xi - self.walls.position[w as usize];
             let r2 = xiw.norm_squared();
             if r2 < range * range {
-                visit(w as usize, xiw, range - r2.sqrt());
+                let r = r2.sqrt();
+                visit(w as usize, xiw, r, range - r);
             }
         }
     }
@@ -1598,8 +1599,7 @@ impl<const D: usize> Simulation<D> {
     fn wall_contact_acceleration(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
         let k = self.wall_contact_stiffness(i);
         let mut force = VecD::<D>::zeros();
-        self.for_each_wall_contact(i, |w, xiw, overlap| {
-            let r = xiw.norm();
+        self.for_each_wall_contact(i, |w, xiw, r, overlap| {
             // A sediment particle exactly on a wall particle has no direction to be
             // pushed in; it is reported by the inside-wall count.
             if r > 0.0 {
@@ -1623,7 +1623,7 @@ impl<const D: usize> Simulation<D> {
         let mut energy = 0.0;
         for i in 0..self.sediment.len() {
             let k = self.wall_contact_stiffness(i);
-            self.for_each_wall_contact(i, |_, _, overlap| energy += 0.5 * k * overlap * overlap);
+            self.for_each_wall_contact(i, |_, _, _, overlap| energy += 0.5 * k * overlap * overlap);
         }
         Ok(energy)
     }
