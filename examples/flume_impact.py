@@ -38,8 +38,8 @@ def main(argv=None):
           f"at rest against the wall")
     if "rerun_with_options" in r:
         rerun = r["rerun_with_options"]
-        options = ", ".join(f"{k}={v}" for k, v in rerun["options"].items())
-        print(f"run with {options}: without them the run stopped ({rerun['reason']}; "
+        print(f"run with {validation.format_options(rerun['options'])}: without them the "
+              f"run stopped ({rerun['reason']}; "
               f"docs/validation.md, section 3)")
     print(f"wrote {pathlib.Path(args.output) / 'flume'}")
     return r

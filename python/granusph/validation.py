@@ -429,8 +429,8 @@ def _markdown(results: List[Dict]) -> str:
             what = (f"flume phi = {r['friction_angle']:g}" if r["case"] == "flume" else
                     f"{r['case']} a = {r['aspect']:g}, phi = {r['friction_angle']:g}")
             rerun = r["rerun_with_options"]
-            options = ", ".join(f"{k}={v}" for k, v in rerun["options"].items())
-            lines.append(f"- {what}, dx = {r['particle_spacing']:g} m: {options}; "
+            lines.append(f"- {what}, dx = {r['particle_spacing']:g} m: "
+                         f"{format_options(rerun['options'])}; "
                          f"without them: {rerun['reason']}")
     return "\n".join(lines) + "\n"
 
@@ -671,6 +671,11 @@ def full_cases() -> List[Dict]:
 RERUN_OPTIONS = dict(min_density_ratio=0.25, wall_contact=0.1)
 
 
+def format_options(options: Dict) -> str:
+    """Simulation keywords as they would be passed: ``"min_density_ratio=0.25, ..."``."""
+    return ", ".join(f"{k}={v}" for k, v in options.items())
+
+
 def _run_case(runner, spec: Dict, threads: Optional[int], echo) -> Dict:
     """``runner(**spec)``; a run without options that stops unstable is rerun with
     :data:`RERUN_OPTIONS`, and the result says so (``rerun_with_options``: the options
@@ -681,8 +686,8 @@ def _run_case(runner, spec: Dict, threads: Optional[int], echo) -> Dict:
     except InstabilityError as stop:
         if any(k in spec for k in (*RERUN_OPTIONS, "artificial_viscosity")):
             raise
-        options = ", ".join(f"{k}={v}" for k, v in RERUN_OPTIONS.items())
-        echo(f"{runner.__name__}({spec}) stopped: {stop}; rerunning it with {options}")
+        echo(f"{runner.__name__}({spec}) stopped: {stop}; rerunning it with "
+             f"{format_options(RERUN_OPTIONS)}")
         result = runner(threads=threads, **RERUN_OPTIONS, **spec)
         result["rerun_with_options"] = dict(options=dict(RERUN_OPTIONS), reason=str(stop))
         return result

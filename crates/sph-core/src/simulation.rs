@@ -920,14 +920,31 @@ impl<const D: usize> Simulation<D> {
     /// The first wall particle closer than `dx/2` to sediment particle `i` (at or
     /// beyond the wall's face), with its distance.
     fn wall_too_close(&self, i: usize) -> Option<(usize, Real)> {
-        let limit = 0.5 * self.config.particle_spacing;
+        self.walls_within(i, 0.5 * self.config.particle_spacing)
+            .next()
+            .map(|(w, _, r)| (w, r))
+    }
+
+    /// The wall particles `w` closer than `radius` (at most the support) to sediment
+    /// particle `i`, in list order, with `x_i - x_w` and the distance. The Verlet list
+    /// holds every wall particle within the support at the current positions, start of
+    /// step or end.
+    #[inline]
+    fn walls_within(
+        &self,
+        i: usize,
+        radius: Real,
+    ) -> impl Iterator<Item = (usize, VecD<D>, Real)> + '_ {
         let xi = self.sediment.position[i];
         self.neighbors
             .sediment_wall
             .of(i)
             .iter()
-            .map(|&w| (w as usize, (self.walls.position[w as usize] - xi).norm()))
-            .find(|&(_, r)| r < limit)
+            .map(move |&w| {
+                let xiw = xi - self.walls.position[w as usize];
+                (w as usize, xiw, xiw.norm())
+            })
+            .filter(move |&(_, _, r)| r < radius)
     }
 
     fn first_inside_wall(&self) -> Option<(usize, usize, Real)> {
@@ -1575,22 +1592,13 @@ impl<const D: usize> Simulation<D> {
             * self.config.particle_spacing.powi(D as i32 - 2)
     }
 
-    /// Calls `visit(w, x_i - x_w, r, r_c - r)` for each wall particle `w` at a distance
-    /// `r` inside the wall contact's range `r_c` of sediment particle `i`.
+    /// The wall particles inside the wall contact's range `r_c` of sediment particle `i`,
+    /// as [`Self::walls_within`] gives them, with the overlap `r_c - r`.
     #[inline]
-    fn for_each_wall_contact(&self, i: usize, mut visit: impl FnMut(usize, VecD<D>, Real, Real)) {
+    fn wall_contacts(&self, i: usize) -> impl Iterator<Item = (usize, VecD<D>, Real, Real)> + '_ {
         let range = WALL_CONTACT_FRACTION * self.kernel.support_radius();
-        let xi = self.sediment.position[i];
-        // The Verlet list holds every wall particle within the support at the current
-        // positions, start of step or end.
-        for &w in self.neighbors.sediment_wall.of(i) {
-            let xiw = xi - self.walls.position[w as usize];
-            let r2 = xiw.norm_squared();
-            if r2 < range * range {
-                let r = r2.sqrt();
-                visit(w as usize, xiw, r, range - r);
-            }
-        }
+        self.walls_within(i, range)
+            .map(move |(w, xiw, r)| (w, xiw, r, range - r))
     }
 
     /// The wall contact's acceleration of sediment particle `i` ([`Config::wall_contact`]);
@@ -1599,7 +1607,7 @@ impl<const D: usize> Simulation<D> {
     fn wall_contact_acceleration(&self, i: usize, wall_force: &mut [VecD<D>]) -> VecD<D> {
         let k = self.wall_contact_stiffness(i);
         let mut force = VecD::<D>::zeros();
-        self.for_each_wall_contact(i, |w, xiw, r, overlap| {
+        for (w, xiw, r, overlap) in self.wall_contacts(i) {
             // A sediment particle exactly on a wall particle has no direction to be
             // pushed in; it is reported by the inside-wall count.
             if r > 0.0 {
@@ -1607,7 +1615,7 @@ impl<const D: usize> Simulation<D> {
                 force += f;
                 wall_force[self.walls.group[w] as usize] += f;
             }
-        });
+        }
         force / self.sediment.mass[i]
     }
 
@@ -1623,7 +1631,9 @@ impl<const D: usize> Simulation<D> {
         let mut energy = 0.0;
         for i in 0..self.sediment.len() {
             let k = self.wall_contact_stiffness(i);
-            self.for_each_wall_contact(i, |_, _, _, overlap| energy += 0.5 * k * overlap * overlap);
+            for (_, _, _, overlap) in self.wall_contacts(i) {
+                energy += 0.5 * k * overlap * overlap;
+            }
         }
         Ok(energy)
     }
