@@ -17,6 +17,7 @@ pub mod material;
 pub mod math;
 pub mod neighbors;
 mod pair_sums;
+mod pair_sums_2d;
 pub mod particles;
 pub mod probe;
 pub mod simulation;

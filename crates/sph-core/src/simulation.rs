@@ -1223,6 +1223,22 @@ impl<const D: usize> Simulation<D> {
         D == 2 || self.config.store_kernel_gradients
     }
 
+    /// The in-support sediment pairs of particle `i` with their stored factors, and the
+    /// data [`crate::pair_sums_2d`] gathers (2D only: 3D has no such layout).
+    #[inline(always)]
+    fn planar_pairs(&self, i: usize) -> crate::pair_sums_2d::Planar<'_> {
+        debug_assert!(D == 2 && self.cache_gradients());
+        let (index, factor) = self
+            .sediment_pairs
+            .with_factors(&self.neighbors.sediment_sediment, i);
+        crate::pair_sums_2d::Planar {
+            index,
+            factor,
+            position: crate::math::flat(&self.sediment.position),
+            volume: &self.volume,
+        }
+    }
+
     /// Calls `visit(j, grad_i W_ij)` for the sediment neighbours of `i` inside the support.
     #[inline(always)]
     fn for_each_sediment_pair(&self, i: usize, visit: impl FnMut(usize, VecD<D>)) {
@@ -1557,11 +1573,31 @@ impl<const D: usize> Simulation<D> {
                 sum += image.vector(&VecD::<D>::from_column_slice(&part));
             });
         } else {
-            self.for_each_sediment_pair(i, |j, gw| {
-                // SAFETY: j < the list's targets (checked against these lengths above).
-                let (pj, vj) = unsafe { (gather(&sed.piola_stress, j), gather(volume, j)) };
-                sum += (pi + pj) * (gw * vj);
-            });
+            if D == 2 && STORED {
+                // One pair's tensor in the lanes of a register (`pair_sums_2d`): the same
+                // operations as the closure below, bit for bit.
+                let part = unsafe {
+                    // SAFETY: every index is below the list's targets, and so below the
+                    // lengths checked above; one stored factor a pair; `wide` only with
+                    // AVX2.
+                    crate::pair_sums_2d::momentum(
+                        wide,
+                        [xi_of(&sed.position[i], 0), xi_of(&sed.position[i], 1)],
+                        std::array::from_fn(|c| pi.as_slice()[c]),
+                        self.planar_pairs(i),
+                        crate::math::flat(&sed.piola_stress),
+                    )
+                };
+                for a in 0..D {
+                    sum[a] = part[a];
+                }
+            } else {
+                self.for_each_sediment_pair(i, |j, gw| {
+                    // SAFETY: j < the list's targets (checked against these lengths above).
+                    let (pj, vj) = unsafe { (gather(&sed.piola_stress, j), gather(volume, j)) };
+                    sum += (pi + pj) * (gw * vj);
+                });
+            }
             self.add_wall_momentum(i, &mut sum, wall_force);
             self.for_each_image_pair(i, |image, j, gw| {
                 sum += (pi + image.tensor(&sed.piola_stress[j])) * (gw * volume[j]);
@@ -1989,15 +2025,32 @@ impl<const D: usize> Simulation<D> {
                 grad += image.tensor(&MatD::<D>::from_column_slice(&part));
             });
         } else {
-            self.for_each_sediment_pair(i, |j, gw| {
-                // SAFETY: j < the list's targets (checked against these lengths above).
-                let (vj, duj) = unsafe { (gather(volume, j), gather(du, j)) };
-                let gw = gw * vj;
-                grad += (duj - dui) * gw.transpose();
-                if CORRECT {
-                    moment += (sed.position[j] - xi) * gw.transpose();
-                }
-            });
+            if D == 2 && STORED && !CORRECT {
+                // As in `acceleration_of`: the same operations as the closure below.
+                let part = unsafe {
+                    // SAFETY: every index is below the list's targets, and so below the
+                    // lengths checked above; one stored factor a pair; `wide` only with
+                    // AVX2.
+                    crate::pair_sums_2d::deformation(
+                        wide,
+                        [xi_of(&xi, 0), xi_of(&xi, 1)],
+                        [xi_of(&dui, 0), xi_of(&dui, 1)],
+                        self.planar_pairs(i),
+                        crate::math::flat(du),
+                    )
+                };
+                grad.as_mut_slice().copy_from_slice(&part[..D * D]);
+            } else {
+                self.for_each_sediment_pair(i, |j, gw| {
+                    // SAFETY: j < the list's targets (checked against these lengths above).
+                    let (vj, duj) = unsafe { (gather(volume, j), gather(du, j)) };
+                    let gw = gw * vj;
+                    grad += (duj - dui) * gw.transpose();
+                    if CORRECT {
+                        moment += (sed.position[j] - xi) * gw.transpose();
+                    }
+                });
+            }
             self.for_each_wall_pair(i, |w, gw| {
                 let gw = gw * wall_volume;
                 // SAFETY: w < the list's targets (checked against these lengths above).
@@ -2664,6 +2717,17 @@ unsafe fn gather<T: Copy>(data: &[T], j: usize) -> T {
     debug_assert!(j < data.len());
     // SAFETY: guaranteed by the caller.
     unsafe { *data.get_unchecked(j) }
+}
+
+/// Component `a` of `v`, or 0 past its dimension (the 2D sums' arguments, written for
+/// every `D`).
+#[inline(always)]
+fn xi_of<const D: usize>(v: &VecD<D>, a: usize) -> Real {
+    if a < D {
+        v[a]
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]
