@@ -8,11 +8,15 @@
 //!
 //! The baseline copies run the pairs one after another in scalar operations. The AVX2
 //! copies hold one pair's four tensor entries in the four lanes of a register: the pair's
-//! separation is loaded once as `[d_0, d_1, d_0, d_1]` and turned into `[g_0, g_0, g_1,
-//! g_1]` by a shuffle inside each 128-bit half, so that a pair costs a handful of
-//! instructions and no horizontal additions but the momentum's last one. Each lane
-//! performs the same IEEE operations in the same order as the baseline (no FMA), so the
-//! two copies give the same results bit for bit.
+//! separation `d` is formed once and spread as `[d_0, d_0, d_1, d_1]` (the compiler
+//! subtracts in 128 bits and spreads with one `vpermpd`), so that `g` comes out as `[g_0,
+//! g_0, g_1, g_1]`; the deformation term is one product of `[du_0, du_1, du_0, du_1]`
+//! (`du = du_j - du_i`) by it, and the momentum term one product of the column-major
+//! `P_i + P_j` by it followed by one addition of the register's two halves, once a pair.
+//! Each lane performs the same IEEE operations in the same order as the baseline (no
+//! FMA), so the two copies give the same results bit for bit, and the same as the
+//! pair-by-pair nalgebra expressions they replaced in `Simulation` (a test below
+//! compares them).
 
 use crate::math::Real;
 
@@ -27,15 +31,14 @@ pub(crate) struct Planar<'a> {
 }
 
 impl Planar<'_> {
-    /// `g_ij` of pair `k` (neighbour `j`) in the baseline's operations.
+    /// `g_ij` of neighbour `j` with factor `f`, in the baseline's operations.
     ///
     /// # Safety
-    /// `k < index.len()`, `j = index[k]` inside `position` and `volume`.
+    /// `j` inside `position` and `volume`.
     #[inline(always)]
-    unsafe fn weight(&self, xi: &[Real; 2], k: usize, j: usize) -> [Real; 2] {
+    unsafe fn weight(&self, xi: &[Real; 2], f: Real, j: usize) -> [Real; 2] {
         // SAFETY: as the caller promised.
         unsafe {
-            let f = *self.factor.get_unchecked(k);
             let v = *self.volume.get_unchecked(j);
             let x = self.position.as_ptr().add(2 * j);
             [((xi[0] - *x) * f) * v, ((xi[1] - *x.add(1)) * f) * v]
@@ -48,7 +51,7 @@ impl Planar<'_> {
 /// particle).
 ///
 /// # Safety
-/// A factor a pair; every index `j` below the number of particles in `position` (2 a
+/// Every index `j` below the number of particles in `position` (2 a
 /// particle), `volume` and `displacement`; `wide` only where the processor has AVX2.
 #[inline(always)]
 pub(crate) unsafe fn deformation(
@@ -58,7 +61,7 @@ pub(crate) unsafe fn deformation(
     pairs: Planar<'_>,
     displacement: &[Real],
 ) -> [Real; 4] {
-    debug_assert_eq!(pairs.index.len(), pairs.factor.len(), "one factor a pair");
+    assert_eq!(pairs.index.len(), pairs.factor.len(), "one factor a pair");
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: as the caller promised.
@@ -66,12 +69,12 @@ pub(crate) unsafe fn deformation(
     }
     let _ = wide;
     let mut acc = [0.0; 4];
-    for (k, &j) in pairs.index.iter().enumerate() {
+    for (&j, &f) in pairs.index.iter().zip(pairs.factor) {
         let j = j as usize;
         // SAFETY: as the caller promised.
         let (g, du) = unsafe {
             let du = displacement.as_ptr().add(2 * j);
-            (pairs.weight(&xi, k, j), [*du - dui[0], *du.add(1) - dui[1]])
+            (pairs.weight(&xi, f, j), [*du - dui[0], *du.add(1) - dui[1]])
         };
         for b in 0..2 {
             for a in 0..2 {
@@ -96,7 +99,7 @@ pub(crate) unsafe fn momentum(
     pairs: Planar<'_>,
     piola: &[Real],
 ) -> [Real; 2] {
-    debug_assert_eq!(pairs.index.len(), pairs.factor.len(), "one factor a pair");
+    assert_eq!(pairs.index.len(), pairs.factor.len(), "one factor a pair");
     #[cfg(target_arch = "x86_64")]
     if wide {
         // SAFETY: as the caller promised.
@@ -104,10 +107,10 @@ pub(crate) unsafe fn momentum(
     }
     let _ = wide;
     let mut sum = [0.0; 2];
-    for (k, &j) in pairs.index.iter().enumerate() {
+    for (&j, &f) in pairs.index.iter().zip(pairs.factor) {
         let j = j as usize;
         // SAFETY: as the caller promised.
-        let (g, p) = unsafe { (pairs.weight(&xi, k, j), piola.as_ptr().add(4 * j)) };
+        let (g, p) = unsafe { (pairs.weight(&xi, f, j), piola.as_ptr().add(4 * j)) };
         for (a, s) in sum.iter_mut().enumerate() {
             // SAFETY: as above.
             let (p0, p1) = unsafe { (*p.add(a), *p.add(a + 2)) };
@@ -122,18 +125,32 @@ mod avx2 {
     use super::{Planar, Real};
     use std::arch::x86_64::*;
 
-    /// `[d_0, d_1, d_0, d_1]` → `[g_0, g_0, g_1, g_1]` for pair `k` (neighbour `j`):
-    /// `(d F) V` lane by lane, as [`Planar::weight`].
+    /// The two numbers at `p` in both halves of a register (`p` need not be aligned).
+    ///
+    /// # Safety
+    /// AVX2; two numbers readable at `p`.
+    #[inline(always)]
+    unsafe fn both_halves(p: *const Real) -> __m256d {
+        // SAFETY: as the caller promised.
+        unsafe {
+            let v = _mm_loadu_pd(p);
+            _mm256_set_m128d(v, v)
+        }
+    }
+
+    /// `[g_0, g_0, g_1, g_1]` of neighbour `j` with factor `f`: `(d F) V` lane by lane,
+    /// as [`Planar::weight`], from `d = [d_0, d_1, d_0, d_1]` spread to `[d_0, d_0, d_1,
+    /// d_1]`.
     ///
     /// # Safety
     /// AVX2; as [`Planar::weight`].
     #[inline(always)]
-    unsafe fn weight(pairs: &Planar<'_>, xi: __m256d, k: usize, j: usize) -> __m256d {
+    unsafe fn weight(pairs: &Planar<'_>, xi: __m256d, f: &Real, j: usize) -> __m256d {
         // SAFETY: as the caller promised.
         unsafe {
-            let xj = _mm256_broadcast_pd(&*(pairs.position.as_ptr().add(2 * j) as *const __m128d));
+            let xj = both_halves(pairs.position.as_ptr().add(2 * j));
             let d = _mm256_permute_pd::<0b1100>(_mm256_sub_pd(xi, xj));
-            let f = _mm256_broadcast_sd(pairs.factor.get_unchecked(k));
+            let f = _mm256_broadcast_sd(f);
             let v = _mm256_broadcast_sd(pairs.volume.get_unchecked(j));
             _mm256_mul_pd(_mm256_mul_pd(d, f), v)
         }
@@ -153,13 +170,12 @@ mod avx2 {
         let x = _mm256_setr_pd(xi[0], xi[1], xi[0], xi[1]);
         let du_i = _mm256_setr_pd(dui[0], dui[1], dui[0], dui[1]);
         let mut acc = _mm256_setzero_pd();
-        for (k, &j) in pairs.index.iter().enumerate() {
+        for (&j, f) in pairs.index.iter().zip(pairs.factor) {
             let j = j as usize;
             // SAFETY: as the caller promised.
             unsafe {
-                let g = weight(&pairs, x, k, j);
-                let du_j =
-                    _mm256_broadcast_pd(&*(displacement.as_ptr().add(2 * j) as *const __m128d));
+                let g = weight(&pairs, x, f, j);
+                let du_j = both_halves(displacement.as_ptr().add(2 * j));
                 acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_sub_pd(du_j, du_i), g));
             }
         }
@@ -184,11 +200,11 @@ mod avx2 {
         // SAFETY: four numbers.
         let p_i = unsafe { _mm256_loadu_pd(pi.as_ptr()) };
         let mut sum = _mm_setzero_pd();
-        for (k, &j) in pairs.index.iter().enumerate() {
+        for (&j, f) in pairs.index.iter().zip(pairs.factor) {
             let j = j as usize;
             // SAFETY: as the caller promised.
             unsafe {
-                let g = weight(&pairs, x, k, j);
+                let g = weight(&pairs, x, f, j);
                 let p_j = _mm256_loadu_pd(piola.as_ptr().add(4 * j));
                 let t = _mm256_mul_pd(_mm256_add_pd(p_i, p_j), g);
                 let term = _mm_add_pd(_mm256_castpd256_pd128(t), _mm256_extractf128_pd::<1>(t));
@@ -205,6 +221,7 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::{MatD, VecD};
 
     /// A small deterministic generator (xorshift), numbers in [-1, 1).
     fn numbers(seed: u64, n: usize) -> Vec<Real> {
@@ -219,84 +236,80 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn the_avx2_copies_give_the_baseline_bit_for_bit() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            return;
+    fn wide() -> bool {
+        crate::neighbors::simd::simd_level() >= crate::neighbors::simd::SimdLevel::Avx2
+    }
+
+    /// The sums as `Simulation` formed them pair by pair before this module, in nalgebra:
+    /// `sum += (P_i + P_j) ((d F) V_j)` and `grad += (du_j - du_i) ((d F) V_j)^T`.
+    fn nalgebra_sums(
+        xi: [Real; 2],
+        dui: [Real; 2],
+        pi: [Real; 4],
+        pairs: Planar<'_>,
+        displacement: &[Real],
+        piola: &[Real],
+    ) -> ([Real; 4], [Real; 2]) {
+        let vec = |v: &[Real], j: usize| VecD::<2>::new(v[2 * j], v[2 * j + 1]);
+        let (x, du_i) = (VecD::<2>::new(xi[0], xi[1]), VecD::<2>::new(dui[0], dui[1]));
+        let p_i = MatD::<2>::from_column_slice(&pi);
+        let (mut grad, mut sum) = (MatD::<2>::zeros(), VecD::<2>::zeros());
+        for (&j, &f) in pairs.index.iter().zip(pairs.factor) {
+            let j = j as usize;
+            let gw = (x - vec(pairs.position, j)) * f * pairs.volume[j];
+            grad += (vec(displacement, j) - du_i) * gw.transpose();
+            sum += (p_i + MatD::<2>::from_column_slice(&piola[4 * j..4 * j + 4])) * gw;
         }
+        (
+            std::array::from_fn(|c| grad.as_slice()[c]),
+            [sum[0], sum[1]],
+        )
+    }
+
+    /// Both copies against each other and against the nalgebra expressions, bit for bit,
+    /// on lists of every length from 0 to 59, with neighbours on the particle's axes
+    /// (zero separations), zero factors and repeated neighbours among them.
+    #[test]
+    fn both_copies_give_the_nalgebra_sums_bit_for_bit() {
         let n = 64;
-        let position = numbers(1, 2 * n);
+        let mut position = numbers(1, 2 * n);
+        // Neighbours 0 to 3 share a coordinate with the particle at `xi`.
+        let xi = [0.3, -0.2];
+        for j in 0..4 {
+            position[2 * j + j % 2] = xi[j % 2];
+        }
         let volume: Vec<Real> = numbers(2, n).iter().map(|v| 1.0 + v.abs()).collect();
         let displacement = numbers(3, 2 * n);
         let piola = numbers(4, 4 * n);
+        let (dui, pi) = ([0.01, 0.02], [1.0, -0.5, 0.25, 2.0]);
+        let bits = |v: &[Real]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for len in 0..60 {
             let index: Vec<u32> = (0..len).map(|k| ((7 * k + 3) % n) as u32).collect();
-            let factor = numbers(5 + len as u64, len);
+            let mut factor = numbers(5 + len as u64, len);
+            if len > 5 {
+                factor[5] = 0.0;
+            }
             let pairs = Planar {
                 index: &index,
                 factor: &factor,
                 position: &position,
                 volume: &volume,
             };
-            let (xi, dui, pi) = ([0.3, -0.2], [0.01, 0.02], [1.0, -0.5, 0.25, 2.0]);
-            // SAFETY: every index below n; AVX2 checked above.
-            let narrow = unsafe { deformation(false, xi, dui, pairs, &displacement) };
-            let wide = unsafe { deformation(true, xi, dui, pairs, &displacement) };
-            assert_eq!(
-                narrow.map(Real::to_bits),
-                wide.map(Real::to_bits),
-                "{len} pairs"
-            );
-            // SAFETY: as above.
-            let narrow = unsafe { momentum(false, xi, pi, pairs, &piola) };
-            let wide = unsafe { momentum(true, xi, pi, pairs, &piola) };
-            assert_eq!(
-                narrow.map(Real::to_bits),
-                wide.map(Real::to_bits),
-                "{len} pairs"
-            );
-        }
-    }
-
-    #[test]
-    fn the_sums_are_the_pair_formulas() {
-        // Two neighbours, written out.
-        let position = [0.0, 0.0, 1.0, 0.5, -0.5, 2.0];
-        let volume = [1.0, 2.0, 0.5];
-        let displacement = [0.1, 0.2, 0.3, -0.1, 0.0, 0.4];
-        let piola = [1.0, 2.0, 3.0, 4.0, 0.5, 0.0, 0.0, 0.5, -1.0, 1.0, 2.0, -2.0];
-        let index = [1u32, 2];
-        let factor = [-2.0, -3.0];
-        let pairs = Planar {
-            index: &index,
-            factor: &factor,
-            position: &position,
-            volume: &volume,
-        };
-        let (xi, dui, pi) = ([0.0, 0.0], [0.1, 0.2], [1.0, 2.0, 3.0, 4.0]);
-        // g_1 = (d F) V = ((-1, -0.5) -2) 2 = (4, 2); g_2 = ((0.5, -2) -3) 0.5 = (-0.75, 3).
-        let g = [[4.0, 2.0], [-0.75, 3.0]];
-        let du = [[0.2, -0.3], [-0.1, 0.2]];
-        let p = [[0.5, 0.0, 0.0, 0.5], [-1.0, 1.0, 2.0, -2.0]];
-        for wide in [false, std::arch::is_x86_feature_detected!("avx2")] {
-            // SAFETY: every index below 3; `wide` only with AVX2.
-            let (f, m) = unsafe {
-                (
-                    deformation(wide, xi, dui, pairs, &displacement),
-                    momentum(wide, xi, pi, pairs, &piola),
-                )
-            };
-            for b in 0..2 {
-                for a in 0..2 {
-                    let expected = du[0][a] * g[0][b] + du[1][a] * g[1][b];
-                    assert!((f[a + 2 * b] - expected).abs() < 1e-14);
-                }
-            }
-            for a in 0..2 {
-                let expected: Real = (0..2)
-                    .map(|n| (pi[a] + p[n][a]) * g[n][0] + (pi[a + 2] + p[n][a + 2]) * g[n][1])
-                    .sum();
-                assert!((m[a] - expected).abs() < 1e-14, "{a}: {} {expected}", m[a]);
+            let (grad, sum) = nalgebra_sums(xi, dui, pi, pairs, &displacement, &piola);
+            for copy in [false, wide()] {
+                // SAFETY: every index below n; `wide` only with AVX2; a factor a pair.
+                let (f, m) = unsafe {
+                    (
+                        deformation(copy, xi, dui, pairs, &displacement),
+                        momentum(copy, xi, pi, pairs, &piola),
+                    )
+                };
+                assert_eq!(
+                    bits(&f),
+                    bits(&grad),
+                    "deformation, {len} pairs, wide {copy}"
+                );
+                assert_eq!(bits(&m), bits(&sum), "momentum, {len} pairs, wide {copy}");
             }
         }
     }
