@@ -51,8 +51,8 @@ impl Planar<'_> {
 /// particle).
 ///
 /// # Safety
-/// Every index `j` below the number of particles in `position` (2 a
-/// particle), `volume` and `displacement`; `wide` only where the processor has AVX2.
+/// Every index `j` below the number of particles in `position` (2 numbers a particle),
+/// `volume` and `displacement`; `wide` only where the processor has AVX2.
 #[inline(always)]
 pub(crate) unsafe fn deformation(
     wide: bool,
