@@ -1573,30 +1573,23 @@ impl<const D: usize> Simulation<D> {
                 sum += image.vector(&VecD::<D>::from_column_slice(&part));
             });
         } else {
-            if D == 2 && STORED {
-                // One pair's tensor in the lanes of a register (`pair_sums_2d`): the same
-                // operations as the closure below, bit for bit.
-                let part = unsafe {
-                    // SAFETY: every index is below the list's targets, and so below the
-                    // lengths checked above; one stored factor a pair; `wide` only with
-                    // AVX2.
-                    crate::pair_sums_2d::momentum(
-                        wide,
-                        [xi_of(&sed.position[i], 0), xi_of(&sed.position[i], 1)],
-                        std::array::from_fn(|c| pi.as_slice()[c]),
-                        self.planar_pairs(i),
-                        crate::math::flat(&sed.piola_stress),
-                    )
-                };
-                for a in 0..D {
-                    sum[a] = part[a];
-                }
-            } else {
-                self.for_each_sediment_pair(i, |j, gw| {
-                    // SAFETY: j < the list's targets (checked against these lengths above).
-                    let (pj, vj) = unsafe { (gather(&sed.piola_stress, j), gather(volume, j)) };
-                    sum += (pi + pj) * (gw * vj);
-                });
+            // 2D (which always stores its factors): one pair's tensor in the lanes of a
+            // register (`pair_sums_2d`), the same operations as the pair-by-pair
+            // `(P_i + P_j) (((x_i - x_j) F_ij) V_j)`, bit for bit.
+            let xi = &sed.position[i];
+            // SAFETY: every index is below the list's targets, and so below the lengths
+            // checked above; one stored factor a pair; `wide` only with AVX2.
+            let part = unsafe {
+                crate::pair_sums_2d::momentum(
+                    wide,
+                    std::array::from_fn(|a| xi[a]),
+                    std::array::from_fn(|c| pi.as_slice()[c]),
+                    self.planar_pairs(i),
+                    crate::math::flat(&sed.piola_stress),
+                )
+            };
+            for a in 0..D {
+                sum[a] = part[a];
             }
             self.add_wall_momentum(i, &mut sum, wall_force);
             self.for_each_image_pair(i, |image, j, gw| {
@@ -2026,15 +2019,16 @@ impl<const D: usize> Simulation<D> {
             });
         } else {
             if D == 2 && STORED && !CORRECT {
-                // As in `acceleration_of`: the same operations as the closure below.
+                // 2D (which always stores its factors) without the correction: as in
+                // `acceleration_of`, the same operations as the closure below.
                 let part = unsafe {
                     // SAFETY: every index is below the list's targets, and so below the
                     // lengths checked above; one stored factor a pair; `wide` only with
                     // AVX2.
                     crate::pair_sums_2d::deformation(
                         wide,
-                        [xi_of(&xi, 0), xi_of(&xi, 1)],
-                        [xi_of(&dui, 0), xi_of(&dui, 1)],
+                        std::array::from_fn(|a| xi[a]),
+                        std::array::from_fn(|a| dui[a]),
                         self.planar_pairs(i),
                         crate::math::flat(du),
                     )
@@ -2717,17 +2711,6 @@ unsafe fn gather<T: Copy>(data: &[T], j: usize) -> T {
     debug_assert!(j < data.len());
     // SAFETY: guaranteed by the caller.
     unsafe { *data.get_unchecked(j) }
-}
-
-/// Component `a` of `v`, or 0 past its dimension (the 2D sums' arguments, written for
-/// every `D`).
-#[inline(always)]
-fn xi_of<const D: usize>(v: &VecD<D>, a: usize) -> Real {
-    if a < D {
-        v[a]
-    } else {
-        0.0
-    }
 }
 
 #[cfg(test)]
