@@ -269,6 +269,9 @@ def test_python_dash_m_granusph_runs_the_command_line():
     (["granusph", "validate", "--threads", "0"], "--threads"),
     (["granusph", "bench", "--threads", "0"], "--threads"),
     (["granusph", "bench", "--output", "/nonexistent/folder/x.json"], "--output"),
+    (["granusph", "bench", "--quick", "--output", os.path.dirname(__file__)], "is a folder"),
+    (["granusph", "validate", "--output", __file__], "`output`"),
+    (["granusph", "validate", "--output", "/proc/no-such-folder"], "`output`"),
     (["granusph.benchmark", "--threads"], "--threads"),
     (["granusph.benchmark", "--seconds", "0"], "--seconds"),
 ])
@@ -306,3 +309,197 @@ def test_mobilised_friction_refuses_non_finite_stresses():
     stress = np.full((2, 3, 3), np.nan)
     with pytest.raises(ParameterError, match="`stress`"):
         measure.mobilised_friction(stress)
+
+
+# ---- A failed call leaves the scene as it was ----------------------------------------
+
+def test_a_refused_add_sediment_leaves_the_scene_unchanged():
+    """The material and the particles are committed only once every particle's input is
+    checked: a refused block adds neither, and the next block's time step is its own."""
+    soft = granusph.DruckerPrager(**SAND)
+    stiff = granusph.DruckerPrager(**{**SAND, "youngs_modulus": 1e12})
+    block = scenes.block([0, 0], [0.3, 0.3], 0.1)
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    asymmetric = np.array([[-1e3, 1e2, 0], [0, -1e3, 0], [0, 0, -1e3]])
+    with pytest.raises(InputError, match="not symmetric"):
+        sim.add_sediment(block, stiff, initial_stress=asymmetric)
+    # One particle of the block out of the elastic range, the others fine.
+    stress = np.tile(-1e3 * np.eye(3), (len(block), 1, 1))
+    stress[5] = -1e12 * np.eye(3)
+    with pytest.raises(InputError, match="particle 5"):
+        sim.add_sediment(block, soft, initial_stress=stress)
+    assert sim.n_sediment == 0
+    sim.add_sediment(block, soft)
+    assert sim.n_sediment == len(block)
+    assert sim.dt == pytest.approx(0.2 * sim.smoothing_length / soft.wave_speed, rel=1e-12)
+
+
+def test_a_non_finite_initial_stress_is_named_as_such():
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    with pytest.raises(InputError, match="non-finite") as info:
+        sim.add_sediment(scenes.block([0, 0], [0.3, 0.3], 0.1), granusph.DruckerPrager(**SAND),
+                         initial_stress=np.full((3, 3), np.nan))
+    assert "plane strain" not in str(info.value)
+
+
+def test_overlapping_sediment_is_refused_before_stepping():
+    """Each particle carries one lattice cell's mass: a block added twice, or a lattice
+    finer than the spacing, is refused at the first step with the particles named."""
+    material = granusph.DruckerPrager(**SAND)
+    twice = small_scene()
+    twice.add_sediment(scenes.block([0.0, 0.0], [0.3, 0.3], 0.1), material)
+    with pytest.raises(InputError, match="closer than 0.75 particle_spacing"):
+        twice.step()
+    assert twice.step_count == 0
+    fine = granusph.Simulation(2, particle_spacing=0.1)
+    fine.add_sediment(scenes.block([0.0, 0.0], [0.5, 0.5], 0.05), material)
+    with pytest.raises(InputError, match="sediment particles [0-9]+ and [0-9]+ lie"):
+        fine.step()
+    # A lattice perturbed by a few percent of the spacing (the ensembles' starts) is fine.
+    perturbed = scenes.column_collapse(aspect=1.0, particle_spacing=0.02, half=True,
+                                       position_noise=0.05, seed=1)
+    perturbed.step()
+
+
+# ---- Argument types, named ---------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs,error,name", [
+    (dict(artificial_viscosity=0.1), ParameterError, "artificial_viscosity"),
+    (dict(gravity=-9.81), InputError, "gravity"),
+    (dict(gravity=(0.0, float("inf"))), ParameterError, "gravity"),
+    (dict(threads=2**70), ParameterError, "threads"),
+    (dict(particle_spacing=True), ParameterError, "particle_spacing"),
+    (dict(cfl="0.2"), ParameterError, "cfl"),
+    (dict(dt=[1e-4]), ParameterError, "dt"),
+    (dict(reorder=1), ParameterError, "reorder"),
+    (dict(domain=[0.0, 1.0, 2.0]), ParameterError, "domain"),
+    (dict(domain=([-np.inf, -np.inf], [np.inf, np.inf])), ParameterError, "domain lower"),
+    (dict(symmetry_planes=[0.0]), ParameterError, "symmetry_planes"),
+])
+def test_simulation_arguments_of_the_wrong_type_are_named(kwargs, error, name):
+    args = dict(particle_spacing=0.1)
+    args.update(kwargs)
+    with pytest.raises(error, match=f"`{name}`"):
+        granusph.Simulation(2, **args)
+
+
+def test_simulation_takes_lists_where_it_documents_pairs():
+    sim = granusph.Simulation(2, particle_spacing=0.1, domain=[[-1, -1], [2, 2]],
+                              symmetry_planes=[[0, 0.0]], artificial_viscosity=[0.05, 0.0])
+    assert sim.symmetry_planes == [(0, 0.0)]
+
+
+@pytest.mark.parametrize("name,value", [("density", "2000"), ("density", True),
+                                        ("friction_angle", None), ("cohesion", [0.0])])
+def test_material_parameters_of_the_wrong_type_are_named(name, value):
+    with pytest.raises(ParameterError, match=f"`{name}`") as info:
+        granusph.DruckerPrager(**{**SAND, name: value})
+    assert info.value.parameter == name
+
+
+def test_step_counts_beyond_any_run_are_refused():
+    sim = small_scene()
+    with pytest.raises(ParameterError, match="`n`"):
+        sim.step(10**20)
+    assert sim.step_count == 0
+
+
+def test_a_non_finite_displacement_field_is_refused():
+    sim = small_scene()
+    du = np.zeros((sim.n_sediment, 2))
+    du[3, 1] = np.nan
+    with pytest.raises(InputError, match="`displacements` row 3"):
+        sim.deformation_gradients(du)
+
+
+def test_material_calls_refuse_what_they_would_silently_change():
+    material = granusph.DruckerPrager(**SAND)
+    with pytest.raises(InputError, match="`tau` entry 0"):
+        material.yield_function(np.full((3, 3), np.nan))
+    coupled = -1e4 * np.eye(3)
+    coupled[0, 2] = coupled[2, 0] = 3e3
+    with pytest.raises(InputError, match="tau_13"):
+        material.elastic_state_from_stress(coupled, plane_strain=True)
+    material.elastic_state_from_stress(coupled)  # a 3D state may have it
+    skew = np.eye(3)
+    skew[0, 1] = 0.1
+    with pytest.raises(granusph.DeformationError, match="`be` must be symmetric"):
+        material.update(np.eye(3), skew)
+    with pytest.raises(granusph.DeformationError, match="det\\(f\\)"):
+        material.update(1e200 * np.eye(3), np.eye(3))
+
+
+def test_a_bad_simd_setting_in_the_environment_is_an_error():
+    code = ("import granusph\n"
+            "try:\n"
+            "    granusph.Simulation(2, particle_spacing=0.1)\n"
+            "except granusph.GranusphError as e:\n"
+            "    print('error:', e)\n")
+    for value, refused in [("off", True), ("avx3", True), ("0", False), ("avx2", False),
+                           ("1", False), ("", False)]:
+        env = {**os.environ, "GRANUSPH_SIMD": value}
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 0, out
+        assert ("GRANUSPH_SIMD" in out.stdout) == refused, (value, out.stdout)
+
+
+def test_the_flume_refuses_a_gravity_that_contradicts_its_slope():
+    with pytest.raises(ParameterError, match="`gravity`"):
+        scenes.flume_impact(particle_spacing=0.05, gravity=(0.0, -9.81))
+
+
+# ---- Measurements: a wall selection is a mask or indices, never one read as the other -
+
+def test_impact_force_takes_a_mask_or_indices_alike():
+    sim = scenes.flume_impact(particle_spacing=0.05)
+    sim.step(20)
+    # The bed under the block, which carries its weight from the first step.
+    mask = np.any(sim.wall_stress != 0.0, axis=(1, 2))
+    normal = [0.0, 1.0]
+    by_mask = measure.impact_force(sim, mask, normal)
+    assert by_mask != 0.0
+    assert measure.impact_force(sim, np.flatnonzero(mask), normal) == by_mask
+    n = len(sim.wall_positions)
+    with pytest.raises(ParameterError, match="`sensor`"):
+        measure.impact_force(sim, [n], normal)
+    with pytest.raises(ParameterError, match="`sensor`"):
+        measure.impact_force(sim, [1, 1], normal)
+    with pytest.raises(ParameterError, match="`sensor`"):
+        measure.impact_force(sim, np.ones(n), normal)
+
+
+# ---- Materials can be copied, pickled and compared ----------------------------------
+
+@pytest.mark.parametrize("match", [None, "compression_cone", "mohr_coulomb"])
+def test_a_material_pickles_copies_and_compares_by_its_parameters(match):
+    import copy
+    import pickle
+
+    material = granusph.DruckerPrager(**SAND, dilation_angle=5.0, cohesion=100.0,
+                                      match=match)
+    for clone in (pickle.loads(pickle.dumps(material)), copy.copy(material),
+                  copy.deepcopy(material)):
+        assert type(clone) is type(material) and clone == material
+        assert hash(clone) == hash(material)
+        assert clone.match == material.match
+        assert clone.match_is_default == material.match_is_default
+        f = np.diag([0.99, 1.0, 1.0])
+        np.testing.assert_array_equal(clone.update(f, np.eye(3))[0],
+                                      material.update(f, np.eye(3))[0])
+    assert material != granusph.DruckerPrager(**SAND)
+
+
+def test_plotting_a_stress_path_leaves_the_backend_alone():
+    code = ("import matplotlib, granusph\n"
+            "m = granusph.DruckerPrager(density=2000.0, youngs_modulus=1e7, poisson_ratio=0.3,"
+            " friction_angle=30.0)\n"
+            "path = granusph.triaxial_compression(m, confining_pressure=1e4, axial_strain=0.01,"
+            " increments=20)\n"
+            "granusph.plot_stress_path(path)\n"
+            "print(matplotlib.get_backend())\n")
+    env = {**os.environ, "MPLBACKEND": "svg"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().lower() == "svg"

@@ -476,6 +476,75 @@ def test_non_finite_state_stops_with_a_diagnosis():
     assert f"at step 0, particle {info.value.particle}: {info.value.quantity}" in str(info.value)
 
 
+def test_a_run_that_went_unstable_is_not_stepped_on():
+    """The failed step leaves the velocities and stresses partly updated; a retry returns
+    the same diagnosis and changes nothing (before, each retry applied the velocity
+    update again without advancing the time)."""
+    sim = granusph.Simulation(2, particle_spacing=0.05, cfl=2.9, allow_large_dt=True)
+    sim.add_wall(scenes.floor(-0.5, 1.5, 0.05, 3))
+    sim.add_sediment(scenes.block([0.0, 0.0], [1.0, 1.0], 0.05), sand())
+    with pytest.raises(InstabilityError) as first:
+        sim.step(200)
+    state = (sim.step_count, sim.time, sim.kinetic_energy(), sim.velocities.copy())
+    for _ in range(3):
+        with pytest.raises(InstabilityError) as again:
+            sim.step(1)
+        assert (again.value.step, again.value.particle) == (first.value.step,
+                                                            first.value.particle)
+        assert "cannot be stepped on" in str(again.value)
+    assert (sim.step_count, sim.time, sim.kinetic_energy()) == state[:3]
+    np.testing.assert_array_equal(sim.velocities, state[3])
+
+
+def test_the_diagnosis_names_the_same_particle_in_any_storage_order():
+    """Where several particles fail in one step, the one named is the lowest in the
+    order of add_sediment, with the cell-order storage on or off and at any thread
+    count."""
+    dx = 0.05
+    pts = scenes.block([0.0, 0.0], [1.0, 1.0], dx)
+    pts = pts[np.random.default_rng(3).permutation(len(pts))]
+    material = granusph.DruckerPrager(density=2000.0, youngs_modulus=1e6, poisson_ratio=0.3,
+                                      friction_angle=30.0)
+    named = set()
+    for reorder in (True, False):
+        for threads in (1, 2):
+            sim = granusph.Simulation(2, particle_spacing=dx, threads=threads, cfl=1.5,
+                                      allow_large_dt=True, reorder=reorder)
+            sim.add_sediment(pts, material)
+            sim.add_wall(scenes.floor(-0.5, 1.5, dx, 3))
+            with pytest.raises(InstabilityError) as info:
+                sim.step(1000)
+            named.add((info.value.step, info.value.particle))
+    assert len(named) == 1, named
+
+
+def test_the_safe_time_step_is_lowered_for_nearly_incompressible_sand():
+    """Above Poisson's ratio 0.3 the safe limit falls with the pressure-wave speed
+    ``c_p = c_v sqrt((1 - nu) / ((1 + nu) (1 - 2 nu)))``: at 0.49 the default cfl of 0.2
+    is refused (the safe cfl is 0.168), and at 0.3 and below the limit is MAX_SAFE_CFL."""
+    def ratio(nu):
+        return np.sqrt((1 - nu) / ((1 + nu) * (1 - 2 * nu)))
+
+    def scene(nu, **kwargs):
+        sim = granusph.Simulation(2, particle_spacing=DX, **kwargs)
+        sim.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX),
+                         granusph.DruckerPrager(density=RHO, youngs_modulus=E, poisson_ratio=nu,
+                                                friction_angle=37.0))
+        return sim
+
+    h, cv = 1.5 * DX, np.sqrt(E / RHO)
+    safe = granusph.MAX_SAFE_CFL * ratio(0.3) / ratio(0.49)
+    with pytest.raises(TimeStepError, match="Poisson") as info:
+        scene(0.49).step()
+    assert info.value.limit == pytest.approx(safe * h / cv, rel=1e-12)
+    assert info.value.cfl == pytest.approx(safe, rel=1e-12)
+    scene(0.49, cfl=0.999 * safe).step()
+    for nu in (0.0, 0.2, 0.3):
+        scene(nu, cfl=granusph.MAX_SAFE_CFL).step()
+        with pytest.raises(TimeStepError):
+            scene(nu, cfl=1.001 * granusph.MAX_SAFE_CFL).step()
+
+
 def test_a_vast_domain_box_does_not_exhaust_memory():
     """The cell grid coarsens its cells for a huge domain instead of allocating them."""
     sim = granusph.Simulation(2, particle_spacing=DX, domain=((-1e6, -1e6), (1e6, 1e6)))
@@ -496,11 +565,10 @@ def test_scene_errors_caught_before_stepping():
     on_plane.add_sediment(scenes.block([0.0, 0.0], [0.1, 0.1], DX), sand())
     with pytest.raises(InputError, match="lies on symmetry plane"):
         on_plane.step()
-    tilted = granusph.Simulation(2, particle_spacing=DX, symmetry_planes=[(0, 0.0)],
-                                 gravity=(1.0, -9.81))
-    tilted.add_sediment(scenes.block([0.0, 0.0], [0.1, 0.1], DX), sand())
+    # Known at construction, refused there.
     with pytest.raises(InputError, match="gravity"):
-        tilted.step()
+        granusph.Simulation(2, particle_spacing=DX, symmetry_planes=[(0, 0.0)],
+                            gravity=(1.0, -9.81))
 
 
 def test_moving_wall_follows_its_prescribed_motion():

@@ -407,3 +407,24 @@ def test_safe_time_step_limit_is_half_the_stable_one(case, options):
     with pytest.raises(granusph.InstabilityError) as info:
         unstable.step(400)
     assert info.value.step < 400 and "deformation gradient" in str(info.value)
+
+
+def test_the_stable_time_step_follows_the_pressure_wave_speed():
+    """The stable limit is set by the pressure-wave speed ``c_p``, not by the rule's
+    ``c_v = sqrt(E / rho_0)``: in the CFL number of ``c_p`` the a = 2 column is stable at
+    1.4 and blows up at 1.8 both at Poisson's ratio 0.3 (the validation cases') and at
+    0.49, where ``c_p / c_v`` is 4.1 against 1.16 (measured: 1.2, 1.4 stable and 1.6 to
+    2.0 unstable at 0.3; up to 1.6 stable and 1.8, 2.0 unstable at 0.4, 0.45, 0.49 and
+    0.499). So the safe limit, MAX_SAFE_CFL at 0.3, is lowered by c_p's ratio above 0.3."""
+    def run(nu, alpha_p):
+        ratio = np.sqrt((1 - nu) / ((1 + nu) * (1 - 2 * nu)))
+        dt = alpha_p / ratio * 1.5 * DX / np.sqrt(20.16e6 / 2016.0)
+        sim = scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True, dt=dt,
+                                     allow_large_dt=True, poisson_ratio=nu)
+        sim.step(400)
+        return sim
+
+    for nu in (0.3, 0.49):
+        assert np.all(np.isfinite(run(nu, 1.4).positions))
+        with pytest.raises(granusph.InstabilityError):
+            run(nu, 1.8)

@@ -8,6 +8,7 @@ from numpy.typing import NDArray
 __version__: str
 MAX_SAFE_CFL: float
 MAX_CFL: float
+MAX_THREADS: int
 
 def compute_probe(threads: int, iterations: int) -> float: ...
 def memory_probe(threads: int, megabytes: int, passes: int) -> float: ...

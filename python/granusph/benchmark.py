@@ -307,9 +307,15 @@ def main(argv=None) -> list:
         parser.error(f"argument --seconds: {args.seconds} must be > 0 (wall time per repeat)")
     if not args.case:
         folder = os.path.dirname(os.path.abspath(args.output))
+        if os.path.isdir(args.output):
+            parser.error(f"argument --output: {args.output!r} is a folder; give a file name "
+                         "for the JSON table")
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
             parser.error(f"argument --output: cannot write {args.output!r} (the folder "
                          f"{folder!r} does not exist or is not writable)")
+        if os.path.exists(args.output) and not os.access(args.output, os.W_OK):
+            parser.error(f"argument --output: cannot write {args.output!r} (the file is not "
+                         "writable)")
     if args.case:
         dim, n, threads = args.case
         print(json.dumps(measure_case(dim, n, threads, seconds=args.seconds,

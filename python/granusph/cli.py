@@ -78,7 +78,14 @@ def main(argv=None) -> int:
                      "must be >= 0")
     if args.command == "validate" and args.processes < 1:
         parser.error(f"argument --processes: {args.processes} is not a process count, must be >= 1")
-    return args.func(args)
+    from .errors import ParameterError
+
+    try:
+        return args.func(args)
+    except ParameterError as e:
+        # A bad argument found by the library before any work (an output folder that
+        # cannot be created, say): argparse's form, without a traceback.
+        parser.error(str(e))
 
 
 if __name__ == "__main__":

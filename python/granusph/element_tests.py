@@ -270,10 +270,9 @@ def plot_stress_path(path: StressPath, ax=None):
     """
     if not isinstance(path, StressPath):
         raise InputError("`path` must be a StressPath")
-    import matplotlib
-
     if ax is None:
-        matplotlib.use("Agg", force=False)
+        # pyplot's own backend choice (Agg where there is no display): the caller's
+        # setting is left alone.
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(1, 2, figsize=(10, 4))

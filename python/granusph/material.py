@@ -6,7 +6,7 @@ from typing import Tuple
 
 import numpy as np
 
-from . import _core
+from . import _checks, _core
 from .errors import InputError
 
 __all__ = ["DruckerPrager", "DP_MATCHES", "MATCHES"]
@@ -83,12 +83,37 @@ class DruckerPrager(_core.DruckerPrager):
         if match is not None and not isinstance(match, str):
             raise InputError(f"`match` must be one of {', '.join(MATCHES)} or None, "
                              f"got {match!r}")
-        self = super().__new__(cls, density=density, youngs_modulus=youngs_modulus,
-                               poisson_ratio=poisson_ratio, friction_angle=friction_angle,
-                               dilation_angle=dilation_angle, cohesion=cohesion,
-                               match=_DEFAULT_MATCH[2] if match is None else match)
+        # The types here, each named on a mismatch; the ranges in the engine.
+        self = super().__new__(
+            cls, density=_checks.real("density", density, "kg/m^3"),
+            youngs_modulus=_checks.real("youngs_modulus", youngs_modulus, "Pa"),
+            poisson_ratio=_checks.real("poisson_ratio", poisson_ratio, "-"),
+            friction_angle=_checks.real("friction_angle", friction_angle, "degrees"),
+            dilation_angle=_checks.real("dilation_angle", dilation_angle, "degrees"),
+            cohesion=_checks.real("cohesion", cohesion, "Pa"),
+            match=_DEFAULT_MATCH[2] if match is None else match)
         self._match_is_default = match is None
         return self
+
+    def _parameters(self) -> dict:
+        """The keywords that rebuild this material."""
+        return dict(density=self.density, youngs_modulus=self.youngs_modulus,
+                    poisson_ratio=self.poisson_ratio, friction_angle=self.friction_angle,
+                    dilation_angle=self.dilation_angle, cohesion=self.cohesion,
+                    match=None if self._match_is_default else self.match)
+
+    def __reduce__(self):
+        # Pickling and copying rebuild the material from its parameters (the engine's
+        # object holds nothing else).
+        return (_rebuild, (type(self), self._parameters()))
+
+    def __eq__(self, other):
+        if not isinstance(other, DruckerPrager):
+            return NotImplemented
+        return self._parameters() == other._parameters()
+
+    def __hash__(self):
+        return hash(tuple(self._parameters().items()))
 
     @property
     def match_is_default(self) -> bool:
@@ -180,3 +205,8 @@ class DruckerPrager(_core.DruckerPrager):
             f"dilation_angle={self.dilation_angle!r}, cohesion={self.cohesion!r}, "
             f"match={None if self._match_is_default else self.match!r})"
         )
+
+
+def _rebuild(cls, parameters: dict) -> "DruckerPrager":
+    """A material of class ``cls`` from :meth:`DruckerPrager._parameters` (pickling)."""
+    return cls(**parameters)

@@ -218,6 +218,31 @@ def mass_extent(sim, *, fraction: float = 0.9, origin=0.0) -> float:
     return float(d[order[min(k, d.size - 1)]])
 
 
+def _wall_selection(name: str, selection, walls: int) -> np.ndarray:
+    """A mask of ``walls`` wall particles from a mask (bool, one flag a particle) or from
+    indices (integers in ``[0, walls)``, each at most once): never an index array read as
+    flags."""
+    sel = np.asarray(selection)
+    if sel.dtype == bool:
+        if sel.shape != (walls,):
+            raise ParameterError(f"invalid parameter `{name}`: a mask of shape {sel.shape}, "
+                                 f"must have one flag per wall particle ({walls})")
+        return sel
+    if sel.ndim == 1 and (sel.size == 0 or np.issubdtype(sel.dtype, np.integer)):
+        index = sel.astype(np.int64)
+        if index.size and (index.min() < 0 or index.max() >= walls):
+            raise ParameterError(f"invalid parameter `{name}`: wall indices must be in "
+                                 f"[0, {walls}), got {index.min()} to {index.max()}")
+        if np.unique(index).size != index.size:
+            raise ParameterError(f"invalid parameter `{name}`: a wall index appears twice")
+        mask = np.zeros(walls, dtype=bool)
+        mask[index] = True
+        return mask
+    raise ParameterError(f"invalid parameter `{name}`: must be an array of bool (one flag per "
+                         f"wall particle, {walls}) or of wall indices (integers), got dtype "
+                         f"{sel.dtype} and shape {sel.shape}")
+
+
 def impact_force(sim, sensor, normal, *, width: float = 1.0) -> float:
     """Normal force (N) on a wall from its extrapolated stress (seed Eq. 41):
     ``R = -sum_b P_b : (n (x) n) B dx`` over the ``sensor`` wall particles (those in
@@ -226,15 +251,14 @@ def impact_force(sim, sensor, normal, *, width: float = 1.0) -> float:
 
     Parameters
     ----------
-    sensor : array of bool, shape (walls,)
-        Which wall particles form the sensor (for example ``sim.scene["sensor"]``).
+    sensor : array of bool, shape (walls,), or array of int
+        Which wall particles form the sensor: a flag per wall particle (for example
+        ``sim.scene["sensor"]``) or their indices.
     normal : array_like, shape (dim,)
         The wall's normal (either orientation).
     """
     stress = sim.wall_stress
-    sensor = np.asarray(sensor, bool)
-    if sensor.shape != (stress.shape[0],):
-        raise ParameterError(f"`sensor` must have one flag per wall particle ({stress.shape[0]})")
+    sensor = _wall_selection("sensor", sensor, stress.shape[0])
     dim = stress.shape[1]
     n = np.asarray(normal, float)
     length = np.linalg.norm(n) if n.shape == (dim,) else 0.0

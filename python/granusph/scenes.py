@@ -386,9 +386,12 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
         raise ParameterError(f"invalid parameter `block_length` = {block_length}: must be "
                              f"shorter than `flume_length` = {flume_length} (m), which ends "
                              "at the impact wall")
+    if "gravity" in simulation_options:
+        raise ParameterError("invalid parameter `gravity`: the flume's gravity follows from "
+                             "`slope`, g (sin(slope), -cos(slope)); set `slope` instead")
     theta = math.radians(slope)
     g = 9.81
-    simulation_options.setdefault("gravity", (g * math.sin(theta), -g * math.cos(theta)))
+    simulation_options["gravity"] = (g * math.sin(theta), -g * math.cos(theta))
     material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
                      cohesion, match)
     sim = Simulation(2, particle_spacing=dx, **simulation_options)

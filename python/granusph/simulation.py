@@ -9,7 +9,7 @@ from typing import Optional
 
 import numpy as np
 
-from . import _core
+from . import _checks, _core
 from .errors import InputError, ParameterError
 from .material import DruckerPrager
 
@@ -23,18 +23,7 @@ def _points(name: str, a, dim: int) -> np.ndarray:
     return arr
 
 
-def _is_real(x) -> bool:
-    """A real number (Python or numpy), not a bool or a string."""
-    return isinstance(x, (int, float, np.integer, np.floating)) \
-        and not isinstance(x, (bool, np.bool_))
-
-
-def _count(name: str, n, minimum: int = 0, unit: str = "steps") -> int:
-    """A whole number ``n >= minimum``: an integer, or a float with no fraction."""
-    if not (_is_real(n) and np.isfinite(n) and n == int(n) and n >= minimum):
-        raise ParameterError(f"invalid parameter `{name}` = {n!r}: must be a whole number "
-                             f">= {minimum} ({unit})")
-    return int(n)
+_count = _checks.count
 
 
 class Simulation(_core.Simulation):
@@ -57,8 +46,10 @@ class Simulation(_core.Simulation):
         A fixed time step (s) instead of the CFL rule.
     allow_large_dt : bool, default False
         Accept a ``dt`` (or ``cfl``) above the safe limit ``MAX_SAFE_CFL h / c_v``
-        (``MAX_SAFE_CFL = 0.6``, half the largest stable value measured); otherwise the
-        first step raises :class:`TimeStepError`.
+        (``MAX_SAFE_CFL = 0.6``, half the largest stable value measured), lowered for a
+        material of Poisson's ratio above 0.3 by the ratio of its pressure-wave speed to
+        that at 0.3 (0.168 h / c_v at 0.49; docs/stability.md); otherwise the first
+        step raises :class:`TimeStepError`.
     gradient_correction : bool, default False
         First-order kernel-gradient correction in the deformation gradient.
     skin : float, default 0.1
@@ -121,9 +112,75 @@ class Simulation(_core.Simulation):
     tension-positive (Pa). ``GRANUSPH_SIMD=0`` in the environment turns off the vector
     paths chosen at run time (AVX-512 where the processor has AVX-512F, AVX2 where it
     has AVX2); ``GRANUSPH_SIMD=avx2`` uses at most the AVX2 ones (read once per
-    process). Results are the same bit for bit at every setting; the switch is for
+    process; ``1``, ``avx512`` or unset: no cap; any other value is refused). Results are the same bit for bit at every setting; the switch is for
     comparisons.
     """
+
+    def __new__(cls, dim=2, *, particle_spacing, smoothing_length=None, gravity=None,
+                cfl=0.2, dt=None, allow_large_dt=False, gradient_correction=False, skin=0.1,
+                reorder=True, domain=None, symmetry_planes=None,
+                artificial_viscosity=(0.0, 0.0), gravity_ramp=0.0,
+                store_kernel_gradients=False, wall_contact=0.0, min_density_ratio=0.0,
+                threads=None):
+        # The types here, each named on a mismatch; the ranges in the engine.
+        if dim not in (2, 3) or isinstance(dim, (bool, np.bool_)):
+            raise ParameterError(f"invalid parameter `dim` = {dim!r}: must be 2 (plane "
+                                 "strain) or 3")
+        dim = int(dim)
+        if gravity is not None:
+            gravity = _checks.vector("gravity", gravity, dim, "m/s^2")
+        if domain is not None:
+            try:
+                lower, upper = domain
+            except (TypeError, ValueError):
+                raise ParameterError(f"invalid parameter `domain` = {domain!r}: must be "
+                                     "(lower, upper), two corners of the box (m)") from None
+            domain = (_checks.vector("domain lower", lower, dim, "m"),
+                      _checks.vector("domain upper", upper, dim, "m"))
+        if symmetry_planes is not None:
+            planes = []
+            for plane in symmetry_planes:
+                try:
+                    axis, position = plane
+                except (TypeError, ValueError):
+                    raise ParameterError(f"invalid parameter `symmetry_planes`: {plane!r} is "
+                                         "not an (axis, position) pair") from None
+                planes.append((_checks.count("symmetry_planes axis", axis, 0, "an axis"),
+                               _checks.real("symmetry_planes position", position, "m")))
+            symmetry_planes = planes
+        try:
+            alpha, beta = artificial_viscosity
+        except (TypeError, ValueError):
+            raise ParameterError(f"invalid parameter `artificial_viscosity` = "
+                                 f"{artificial_viscosity!r}: must be a pair (alpha, beta) "
+                                 "of numbers >= 0") from None
+        if threads is not None:
+            threads = _checks.count("threads", threads, 1, "worker threads, or None for "
+                                    "all cores", maximum=_core.MAX_THREADS,
+                                    maximum_text=str(_core.MAX_THREADS))
+        return super().__new__(
+            cls, dim,
+            particle_spacing=_checks.real("particle_spacing", particle_spacing, "m"),
+            smoothing_length=_checks.real("smoothing_length", smoothing_length, "m",
+                                          optional=True),
+            gravity=gravity,
+            cfl=_checks.real("cfl", cfl, "CFL number"),
+            dt=_checks.real("dt", dt, "s", optional=True),
+            allow_large_dt=_checks.flag("allow_large_dt", allow_large_dt),
+            gradient_correction=_checks.flag("gradient_correction", gradient_correction),
+            skin=_checks.real("skin", skin, "a fraction of the kernel support"),
+            reorder=_checks.flag("reorder", reorder),
+            domain=domain,
+            symmetry_planes=symmetry_planes,
+            artificial_viscosity=(_checks.real("artificial_viscosity alpha", alpha, "-"),
+                                  _checks.real("artificial_viscosity beta", beta, "-")),
+            gravity_ramp=_checks.real("gravity_ramp", gravity_ramp, "s"),
+            store_kernel_gradients=_checks.flag("store_kernel_gradients",
+                                                store_kernel_gradients),
+            wall_contact=_checks.real("wall_contact", wall_contact, "a fraction of E"),
+            min_density_ratio=_checks.real("min_density_ratio", min_density_ratio,
+                                           "a fraction of rho_0"),
+            threads=threads)
 
     def add_sediment(self, positions, material, *, initial_stress="geostatic") -> int:
         """Add sediment particles of one material; returns the index of the first.
@@ -208,7 +265,9 @@ class Simulation(_core.Simulation):
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps (GIL released). Raises :class:`InstabilityError` at the
-        first non-finite value, naming the particle, the step and the quantity."""
+        first non-finite value, naming the particle, the step and the quantity. The
+        state is then that of the failed step, partly updated (velocities and stresses,
+        not the positions or the time), and every later call raises the same error."""
         self._step(_count("n", n))
 
     def run(self, until: float, *, progress: bool = True, chunk_seconds: float = 0.5,
@@ -219,10 +278,10 @@ class Simulation(_core.Simulation):
         Ctrl-C is honoured between chunks. ``progress`` prints a line per chunk to
         stderr; ``callback(sim)`` is called after each chunk.
         """
-        if not (_is_real(until) and np.isfinite(until)):
+        if not _checks.is_finite(until):
             raise ParameterError(f"invalid parameter `until` = {until!r}: must be a finite "
                                  "number (s)")
-        if not (_is_real(chunk_seconds) and np.isfinite(chunk_seconds) and chunk_seconds > 0):
+        if not (_checks.is_finite(chunk_seconds) and chunk_seconds > 0):
             raise ParameterError(f"invalid parameter `chunk_seconds` = {chunk_seconds!r}: "
                                  "must be > 0 (s of wall time)")
         if callback is not None and not callable(callback):

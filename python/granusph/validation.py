@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
 import time
 from typing import Dict, Iterable, List, Optional
@@ -436,11 +437,6 @@ def _markdown(results: List[Dict]) -> str:
 
 
 def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     written = []
     for case, law_r, law_h, fit, name in [
         ("column_2d", scenes.lube_2005_runout, scenes.lube_2005_height,
@@ -452,7 +448,8 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
         if not rs:
             continue
         a = np.linspace(0.3, 11 if case == "column_2d" else 4.5, 200)
-        fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+        fig = _figure(figsize=(11, 4))
+        ax = fig.subplots(1, 2)
         ax[0].plot(a, law_r(a), "k-", label="Lube's law")
         if fit is not None:
             ax[0].plot(a, fit(a), "k:", label="seed fit (phi = 37)")
@@ -490,9 +487,9 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
         ax[1].set_ylabel("final height / d0")
         for x in ax:
             x.legend()
-        written.append(_save(fig, out, name, plt))
-    written += _resolution_plot_2d(results, out, plt)
-    written += _mass_extent_plot_2d(results, out, plt)
+        written.append(_save(fig, out, name))
+    written += _resolution_plot_2d(results, out)
+    written += _mass_extent_plot_2d(results, out)
     fl = [r for r in results if r["case"] == "flume"]
     # Fig. 14 (force against time for the friction angles) and Fig. 15 (one friction
     # angle at several resolutions).
@@ -500,7 +497,8 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
                       ("flume_resolution.png", _flume_resolution_set(fl))):
         if not sel:
             continue
-        fig, ax = plt.subplots(figsize=(7, 4))
+        fig = _figure(figsize=(7, 4))
+        ax = fig.subplots()
         for r in sorted(sel, key=lambda r: (r["friction_angle"], -r["particle_spacing"])):
             ax.plot(r["time"], r["force_contact"],
                     label=f"phi = {r['friction_angle']:g}, dx = {r['particle_spacing']:g} m, "
@@ -508,17 +506,18 @@ def _plots(results: List[Dict], out: pathlib.Path) -> List[str]:
         ax.set_xlabel("t (s)")
         ax.set_ylabel("impact force (N)")
         ax.legend()
-        written.append(_save(fig, out, name, plt))
+        written.append(_save(fig, out, name))
     shots = [(r, t, s) for r in fl for t, s in r["snapshots"].items()]
     if shots:
-        fig, axes = plt.subplots(len(shots), 1, figsize=(8, 2.2 * len(shots)), squeeze=False)
+        fig = _figure(figsize=(8, 2.2 * len(shots)))
+        axes = fig.subplots(len(shots), 1, squeeze=False)
         for (r, t, s), ax in zip(shots, axes[:, 0]):
             p = np.array(s["positions"])
             sc = ax.scatter(p[:, 0], p[:, 1], c=s["speed"], s=2, cmap="viridis")
             ax.set_title(f"phi = {r['friction_angle']:g}, t = {t} s (flume frame)")
             ax.set_aspect("equal")
             fig.colorbar(sc, ax=ax, label="speed (m/s)")
-        written.append(_save(fig, out, "flume_snapshots.png", plt))
+        written.append(_save(fig, out, "flume_snapshots.png"))
     return written
 
 
@@ -530,14 +529,21 @@ def _flume_resolution_set(flumes: List[Dict]) -> List[Dict]:
     return sel if len({r["particle_spacing"] for r in sel}) > 1 else []
 
 
-def _save(fig, out: pathlib.Path, name: str, plt) -> str:
+def _figure(figsize):
+    """A figure without pyplot: written to a file, and the caller's matplotlib backend
+    left alone."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
+
+
+def _save(fig, out: pathlib.Path, name: str) -> str:
     fig.tight_layout()
     fig.savefig(out / name, dpi=110)
-    plt.close(fig)
     return name
 
 
-def _mass_extent_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str]:
+def _mass_extent_plot_2d(results: List[Dict], out: pathlib.Path) -> List[str]:
     """The 99% mass extent and the final height of the plane-strain columns against a,
     with Lube's laws: one line per match and spacing that has three or more aspect
     ratios (docs/validation.md, section 1c)."""
@@ -550,7 +556,8 @@ def _mass_extent_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[st
     if not series:
         return []
     a = np.linspace(0.3, 10.5, 300)
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    fig = _figure(figsize=(11, 4))
+    ax = fig.subplots(1, 2)
     ax[0].plot(a, scenes.lube_2005_runout(a), "k-", label="Lube's runout")
     ax[1].plot(a, scenes.lube_2005_height(a), "k-", label="Lube's height")
     for (match, dx, phi), rows in sorted(series.items()):
@@ -565,10 +572,10 @@ def _mass_extent_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[st
     for x in ax:
         x.set_xlabel("a = h0 / d0")
         x.legend(fontsize=6)
-    return [_save(fig, out, "mass_extent_2d.png", plt)]
+    return [_save(fig, out, "mass_extent_2d.png")]
 
 
-def _resolution_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str]:
+def _resolution_plot_2d(results: List[Dict], out: pathlib.Path) -> List[str]:
     """Seed Fig. 3: the final deposits of a plane-strain column at several resolutions
     (the runs that kept their positions), one panel per aspect ratio and friction angle,
     with the runouts against the particle spacing."""
@@ -579,8 +586,8 @@ def _resolution_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str
     groups = {k: v for k, v in groups.items() if len({r["particle_spacing"] for r in v}) > 1}
     if not groups:
         return []
-    fig, axes = plt.subplots(len(groups), 2, figsize=(12, 3.2 * len(groups)), squeeze=False,
-                             gridspec_kw=dict(width_ratios=[3, 1]))
+    fig = _figure(figsize=(12, 3.2 * len(groups)))
+    axes = fig.subplots(len(groups), 2, squeeze=False, gridspec_kw=dict(width_ratios=[3, 1]))
     for (key, runs), (ax, ax_r) in zip(sorted(groups.items()), axes):
         aspect, phi, match = key
         runs = sorted(runs, key=lambda r: -r["particle_spacing"])
@@ -607,7 +614,7 @@ def _resolution_plot_2d(results: List[Dict], out: pathlib.Path, plt) -> List[str
         ax_r.set_xlabel("dx (m)")
         ax_r.set_ylabel("/ d0")
         ax_r.legend(fontsize=7)
-    return [_save(fig, out, "resolution_2d.png", plt)]
+    return [_save(fig, out, "resolution_2d.png")]
 
 
 def quick_cases() -> List[Dict]:
@@ -693,6 +700,22 @@ def _run_case(runner, spec: Dict, threads: Optional[int], echo) -> Dict:
         return result
 
 
+def _output_folder(output) -> pathlib.Path:
+    """The suite's output folder, created if needed; a :class:`ParameterError` naming
+    ``output`` where it cannot be, before any case runs."""
+    out = pathlib.Path(output)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        reason = "it is a file" if out.is_file() else (e.strerror or str(e)).lower()
+        raise ParameterError(f"invalid parameter `output` = {str(output)!r}: cannot create "
+                             f"the folder ({reason})") from None
+    if not os.access(out, os.W_OK):
+        raise ParameterError(f"invalid parameter `output` = {str(output)!r}: the folder is "
+                             "not writable")
+    return out
+
+
 def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
               ensemble: int = 1, processes: int = 1, echo=print) -> List[Dict]:
     """Runs ``cases`` (dicts with ``kind`` and the runner's keywords) and writes
@@ -706,8 +729,7 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
         raise ParameterError(f"invalid parameter `ensemble` = {ensemble!r}: must be an "
                              "integer >= 1")
     _check_processes(processes)
-    out = pathlib.Path(output)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _output_folder(output)
     runners = dict(_COLUMN_RUNNERS, flume=run_flume)
     results = []
     for spec in cases:

@@ -22,14 +22,17 @@ pub enum SphError {
     #[error("invalid input: {0}")]
     InvalidInput(String),
     /// The time step asked for is larger than the stable limit.
-    #[error("time step dt = {requested:.6e} s exceeds the safe limit {limit:.6e} s (CFL alpha = {alpha}); pass a smaller dt or cfl, or allow_large_dt=True")]
+    #[error("time step dt = {requested:.6e} s exceeds the safe limit {limit:.6e} s (CFL alpha = {alpha:.4}){note}; pass a smaller dt or cfl, or allow_large_dt=True")]
     TimeStepTooLarge {
         /// The requested time step (s).
         requested: f64,
         /// The stable limit (s).
         limit: f64,
-        /// The CFL number used for the limit.
+        /// The CFL number of the limit (the time step's `cfl` that reaches it).
         alpha: f64,
+        /// Why the limit is below `MAX_SAFE_CFL`, as a clause starting with "; " (may be
+        /// empty).
+        note: &'static str,
     },
     /// A non-finite value appeared during a step: the run is stopped with a diagnosis.
     #[error("simulation went unstable at step {step}, particle {particle}: {quantity}{detail}")]

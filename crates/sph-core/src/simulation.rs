@@ -38,6 +38,14 @@ pub enum InitialStress {
 /// largest stable value measured (the 2D column and the flume at dx = 0.02 m ran stably
 /// at alpha = 1.2 and went unstable within 25 steps at 1.5; `docs/stability.md`).
 pub const MAX_SAFE_CFL: Real = 0.6;
+/// The Poisson's ratio of the materials on which [`MAX_SAFE_CFL`] was measured; a
+/// material of larger ratio gets a proportionally lower limit ([`Simulation::time_step`]).
+pub const SAFE_CFL_POISSON_RATIO: Real = 0.3;
+/// The closest two sediment particles may start, as a fraction of the particle spacing:
+/// a lattice's neighbours start one spacing apart, a lattice perturbed by a few percent
+/// of it (the ensembles') a little closer; overlapping blocks and lattices finer than the
+/// spacing (which carry too much mass) start closer still.
+pub const MIN_START_SPACING: Real = 0.75;
 
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
@@ -268,6 +276,9 @@ pub struct Simulation<const D: usize> {
     step_count: u64,
     dt: Real,
     prepared: bool,
+    /// The error of a step that went unstable: its state is partly updated (velocities,
+    /// stresses), so no further step is taken.
+    failed: Option<SphError>,
     diagnostics: Diagnostics,
     pool: Arc<rayon::ThreadPool>,
     threads: usize,
@@ -329,8 +340,9 @@ struct StressBuffers<const D: usize> {
     status: Vec<u8>,
 }
 
-/// Return branches of one stress pass, and its first failed particle, reduced in the
-/// pass's own parallel region.
+/// Return branches of one stress pass, and its first failed particle (the lowest
+/// insertion index, so that the diagnosis does not depend on the storage order),
+/// reduced in the pass's own parallel region.
 #[derive(Debug, Clone, Copy)]
 struct BranchTally {
     apex: usize,
@@ -349,11 +361,16 @@ impl Default for BranchTally {
 }
 
 impl BranchTally {
-    fn of(i: usize, branch: ReturnBranch, status: u8) -> Self {
+    /// The tally of one particle, by its insertion index `id`.
+    fn of(id: u32, branch: ReturnBranch, status: u8) -> Self {
         Self {
             apex: usize::from(branch == ReturnBranch::Apex),
             plastic: usize::from(branch != ReturnBranch::Elastic),
-            first_bad: if status == STATUS_OK { NONE } else { i },
+            first_bad: if status == STATUS_OK {
+                NONE
+            } else {
+                id as usize
+            },
         }
     }
     fn merge(a: Self, b: Self) -> Self {
@@ -478,6 +495,7 @@ impl<const D: usize> Simulation<D> {
     pub fn new(config: Config<D>, threads: Option<usize>) -> Result<Self> {
         check("dim", D as f64, D == 2 || D == 3, "2 or 3")?;
         config.validate()?;
+        crate::neighbors::simd::check_environment().map_err(SphError::InvalidInput)?;
         let threads = match threads {
             Some(n) if n == 0 || n > MAX_THREADS => {
                 return Err(SphError::InvalidParameter {
@@ -497,6 +515,15 @@ impl<const D: usize> Simulation<D> {
         // Two mirrors normal to one axis bound a slice; reflecting by both is a
         // translation, which the sums leave out (symmetry.rs): exact while they lie at
         // least the neighbour radius apart.
+        let g = config.gravity;
+        for (k, p) in config.symmetry_planes.iter().enumerate() {
+            if p.axis < D && g[p.axis].abs() > 1e-12 * g.norm() {
+                return Err(SphError::InvalidInput(format!(
+                    "symmetry plane {k} is normal to axis {}, along which gravity has a component: the scene is not symmetric",
+                    p.axis
+                )));
+            }
+        }
         let neighbour_radius = 2.0 * config.smoothing_length * (1.0 + config.skin_fraction);
         let images = symmetry::images::<D>(&config.symmetry_planes, neighbour_radius)?;
         let pool = rayon::ThreadPoolBuilder::new()
@@ -524,6 +551,7 @@ impl<const D: usize> Simulation<D> {
             step_count: 0,
             dt: 0.0,
             prepared: false,
+            failed: None,
             diagnostics: Diagnostics::default(),
             pool: Arc::new(pool),
             threads,
@@ -592,8 +620,12 @@ impl<const D: usize> Simulation<D> {
 
     /// The time step the simulation uses (s): the requested one, or the CFL rule's.
     ///
-    /// Either must stay within the safe limit `MAX_SAFE_CFL h / c_v` unless
-    /// `allow_large_dt` is set.
+    /// Either must stay within the safe limit unless `allow_large_dt` is set:
+    /// `MAX_SAFE_CFL h / c_v` for every material of Poisson's ratio up to 0.3 (where the
+    /// stable limit was measured, docs/stability.md), lowered by the ratio of pressure-wave
+    /// speeds for a material of larger ratio, `(c_p/c_v)(0.3) / (c_p/c_v)(nu)`: its
+    /// pressure waves travel faster than the rule's `c_v = sqrt(E / rho_0)` (12.9 times
+    /// at `nu = 0.499`, against 1.16 at 0.3).
     pub fn time_step(&self) -> Result<Real> {
         let cv = self.max_wave_speed();
         if cv == 0.0 {
@@ -603,14 +635,28 @@ impl<const D: usize> Simulation<D> {
         }
         let h = self.config.smoothing_length;
         let dt = self.config.dt.unwrap_or(self.config.cfl * h / cv);
-        let limit = MAX_SAFE_CFL * h / cv;
+        let reference = DruckerPrager::pressure_wave_ratio_at(SAFE_CFL_POISSON_RATIO);
+        let limit = self
+            .materials
+            .iter()
+            .map(|m| {
+                MAX_SAFE_CFL * (reference / m.pressure_wave_ratio()).min(1.0) * h / m.wave_speed()
+            })
+            .fold(Real::INFINITY, Real::min);
         if dt <= limit * (1.0 + 1e-12) || self.config.allow_large_dt {
             Ok(dt)
         } else {
+            let alpha = limit * cv / h;
             Err(SphError::TimeStepTooLarge {
                 requested: dt,
                 limit,
-                alpha: MAX_SAFE_CFL,
+                alpha,
+                note: if alpha < MAX_SAFE_CFL * (1.0 - 1e-12) {
+                    "; the limit is lowered below 0.6 for a Poisson's ratio above 0.3, whose \
+                     pressure waves travel faster than sqrt(E / rho_0)"
+                } else {
+                    ""
+                },
             })
         }
     }
@@ -629,12 +675,8 @@ impl<const D: usize> Simulation<D> {
             ));
         }
         check_positions("positions", positions)?;
-        let first = self.sediment.len();
-        let mat_index = self.materials.len() as u32;
-        self.materials.push(material);
-        let dx = self.config.particle_spacing;
-        let rho0 = material.density();
-        let mass = rho0 * dx.powi(D as i32);
+        // Everything is checked and computed before the scene changes: a call that fails
+        // leaves the scene as it was.
         let stresses = match initial {
             InitialStress::Geostatic => self.geostatic_stress(positions, &material),
             InitialStress::None => vec![Mat3::zeros(); positions.len()],
@@ -646,6 +688,11 @@ impl<const D: usize> Simulation<D> {
                         s.len()
                     )));
                 }
+                if let Some(k) = s.iter().position(|t| t.iter().any(|x| !x.is_finite())) {
+                    return Err(SphError::InvalidInput(format!(
+                        "the initial stress of particle {k} has a non-finite entry"
+                    )));
+                }
                 if let Some(k) = s
                     .iter()
                     .position(|t| (t - t.transpose()).norm() > 1e-12 * t.norm())
@@ -654,32 +701,54 @@ impl<const D: usize> Simulation<D> {
                         "the initial stress of particle {k} is not symmetric"
                     )));
                 }
-                if D == 2
-                    && s.iter().any(|t| {
+                if D == 2 {
+                    if let Some(k) = s.iter().position(|t| {
                         t[(0, 2)] != 0.0 || t[(1, 2)] != 0.0 || t[(2, 0)] != 0.0 || t[(2, 1)] != 0.0
-                    })
-                {
-                    return Err(SphError::InvalidInput(
-                        "in plane strain the initial stress must have sigma_13 = sigma_23 = 0"
-                            .into(),
-                    ));
+                    }) {
+                        return Err(SphError::InvalidInput(format!(
+                            "the initial stress of particle {k}: in plane strain it must have \
+                             sigma_13 = sigma_23 = 0"
+                        )));
+                    }
                 }
                 s
             }
         };
         let plane_strain = D == 2;
+        let mut states = Vec::with_capacity(positions.len());
+        let mut returned_count = 0;
+        for (k, tau0) in stresses.into_iter().enumerate() {
+            let named = |e: SphError| match e {
+                SphError::InvalidInput(m) | SphError::InvalidDeformation(m) => {
+                    SphError::InvalidInput(format!("the initial stress of particle {k}: {m}"))
+                }
+                other => other,
+            };
+            let mut tau = tau0;
+            let mut be = material
+                .elastic_state_from_stress(&tau, plane_strain)
+                .map_err(named)?;
+            if material.yield_function(&tau) > 1e-12 * (tau.norm() + material.kappa()) {
+                let returned = material
+                    .update(&Mat3::identity(), &be, plane_strain)
+                    .map_err(named)?;
+                tau = returned.kirchhoff_stress;
+                be = returned.elastic_left_cauchy_green;
+                returned_count += 1;
+            }
+            states.push((tau, be));
+        }
+        let first = self.sediment.len();
+        let mat_index = self.materials.len() as u32;
+        self.materials.push(material);
+        self.diagnostics.geostatic_returned += returned_count;
+        let dx = self.config.particle_spacing;
+        let rho0 = material.density();
+        let mass = rho0 * dx.powi(D as i32);
         self.sediment.reserve_exact(positions.len());
         self.insertion_index.reserve_exact(positions.len());
         self.slot.reserve_exact(positions.len());
-        for (x, tau0) in positions.iter().zip(stresses) {
-            let mut tau = tau0;
-            let mut be = material.elastic_state_from_stress(&tau, plane_strain)?;
-            if material.yield_function(&tau) > 1e-12 * (tau.norm() + material.kappa()) {
-                let returned = material.update(&Mat3::identity(), &be, plane_strain)?;
-                tau = returned.kirchhoff_stress;
-                be = returned.elastic_left_cauchy_green;
-                self.diagnostics.geostatic_returned += 1;
-            }
+        for (x, (tau, be)) in positions.iter().zip(states) {
             let s = &mut self.sediment;
             s.position.push(*x);
             s.velocity.push(VecD::<D>::zeros());
@@ -821,14 +890,7 @@ impl<const D: usize> Simulation<D> {
             }
         }
         let dx = self.config.particle_spacing;
-        let g = self.config.gravity;
         for (k, p) in self.config.symmetry_planes.iter().enumerate() {
-            if g[p.axis].abs() > 1e-12 * g.norm() {
-                return Err(SphError::InvalidInput(format!(
-                    "symmetry plane {k} is normal to axis {}, along which gravity has a component: the scene is not symmetric",
-                    p.axis
-                )));
-            }
             if let Some(i) = (0..n)
                 .find(|&i| (self.sediment.position[i][p.axis] - p.position).abs() < 0.25 * dx)
                 .map(|i| self.insertion_index[i])
@@ -855,6 +917,18 @@ impl<const D: usize> Simulation<D> {
                 return Err(SphError::InvalidInput(format!(
                     "sediment particle {i} lies inside a wall: {r:.3e} m from wall particle {w}, closer than particle_spacing/2"
                 )));
+            }
+            if self.step_count == 0 {
+                if let Some((i, j, r)) = self.first_overlapping_pair(MIN_START_SPACING * dx) {
+                    let (i, j) = (self.insertion_index[i], self.insertion_index[j]);
+                    return Err(SphError::InvalidInput(format!(
+                        "sediment particles {i} and {j} lie {r:.3e} m apart, closer than \
+                         {MIN_START_SPACING} particle_spacing: each particle carries the mass \
+                         rho_0 dx^dim of one lattice cell, so the sediment must start on a \
+                         lattice of spacing particle_spacing (a block added twice, or a \
+                         finer lattice than particle_spacing, overlaps)"
+                    )));
+                }
             }
             self.start_of_step_geometry();
             // Initial Piola stress with f = 1: P = (rho/rho_0) tau.
@@ -945,6 +1019,23 @@ impl<const D: usize> Simulation<D> {
                 (w as usize, xiw, xiw.norm())
             })
             .filter(move |&(_, _, r)| r < radius)
+    }
+
+    /// The first sediment pair `(i, j, r)` (storage indices, `i < j`) closer than
+    /// `limit` (m), from the neighbour lists.
+    fn first_overlapping_pair(&self, limit: Real) -> Option<(usize, usize, Real)> {
+        let s = &self.sediment.position;
+        (0..s.len()).find_map(|i| {
+            self.neighbors
+                .sediment_sediment
+                .of(i)
+                .iter()
+                .map(|&j| j as usize)
+                .filter(|&j| j > i)
+                .map(|j| (j, (s[j] - s[i]).norm()))
+                .find(|&(_, r)| r < limit)
+                .map(|(j, r)| (i, j, r))
+        })
     }
 
     fn first_inside_wall(&self) -> Option<(usize, usize, Real)> {
@@ -1480,7 +1571,7 @@ impl<const D: usize> Simulation<D> {
                     NONE
                 } else {
                     *st = STATUS_ACCELERATION;
-                    i
+                    this.insertion_index[i] as usize
                 }
             })
             .reduce(|| NONE, usize::min);
@@ -1839,10 +1930,11 @@ impl<const D: usize> Simulation<D> {
         a
     }
 
-    /// The error of the first failed particle of a pass (`first_bad`, [`NONE`] if none).
+    /// The error of the first failed particle of a pass (`first_bad`, its insertion
+    /// index; [`NONE`] if none).
     fn check_status(&self, first_bad: usize) -> Result<()> {
         if first_bad != NONE {
-            let i = first_bad;
+            let i = self.slot[first_bad] as usize;
             let quantity = match self.status[i] {
                 STATUS_DEFORMATION => {
                     "the deformation gradient is inverted or non-finite (det f <= 0 or NaN), or be is not positive definite"
@@ -1867,7 +1959,7 @@ impl<const D: usize> Simulation<D> {
             }
             return Err(SphError::NonFinite {
                 step: self.step_count,
-                particle: self.insertion_index[i] as usize,
+                particle: first_bad,
                 quantity,
                 detail,
             });
@@ -2076,6 +2168,7 @@ impl<const D: usize> Simulation<D> {
                 du.len()
             )));
         }
+        check_positions("displacements", du)?;
         self.prepare()?;
         let pool = self.pool();
         let du = self.in_storage_order(du);
@@ -2094,16 +2187,25 @@ impl<const D: usize> Simulation<D> {
         Ok(self.in_insertion_order(&out))
     }
 
-    /// Advances `n` steps. Stops at the first non-finite value with a diagnosis.
+    /// Advances `n` steps. Stops at the first non-finite value with a diagnosis. The
+    /// state is then that of the failed step, partly updated (velocities and stresses,
+    /// not yet the positions or the time), and every later call returns the same error.
     pub fn step(&mut self, n: u64) -> Result<()> {
+        if let Some(e) = &self.failed {
+            return Err(stopped_earlier(e));
+        }
         self.prepare()?;
         let pool = self.pool();
-        pool.install(|| {
+        let result: Result<()> = pool.install(|| {
             for _ in 0..n {
                 self.step_once()?;
             }
             Ok(())
-        })
+        });
+        if let Err(e) = &result {
+            self.failed = Some(e.clone());
+        }
+        result
     }
 
     /// Points 2b–5 of the step: deformation gradient, material update, density and
@@ -2175,7 +2277,7 @@ impl<const D: usize> Simulation<D> {
                     }
                     Err(_) => *st = STATUS_DEFORMATION,
                 }
-                BranchTally::of(i, *branch, *st)
+                BranchTally::of(self.insertion_index[i], *branch, *st)
             })
             .reduce(BranchTally::default, BranchTally::merge)
     }
@@ -2242,7 +2344,10 @@ impl<const D: usize> Simulation<D> {
                     } else {
                         st[l] = STATUS_DEFORMATION;
                     }
-                    tally = BranchTally::merge(tally, BranchTally::of(i, branch[l], st[l]));
+                    tally = BranchTally::merge(
+                        tally,
+                        BranchTally::of(self.insertion_index[i], branch[l], st[l]),
+                    );
                 }
                 tally
             })
@@ -2682,6 +2787,28 @@ fn cofactors(f: &Mat3) -> (Mat3, Real) {
 fn wide_pair_loops() -> bool {
     use crate::neighbors::{simd_level, SimdLevel};
     simd_level() >= SimdLevel::Avx2
+}
+
+/// The error a step returns after an earlier one went unstable: the same diagnosis,
+/// said to be that of the earlier step.
+fn stopped_earlier(e: &SphError) -> SphError {
+    match e {
+        SphError::NonFinite {
+            step,
+            particle,
+            quantity,
+            detail,
+        } => SphError::NonFinite {
+            step: *step,
+            particle: *particle,
+            quantity,
+            detail: format!(
+                "{detail}; the run stopped there, and its state (velocities and stresses \
+                 partly updated) cannot be stepped on: set the scene up again"
+            ),
+        },
+        other => other.clone(),
+    }
 }
 
 fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<()> {

@@ -39,6 +39,7 @@ pub fn to_py_err(e: SphError) -> PyErr {
                     requested,
                     limit,
                     alpha,
+                    ..
                 } => {
                     exc.setattr("parameter", "dt")?;
                     exc.setattr("value", *requested)?;

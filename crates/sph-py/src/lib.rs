@@ -51,6 +51,7 @@ fn memory_probe(py: Python<'_>, threads: i64, megabytes: i64, passes: i64) -> Py
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("MAX_SAFE_CFL", sph_core::simulation::MAX_SAFE_CFL)?;
+    m.add("MAX_THREADS", sph_core::simulation::MAX_THREADS)?;
     m.add("MAX_CFL", sph_core::simulation::MAX_CFL)?;
     m.add_class::<material::PyDruckerPrager>()?;
     m.add_class::<simulation::PySimulation>()?;

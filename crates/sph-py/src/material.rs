@@ -174,6 +174,12 @@ impl PyDruckerPrager {
         tau: PyReadonlyArray3<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let taus = read_tensors("tau", &tau).py()?;
+        if let Some(n) = taus.iter().position(|t| t.iter().any(|x| !x.is_finite())) {
+            return Err(SphError::InvalidInput(format!(
+                "`tau` entry {n} has a non-finite component"
+            )))
+            .py();
+        }
         let values: Array1<f64> = taus.iter().map(|t| self.inner.yield_function(t)).collect();
         Ok(values.into_pyarray(py))
     }

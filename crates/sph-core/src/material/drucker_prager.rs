@@ -257,6 +257,16 @@ impl DruckerPrager {
     pub fn wave_speed(&self) -> Real {
         (self.params.youngs_modulus / self.params.density).sqrt()
     }
+    /// The pressure-wave speed over the time-step rule's: `c_p / c_v =
+    /// sqrt((K + 4 mu / 3) / E) = sqrt((1 - nu) / ((1 + nu) (1 - 2 nu)))`, 1.16 at
+    /// `nu = 0.3`, growing without bound as `nu -> 0.5`.
+    pub fn pressure_wave_ratio(&self) -> Real {
+        Self::pressure_wave_ratio_at(self.params.poisson_ratio)
+    }
+    /// [`Self::pressure_wave_ratio`] of a material of Poisson's ratio `nu`.
+    pub fn pressure_wave_ratio_at(nu: Real) -> Real {
+        ((1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu))).sqrt()
+    }
     /// Coefficient of earth pressure at rest `K0 = nu / (1 - nu)`.
     pub fn earth_pressure_at_rest(&self) -> Real {
         self.params.poisson_ratio / (1.0 - self.params.poisson_ratio)

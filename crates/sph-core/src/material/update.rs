@@ -57,9 +57,18 @@ fn check_deformation(f: &Mat3, be_n: &Mat3, plane_strain: bool) -> Result<()> {
         ));
     }
     let det = f.determinant();
-    if det.is_nan() || det <= 0.0 {
+    if !(det > 0.0 && det.is_finite()) {
         return Err(SphError::InvalidDeformation(format!(
-            "det(f) = {det:e}: the deformation gradient `f` must have a positive determinant"
+            "det(f) = {det:e}: the deformation gradient `f` must have a finite, positive \
+             determinant"
+        )));
+    }
+    let asymmetry = (be_n - be_n.transpose()).norm();
+    if asymmetry > 1e-10 * be_n.norm() {
+        return Err(SphError::InvalidDeformation(format!(
+            "the elastic left Cauchy–Green tensor `be` must be symmetric, got a skew part \
+             of norm {asymmetry:e} (its own norm is {:e})",
+            be_n.norm()
         )));
     }
     if plane_strain && (has_out_of_plane_coupling(f) || has_out_of_plane_coupling(be_n)) {
@@ -232,6 +241,13 @@ impl DruckerPrager {
                  (the stress's own norm is {:e} Pa)",
                 tau.norm()
             )));
+        }
+        if plane_strain && has_out_of_plane_coupling(tau) {
+            return Err(SphError::InvalidInput(
+                "in plane strain the stress must have tau_13 = tau_23 = 0 (the third axis \
+                 is principal)"
+                    .into(),
+            ));
         }
         let sym = 0.5 * (tau + tau.transpose());
         let spec = spectral(&sym, plane_strain);

@@ -45,7 +45,8 @@ pub enum SimdLevel {
 }
 
 /// The level the paths use: the processor's, capped by `GRANUSPH_SIMD` (`0`: baseline,
-/// `avx2`: at most AVX2, any other value: no cap; read once per process) and by
+/// `avx2`: at most AVX2; unset, empty, `1` or `avx512`: no cap; any other value refused by
+/// [`check_environment`]; read once per process) and by
 /// [`set_simd_cap`].
 pub fn simd_level() -> SimdLevel {
     use std::sync::OnceLock;
@@ -64,6 +65,31 @@ pub fn simd_level() -> SimdLevel {
         _ => SimdLevel::Avx512,
     };
     detected.min(cap)
+}
+
+/// Checks the value of `GRANUSPH_SIMD`: unset or empty, `0`, `avx2`, or `1` or `avx512`
+/// (the last two, like unset, no cap). Any other value is an error naming the variable, so that a
+/// misspelt cap is not silently ignored.
+pub fn check_environment() -> Result<(), String> {
+    match std::env::var("GRANUSPH_SIMD") {
+        Err(_) => Ok(()),
+        Ok(v) => {
+            let t = v.trim();
+            if t.is_empty()
+                || t == "0"
+                || t == "1"
+                || t.eq_ignore_ascii_case("avx2")
+                || t.eq_ignore_ascii_case("avx512")
+            {
+                Ok(())
+            } else {
+                Err(format!(
+                    "the environment variable GRANUSPH_SIMD = {v:?} must be 0 (no vector \
+                     paths), avx2 (at most AVX2), or 1, avx512 or unset (no cap)"
+                ))
+            }
+        }
+    }
 }
 
 static CAP: AtomicU8 = AtomicU8::new(SimdLevel::Avx512 as u8);

@@ -1,0 +1,80 @@
+"""Argument checks shared by the Python layer: each names the parameter and what it
+must be, before any work starts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputError, ParameterError
+
+#: The most steps (or other counts) one call takes: far beyond any run, and within the
+#: engine's 64-bit counters.
+MAX_COUNT = 2**53
+
+
+def is_real(x) -> bool:
+    """A real number (Python or numpy), not a bool or a string."""
+    return isinstance(x, (int, float, np.integer, np.floating)) \
+        and not isinstance(x, (bool, np.bool_))
+
+
+def is_finite(x) -> bool:
+    """A finite real number (an integer too large for a float is not)."""
+    try:
+        return is_real(x) and math.isfinite(x)
+    except OverflowError:
+        return False
+
+
+def count(name: str, n, minimum: int = 0, unit: str = "steps", maximum: int = MAX_COUNT,
+          maximum_text: str = "2**53") -> int:
+    """A whole number in ``[minimum, maximum]``: an integer, or a float with no
+    fraction."""
+    if not (is_finite(n) and n == int(n) and minimum <= n <= maximum):
+        raise error(name, n, f"a whole number in [{minimum}, {maximum_text}] ({unit})")
+    return int(n)
+
+
+def error(name: str, value, must: str) -> ParameterError:
+    """A :class:`ParameterError` naming ``name``, with its ``parameter`` and ``value``
+    attributes set as the engine's are."""
+    e = ParameterError(f"invalid parameter `{name}` = {value!r}: must be {must}")
+    e.parameter, e.value, e.allowed = name, value, must
+    return e
+
+
+def real(name: str, x, unit: str, *, optional: bool = False):
+    """A real number (``None`` too where ``optional``), as a float: the type is checked
+    here, the range (finiteness included) by the engine, which names it."""
+    if optional and x is None:
+        return None
+    try:
+        if is_real(x):
+            return float(x)
+    except OverflowError:
+        pass
+    raise error(name, x, ("None or a number" if optional else "a number") + f" ({unit})")
+
+
+def flag(name: str, x) -> bool:
+    """A bool (Python or numpy)."""
+    if not isinstance(x, (bool, np.bool_)):
+        raise error(name, x, "True or False")
+    return bool(x)
+
+
+def vector(name: str, v, dim: int, unit: str) -> list:
+    """A sequence of ``dim`` finite numbers, as a list of floats: an :class:`InputError`
+    for another shape, a :class:`ParameterError` for an entry that is not a finite
+    number."""
+    try:
+        items = list(v)
+    except TypeError:
+        items = None
+    if items is None or len(items) != dim:
+        raise InputError(f"`{name}` must be a sequence of {dim} numbers ({unit}), got {v!r}")
+    if not all(is_finite(c) for c in items):
+        raise error(name, v, f"a sequence of {dim} finite numbers ({unit})")
+    return [float(c) for c in items]
