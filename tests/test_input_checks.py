@@ -326,12 +326,17 @@ def test_a_refused_add_sediment_leaves_the_scene_unchanged():
     # One particle of the block out of the elastic range, the others fine.
     stress = np.tile(-1e3 * np.eye(3), (len(block), 1, 1))
     stress[5] = -1e12 * np.eye(3)
-    with pytest.raises(InputError, match="particle 5"):
+    with pytest.raises(InputError, match="particle 5:"):
         sim.add_sediment(block, soft, initial_stress=stress)
     assert sim.n_sediment == 0
     sim.add_sediment(block, soft)
     assert sim.n_sediment == len(block)
     assert sim.dt == pytest.approx(0.2 * sim.smoothing_length / soft.wave_speed, rel=1e-12)
+    # In a second block the particle is named by its index in the scene.
+    above = block + [0.0, 0.3]
+    with pytest.raises(InputError, match=f"particle {len(block) + 5}:"):
+        sim.add_sediment(above, soft, initial_stress=stress)
+    assert sim.n_sediment == len(block)
 
 
 def test_a_non_finite_initial_stress_is_named_as_such():
@@ -348,17 +353,37 @@ def test_overlapping_sediment_is_refused_before_stepping():
     material = granusph.DruckerPrager(**SAND)
     twice = small_scene()
     twice.add_sediment(scenes.block([0.0, 0.0], [0.3, 0.3], 0.1), material)
-    with pytest.raises(InputError, match="closer than 0.75 particle_spacing"):
+    with pytest.raises(InputError, match="sediment particles [0-9]+ and [0-9]+ coincide "
+                       "\\(0.000e0 m apart"):
         twice.step()
     assert twice.step_count == 0
-    fine = granusph.Simulation(2, particle_spacing=0.1)
-    fine.add_sediment(scenes.block([0.0, 0.0], [0.5, 0.5], 0.05), material)
-    with pytest.raises(InputError, match="sediment particles [0-9]+ and [0-9]+ lie"):
-        fine.step()
-    # A lattice perturbed by a few percent of the spacing (the ensembles' starts) is fine.
+    # Lattices finer than the spacing are refused by their kernel sums: 3.9 times a
+    # lattice's at half the spacing (a block's surface reads less than its interior's
+    # 4), 1.3 times at 0.85 of it.
+    for spacing, ratio in [(0.05, "3.9"), (0.085, "1.3")]:
+        dense = granusph.Simulation(2, particle_spacing=0.1)
+        dense.add_sediment(scenes.block([0.0, 0.0], [1.0, 1.0], spacing), material)
+        with pytest.raises(InputError, match=f"median kernel sum is {ratio}[0-9]+ times"):
+            dense.step()
+    # A lattice perturbed by a few percent of the spacing (the ensembles' starts) is
+    # fine, and so is a hexagonal packing of the spacing (kernel sums 1.155 times).
     perturbed = scenes.column_collapse(aspect=1.0, particle_spacing=0.02, half=True,
                                        position_noise=0.05, seed=1)
     perturbed.step()
+    # So is a restart from a flow's positions, whose pairs come far closer than a
+    # lattice's (0.46 of the spacing here).
+    flow = scenes.column_collapse(aspect=2.0, particle_spacing=0.02, half=True)
+    flow.run(0.3, progress=False)
+    restart = granusph.Simulation(2, particle_spacing=0.02, symmetry_planes=flow.symmetry_planes)
+    restart.add_wall(flow.wall_positions)
+    restart.add_sediment(flow.positions, flow.scene["material"],
+                         initial_stress=flow.cauchy_stress)
+    restart.step()
+    rows = [[(i + 0.5 * (k % 2)) * 0.1, k * 0.1 * np.sqrt(3) / 2]
+            for k in range(12) for i in range(12)]
+    hexagonal = granusph.Simulation(2, particle_spacing=0.1)
+    hexagonal.add_sediment(np.array(rows), material)
+    hexagonal.step()
 
 
 # ---- Argument types, named ---------------------------------------------------------
@@ -381,6 +406,17 @@ def test_simulation_arguments_of_the_wrong_type_are_named(kwargs, error, name):
     args.update(kwargs)
     with pytest.raises(error, match=f"`{name}`"):
         granusph.Simulation(2, **args)
+
+
+def test_numbers_of_any_real_type_are_taken():
+    from decimal import Decimal
+    from fractions import Fraction
+
+    for dx in (np.array(0.1), np.float32(0.1), Fraction(1, 10), Decimal("0.1")):
+        sim = granusph.Simulation(2, particle_spacing=dx, cfl=np.array(0.2))
+        assert sim.particle_spacing == pytest.approx(0.1, rel=1e-6)
+    material = granusph.DruckerPrager(**{**SAND, "density": np.int64(2016)})
+    assert material.density == 2016.0
 
 
 def test_simulation_takes_lists_where_it_documents_pairs():

@@ -4,6 +4,7 @@ must be, before any work starts."""
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
@@ -15,9 +16,15 @@ MAX_COUNT = 2**53
 
 
 def is_real(x) -> bool:
-    """A real number (Python or numpy), not a bool or a string."""
-    return isinstance(x, (int, float, np.integer, np.floating)) \
-        and not isinstance(x, (bool, np.bool_))
+    """A real number: a Python or numpy number, a 0-d numeric array, or any other object
+    that converts to a float (``Fraction``, ``Decimal``), but not a bool or a string."""
+    if isinstance(x, (bool, np.bool_, str, bytes)):
+        return False
+    if isinstance(x, np.ndarray):
+        return x.ndim == 0 and x.dtype.kind in "iuf"
+    if isinstance(x, numbers.Real):
+        return True
+    return hasattr(type(x), "__float__") and not isinstance(x, numbers.Complex)
 
 
 def is_finite(x) -> bool:
@@ -50,12 +57,13 @@ def real(name: str, x, unit: str, *, optional: bool = False):
     here, the range (finiteness included) by the engine, which names it."""
     if optional and x is None:
         return None
-    try:
-        if is_real(x):
+    kind = "None or a number" if optional else "a number"
+    if is_real(x):
+        try:
             return float(x)
-    except OverflowError:
-        pass
-    raise error(name, x, ("None or a number" if optional else "a number") + f" ({unit})")
+        except OverflowError:
+            kind += " within the floating-point range"
+    raise error(name, x, f"{kind} ({unit})")
 
 
 def flag(name: str, x) -> bool:

@@ -78,14 +78,15 @@ def main(argv=None) -> int:
                      "must be >= 0")
     if args.command == "validate" and args.processes < 1:
         parser.error(f"argument --processes: {args.processes} is not a process count, must be >= 1")
-    from .errors import ParameterError
+    if args.command == "validate":
+        from .errors import ParameterError
+        from .validation import _output_folder
 
-    try:
-        return args.func(args)
-    except ParameterError as e:
-        # A bad argument found by the library before any work (an output folder that
-        # cannot be created, say): argparse's form, without a traceback.
-        parser.error(str(e))
+        try:
+            _output_folder(args.output)
+        except ParameterError as e:
+            parser.error(f"argument --output: {e}")
+    return args.func(args)
 
 
 if __name__ == "__main__":

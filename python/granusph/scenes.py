@@ -365,7 +365,8 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
     t = 0, and a rigid wall ``wall_height`` (0.3 m) high, normal to the bed, at its lower
     end. Toyoura sand: ``rho = 1379 kg/m^3``, ``E = 21.6 MPa``, ``nu = 0.3``,
     ``psi = 0``. The scene is built in flume coordinates: x runs down the bed, y is
-    normal to it, and gravity is ``g (sin(slope), -cos(slope))``.
+    normal to it, and gravity is ``g (sin(slope), -cos(slope))`` (so a ``gravity``
+    keyword is refused: set ``slope``).
 
     ``sim.scene["sensor"]`` marks the wall particles of the impact wall's first layer
     (in contact with the sand) and ``sim.scene["sensor_normal"]`` its normal, for

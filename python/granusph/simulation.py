@@ -46,10 +46,11 @@ class Simulation(_core.Simulation):
         A fixed time step (s) instead of the CFL rule.
     allow_large_dt : bool, default False
         Accept a ``dt`` (or ``cfl``) above the safe limit ``MAX_SAFE_CFL h / c_v``
-        (``MAX_SAFE_CFL = 0.6``, half the largest stable value measured), lowered for a
-        material of Poisson's ratio above 0.3 by the ratio of its pressure-wave speed to
-        that at 0.3 (0.168 h / c_v at 0.49; docs/stability.md); otherwise the first
-        step raises :class:`TimeStepError`.
+        (``MAX_SAFE_CFL = 0.6``, half the largest stable value measured, at Poisson's
+        ratio 0.3), lowered for a material whose pressure waves are faster against
+        ``c_v`` than at 0.3 (a ratio above 0.3, or below about -0.41) by that ratio of
+        speeds (0.168 h / c_v at 0.49; docs/stability.md); otherwise the first step
+        raises :class:`TimeStepError`.
     gradient_correction : bool, default False
         First-order kernel-gradient correction in the deformation gradient.
     skin : float, default 0.1
@@ -61,8 +62,8 @@ class Simulation(_core.Simulation):
         added; results are deterministic either way, but sums run in another order, so
         the two settings agree to round-off, not bitwise.
     domain : (lower, upper), optional
-        Box (m) outside which sediment counts as escaped; default the scene's bounding
-        box grown by its size on every side.
+        Box (m) outside which sediment counts as escaped, two corners of finite
+        coordinates; default the scene's bounding box grown by its size on every side.
     symmetry_planes : sequence of (axis, position), optional
         Mirror planes ``x[axis] = position`` (m): the scene is the half (quarter) of a
         symmetric one on one side of them; a particle that crosses a plane is replaced
@@ -145,7 +146,8 @@ class Simulation(_core.Simulation):
                 except (TypeError, ValueError):
                     raise ParameterError(f"invalid parameter `symmetry_planes`: {plane!r} is "
                                          "not an (axis, position) pair") from None
-                planes.append((_checks.count("symmetry_planes axis", axis, 0, "an axis"),
+                planes.append((_checks.count("symmetry_planes axis", axis, 0, "an axis",
+                                             maximum=dim - 1, maximum_text=str(dim - 1)),
                                _checks.real("symmetry_planes position", position, "m")))
             symmetry_planes = planes
         try:
@@ -266,8 +268,9 @@ class Simulation(_core.Simulation):
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps (GIL released). Raises :class:`InstabilityError` at the
         first non-finite value, naming the particle, the step and the quantity. The
-        state is then that of the failed step, partly updated (velocities and stresses,
-        not the positions or the time), and every later call raises the same error."""
+        state is then that of the failed step, partly updated (velocities, stresses and
+        the wall impulses, not the positions or the time), and every later call raises
+        the same error."""
         self._step(_count("n", n))
 
     def run(self, until: float, *, progress: bool = True, chunk_seconds: float = 0.5,

@@ -42,10 +42,16 @@ pub const MAX_SAFE_CFL: Real = 0.6;
 /// material of larger ratio gets a proportionally lower limit ([`Simulation::time_step`]).
 pub const SAFE_CFL_POISSON_RATIO: Real = 0.3;
 /// The closest two sediment particles may start, as a fraction of the particle spacing:
-/// a lattice's neighbours start one spacing apart, a lattice perturbed by a few percent
-/// of it (the ensembles') a little closer; overlapping blocks and lattices finer than the
-/// spacing (which carry too much mass) start closer still.
-pub const MIN_START_SPACING: Real = 0.75;
+/// closer, they coincide (a block added twice, or two blocks on one lattice that
+/// overlap). A flow brings pairs far closer than a lattice's spacing (0.46 of it in the
+/// a = 2 column's collapse, 0.16 in the 65-degree flume's impact, 0.58 to 0.65 in
+/// settled deposits), so a scene restarted from a flow's positions must pass; a lattice
+/// finer than the spacing is caught by its kernel sums instead ([`MAX_START_PACKING`]).
+pub const MIN_START_SPACING: Real = 0.01;
+/// The densest start accepted, as the sediment's median kernel sum over a square (cubic)
+/// lattice's: a hexagonal packing of spacing `particle_spacing` reads 1.155 in 2D; a
+/// square lattice of 0.85 of the spacing 1.38 (its particles carry too much mass).
+pub const MAX_START_PACKING: Real = 1.3;
 
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
@@ -621,11 +627,11 @@ impl<const D: usize> Simulation<D> {
     /// The time step the simulation uses (s): the requested one, or the CFL rule's.
     ///
     /// Either must stay within the safe limit unless `allow_large_dt` is set:
-    /// `MAX_SAFE_CFL h / c_v` for every material of Poisson's ratio up to 0.3 (where the
-    /// stable limit was measured, docs/stability.md), lowered by the ratio of pressure-wave
-    /// speeds for a material of larger ratio, `(c_p/c_v)(0.3) / (c_p/c_v)(nu)`: its
-    /// pressure waves travel faster than the rule's `c_v = sqrt(E / rho_0)` (12.9 times
-    /// at `nu = 0.499`, against 1.16 at 0.3).
+    /// `MAX_SAFE_CFL h / c_v` (measured at Poisson's ratio 0.3, docs/stability.md),
+    /// lowered by `(c_p/c_v)(0.3) / (c_p/c_v)(nu)` for each material whose pressure
+    /// waves travel faster against the rule's `c_v = sqrt(E / rho_0)` than at 0.3 (a
+    /// ratio above 0.3, or below about -0.41): 12.9 times `c_v` at `nu = 0.499`,
+    /// against 1.16 at 0.3.
     pub fn time_step(&self) -> Result<Real> {
         let cv = self.max_wave_speed();
         if cv == 0.0 {
@@ -652,8 +658,9 @@ impl<const D: usize> Simulation<D> {
                 limit,
                 alpha,
                 note: if alpha < MAX_SAFE_CFL * (1.0 - 1e-12) {
-                    "; the limit is lowered below 0.6 for a Poisson's ratio above 0.3, whose \
-                     pressure waves travel faster than sqrt(E / rho_0)"
+                    "; the limit is lowered below 0.6 for a material whose pressure waves \
+                     travel faster, against sqrt(E / rho_0), than at a Poisson's ratio of 0.3 \
+                     (a ratio above 0.3, or below about -0.41)"
                 } else {
                     ""
                 },
@@ -676,7 +683,8 @@ impl<const D: usize> Simulation<D> {
         }
         check_positions("positions", positions)?;
         // Everything is checked and computed before the scene changes: a call that fails
-        // leaves the scene as it was.
+        // leaves the scene as it was. Errors name particles by insertion index.
+        let first = self.sediment.len();
         let stresses = match initial {
             InitialStress::Geostatic => self.geostatic_stress(positions, &material),
             InitialStress::None => vec![Mat3::zeros(); positions.len()],
@@ -690,7 +698,8 @@ impl<const D: usize> Simulation<D> {
                 }
                 if let Some(k) = s.iter().position(|t| t.iter().any(|x| !x.is_finite())) {
                     return Err(SphError::InvalidInput(format!(
-                        "the initial stress of particle {k} has a non-finite entry"
+                        "the initial stress of particle {} has a non-finite entry",
+                        first + k
                     )));
                 }
                 if let Some(k) = s
@@ -698,7 +707,8 @@ impl<const D: usize> Simulation<D> {
                     .position(|t| (t - t.transpose()).norm() > 1e-12 * t.norm())
                 {
                     return Err(SphError::InvalidInput(format!(
-                        "the initial stress of particle {k} is not symmetric"
+                        "the initial stress of particle {} is not symmetric",
+                        first + k
                     )));
                 }
                 if D == 2 {
@@ -706,8 +716,9 @@ impl<const D: usize> Simulation<D> {
                         t[(0, 2)] != 0.0 || t[(1, 2)] != 0.0 || t[(2, 0)] != 0.0 || t[(2, 1)] != 0.0
                     }) {
                         return Err(SphError::InvalidInput(format!(
-                            "the initial stress of particle {k}: in plane strain it must have \
-                             sigma_13 = sigma_23 = 0"
+                            "the initial stress of particle {}: in plane strain it must have \
+                             sigma_13 = sigma_23 = 0",
+                            first + k
                         )));
                     }
                 }
@@ -720,7 +731,10 @@ impl<const D: usize> Simulation<D> {
         for (k, tau0) in stresses.into_iter().enumerate() {
             let named = |e: SphError| match e {
                 SphError::InvalidInput(m) | SphError::InvalidDeformation(m) => {
-                    SphError::InvalidInput(format!("the initial stress of particle {k}: {m}"))
+                    SphError::InvalidInput(format!(
+                        "the initial stress of particle {}: {m}",
+                        first + k
+                    ))
                 }
                 other => other,
             };
@@ -738,7 +752,6 @@ impl<const D: usize> Simulation<D> {
             }
             states.push((tau, be));
         }
-        let first = self.sediment.len();
         let mat_index = self.materials.len() as u32;
         self.materials.push(material);
         self.diagnostics.geostatic_returned += returned_count;
@@ -922,11 +935,21 @@ impl<const D: usize> Simulation<D> {
                 if let Some((i, j, r)) = self.first_overlapping_pair(MIN_START_SPACING * dx) {
                     let (i, j) = (self.insertion_index[i], self.insertion_index[j]);
                     return Err(SphError::InvalidInput(format!(
-                        "sediment particles {i} and {j} lie {r:.3e} m apart, closer than \
-                         {MIN_START_SPACING} particle_spacing: each particle carries the mass \
-                         rho_0 dx^dim of one lattice cell, so the sediment must start on a \
-                         lattice of spacing particle_spacing (a block added twice, or a \
-                         finer lattice than particle_spacing, overlaps)"
+                        "sediment particles {i} and {j} coincide ({r:.3e} m apart, closer \
+                         than {MIN_START_SPACING} particle_spacing): each particle carries \
+                         the mass rho_0 dx^dim of one lattice cell, so the sediment must not \
+                         overlap itself (a block added twice, or two blocks that overlap)"
+                    )));
+                }
+                let ratio = self.median_kernel_sum() / self.lattice_kernel_sum();
+                if ratio > MAX_START_PACKING {
+                    return Err(SphError::InvalidInput(format!(
+                        "the sediment's median kernel sum is {ratio:.3} times that of a \
+                         lattice of spacing particle_spacing (at most {MAX_START_PACKING} \
+                         is accepted): the particles are packed about {:.2} times closer \
+                         than particle_spacing, and each carries the mass rho_0 dx^dim of \
+                         one lattice cell",
+                        ratio.powf(1.0 / D as Real)
                     )));
                 }
             }
@@ -1019,6 +1042,43 @@ impl<const D: usize> Simulation<D> {
                 (w as usize, xiw, xiw.norm())
             })
             .filter(move |&(_, _, r)| r < radius)
+    }
+
+    /// The median over the sediment of its kernel sums `sum_j V_j W_ij` (itself, its
+    /// sediment neighbours and their images; no walls), at the current positions.
+    fn median_kernel_sum(&self) -> Real {
+        let s = &self.sediment;
+        let w0 = self.kernel.value(0.0);
+        let mut sums: Vec<Real> = (0..s.len())
+            .into_par_iter()
+            .map(|i| {
+                let mut sum = s.volume(i) * w0;
+                self.for_each_kernel_weight(i, |_, w| sum += w);
+                sum
+            })
+            .collect();
+        let mid = sums.len() / 2;
+        *sums.select_nth_unstable_by(mid, Real::total_cmp).1
+    }
+
+    /// The kernel sum of an interior particle of the square (cubic) lattice of spacing
+    /// `particle_spacing` at the reference density: the sum of `dx^D W` over the lattice
+    /// points within the support (1.003 at `h = 1.5 dx`).
+    fn lattice_kernel_sum(&self) -> Real {
+        let dx = self.config.particle_spacing;
+        let support = self.kernel.support_radius();
+        let reach = (support / dx).ceil() as i64;
+        let third = if D == 3 { reach } else { 0 };
+        let mut sum = 0.0;
+        for a in -reach..=reach {
+            for b in -reach..=reach {
+                for c in -third..=third {
+                    let r = dx * ((a * a + b * b + c * c) as Real).sqrt();
+                    sum += self.kernel.value(r);
+                }
+            }
+        }
+        sum * dx.powi(D as i32)
     }
 
     /// The first sediment pair `(i, j, r)` (storage indices, `i < j`) closer than
@@ -2168,8 +2228,8 @@ impl<const D: usize> Simulation<D> {
                 du.len()
             )));
         }
-        check_positions("displacements", du)?;
         self.prepare()?;
+        check_positions("displacements", du)?;
         let pool = self.pool();
         let du = self.in_storage_order(du);
         let saved = std::mem::replace(&mut self.displacement, du);
