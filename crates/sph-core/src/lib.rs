@@ -18,6 +18,7 @@ pub mod math;
 pub mod neighbors;
 mod pair_sums;
 mod pair_sums_2d;
+mod parallel;
 pub mod particles;
 pub mod probe;
 pub mod simulation;

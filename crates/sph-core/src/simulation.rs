@@ -1302,7 +1302,8 @@ impl<const D: usize> Simulation<D> {
             || {
                 let volumes = volume
                     .par_iter_mut()
-                    .zip(mass.par_iter().zip(density.par_iter()));
+                    .zip(mass.par_iter().zip(density.par_iter()))
+                    .with_min_len(crate::parallel::LIGHT);
                 let Some((dt, group_du)) = step else {
                     volumes.for_each(|(vol, (m, rho))| *vol = m / rho);
                     return;
@@ -1574,6 +1575,7 @@ impl<const D: usize> Simulation<D> {
         w.piola_stress
             .par_iter_mut()
             .enumerate()
+            .with_min_len(crate::parallel::HEAVY)
             .for_each(|(k, pw)| {
                 *pw = MatD::<D>::zeros();
                 if shep[k] == 0.0 {
@@ -1625,6 +1627,7 @@ impl<const D: usize> Simulation<D> {
             .zip(status.par_iter_mut())
             .zip(wall_force.par_chunks_mut(groups))
             .enumerate()
+            .with_min_len(crate::parallel::HEAVY)
             .map(|(i, ((a, st), forces))| {
                 *a = this.acceleration_of_dispatched(wide, i, forces) + g;
                 if a.iter().all(|x| x.is_finite()) {
@@ -2375,6 +2378,7 @@ impl<const D: usize> Simulation<D> {
             .zip(out.piola.par_chunks_mut(L))
             .zip(out.status.par_chunks_mut(L))
             .enumerate()
+            .with_min_len((crate::parallel::HEAVY / L).max(1))
             .map(|(chunk, (((((be, tau), rho), branch), p), st))| {
                 let s = &self.sediment;
                 let base = chunk * L;
@@ -2473,6 +2477,7 @@ impl<const D: usize> Simulation<D> {
                     .par_iter_mut()
                     .zip(self.displacement.par_iter())
                     .zip(at_build.par_iter())
+                    .with_min_len(crate::parallel::LIGHT)
                     .map(|((x, du), x0)| {
                         *x += du;
                         (*x - x0).norm_squared() > limit2
@@ -2483,6 +2488,7 @@ impl<const D: usize> Simulation<D> {
                 s.position
                     .par_iter_mut()
                     .zip(self.displacement.par_iter())
+                    .with_min_len(crate::parallel::LIGHT)
                     .for_each(|(x, du)| *x += du);
                 true
             }
@@ -2498,6 +2504,7 @@ impl<const D: usize> Simulation<D> {
                 .par_iter_mut()
                 .zip(w.initial_position.par_iter())
                 .zip(w.group.par_iter())
+                .with_min_len(crate::parallel::LIGHT)
                 .for_each(|((x, x0), g)| *x = x0 + motions[*g as usize].displacement(time));
             rebuild = rebuild || self.neighbors.walls_moved(&self.walls.position);
         }
@@ -2792,6 +2799,7 @@ fn shepard_and_displacement<const D: usize>(
         .par_iter_mut()
         .zip(mirrored.par_iter_mut())
         .enumerate()
+        .with_min_len(crate::parallel::HEAVY)
         .for_each(|(k, (shepard, mirrored))| {
             let xw = wall_position[k];
             let mut sum_w = 0.0;

@@ -108,52 +108,56 @@ impl<const D: usize> ActivePairs<D> {
         let factor = DisjointWriter::new(&mut self.factor);
         let kernel = *kernel;
         let wide = D == 3 && super::simd::simd_level() >= super::simd::SimdLevel::Avx2;
-        self.end.par_iter_mut().enumerate().for_each(|(i, end)| {
-            let range = offsets[i]..offsets[i + 1];
-            if range.is_empty() {
-                // Nothing to partition (most particles of an image's list).
-                *end = range.start as u32;
-                return;
-            }
-            // The core pairs (the first of the range) lie inside the support until the
-            // next build; only the rest is tested.
-            let core = super::core_count(cores, i);
-            // SAFETY: particle i's own range of the list (and of the factors, when cached),
-            // which no other particle reads or writes while the update runs. As local
-            // exclusive slices they let the compiler keep the loop's state in registers.
-            let slots = unsafe { index.slice(range.clone()) };
-            let factors = if cache_gradients {
-                unsafe { factor.slice(range.clone()) }
-            } else {
-                &mut []
-            };
-            // Outside-support neighbours wait here until the in-support ones are in place.
-            // Left uninitialised: zeroing it costs about a seventh of the partition.
-            let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
-            let mut spill = Vec::new();
-            let (k, outside) = partition(
-                wide,
-                slots,
-                core,
-                factors,
-                &from(i),
-                to,
-                h2,
-                &kernel,
-                &mut stash,
-                &mut spill,
-            );
-            *end = (range.start + k) as u32;
-            // SAFETY: the first `outside` stash slots were written by the partition.
-            let stashed = stash[..outside].iter().map(|j| unsafe { j.assume_init() });
-            // The set-aside neighbours fill the rest of the range, in order.
-            for (dst, j) in slots[k..]
-                .iter_mut()
-                .zip(stashed.chain(spill.iter().copied()))
-            {
-                *dst = j;
-            }
-        });
+        self.end
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(crate::parallel::HEAVY)
+            .for_each(|(i, end)| {
+                let range = offsets[i]..offsets[i + 1];
+                if range.is_empty() {
+                    // Nothing to partition (most particles of an image's list).
+                    *end = range.start as u32;
+                    return;
+                }
+                // The core pairs (the first of the range) lie inside the support until the
+                // next build; only the rest is tested.
+                let core = super::core_count(cores, i);
+                // SAFETY: particle i's own range of the list (and of the factors, when cached),
+                // which no other particle reads or writes while the update runs. As local
+                // exclusive slices they let the compiler keep the loop's state in registers.
+                let slots = unsafe { index.slice(range.clone()) };
+                let factors = if cache_gradients {
+                    unsafe { factor.slice(range.clone()) }
+                } else {
+                    &mut []
+                };
+                // Outside-support neighbours wait here until the in-support ones are in place.
+                // Left uninitialised: zeroing it costs about a seventh of the partition.
+                let mut stash = [std::mem::MaybeUninit::<u32>::uninit(); STASH];
+                let mut spill = Vec::new();
+                let (k, outside) = partition(
+                    wide,
+                    slots,
+                    core,
+                    factors,
+                    &from(i),
+                    to,
+                    h2,
+                    &kernel,
+                    &mut stash,
+                    &mut spill,
+                );
+                *end = (range.start + k) as u32;
+                // SAFETY: the first `outside` stash slots were written by the partition.
+                let stashed = stash[..outside].iter().map(|j| unsafe { j.assume_init() });
+                // The set-aside neighbours fill the rest of the range, in order.
+                for (dst, j) in slots[k..]
+                    .iter_mut()
+                    .zip(stashed.chain(spill.iter().copied()))
+                {
+                    *dst = j;
+                }
+            });
     }
 
     /// Sizes the buffers for `list` (a no-op when they fit already). [`Self::update`]
