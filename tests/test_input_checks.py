@@ -357,13 +357,18 @@ def test_overlapping_sediment_is_refused_before_stepping():
                        "\\(0.000e0 m apart"):
         twice.step()
     assert twice.step_count == 0
-    # Lattices finer than the spacing are refused by their kernel sums: 3.9 times a
-    # lattice's at half the spacing (a block's surface reads less than its interior's
-    # 4), 1.3 times at 0.85 of it.
-    for spacing, ratio in [(0.05, "3.9"), (0.085, "1.3")]:
+    # Lattices finer than the spacing, and blocks that overlap without coinciding, are
+    # refused by their largest kernel sum: about 4 times a lattice's at half the
+    # spacing, 1.38 at 0.85 of it, 1.5 where two blocks overlap by a fifth of a spacing,
+    # 1.96 where they overlap on lattices offset by half a cell.
+    block = scenes.block([0.0, 0.0], [1.0, 1.0], 0.1)
+    for points in (scenes.block([0.0, 0.0], [1.0, 1.0], 0.05),
+                   scenes.block([0.0, 0.0], [1.0, 1.0], 0.085),
+                   np.vstack([block, scenes.block([0.92, 0.0], [2.0, 1.0], 0.1)]),
+                   np.vstack([block, scenes.block([0.75, 0.05], [2.0, 1.05], 0.1)])):
         dense = granusph.Simulation(2, particle_spacing=0.1)
-        dense.add_sediment(scenes.block([0.0, 0.0], [1.0, 1.0], spacing), material)
-        with pytest.raises(InputError, match=f"median kernel sum is {ratio}[0-9]+ times"):
+        dense.add_sediment(points, material)
+        with pytest.raises(InputError, match="has a kernel sum [0-9.]+ times that of a lattice"):
             dense.step()
     # A lattice perturbed by a few percent of the spacing (the ensembles' starts) is
     # fine, and so is a hexagonal packing of the spacing (kernel sums 1.155 times).

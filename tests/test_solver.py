@@ -325,6 +325,26 @@ def test_results_do_not_depend_on_the_thread_count():
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_results_do_not_depend_on_the_thread_count_where_every_loop_splits(dim):
+    """Scenes above the step's largest piece (4,096 particles, crate::parallel), so
+    that every parallel loop is shared out, the same bit for bit on 1, 2 and 3 threads."""
+    dx = 0.01 if dim == 2 else 0.04
+    upper = [1.0, 1.0] if dim == 2 else [1.2, 1.2, 0.4]
+    runs = []
+    for threads in (1, 2, 3):
+        sim = granusph.Simulation(dim, particle_spacing=dx, threads=threads)
+        sim.add_wall(scenes.box([0.0] * dim, upper, dx, 3))
+        sim.add_sediment(scenes.block([0.0] * dim, upper, dx),
+                         sand(match="plane_strain" if dim == 2 else "compression_cone"))
+        assert sim.n_sediment > 2 * 4096
+        sim.step(30)
+        runs.append((sim.positions, sim.kirchhoff_stress, sim.velocities, sim.wall_forces()))
+    for other in runs[1:]:
+        for a, b in zip(runs[0], other):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_results_do_not_depend_on_the_simd_path():
     """The vector paths chosen at run time (the plane-strain material update in AVX-512
     and AVX2, the kernel-gradient factor loop and the pair sums in AVX2, among them the

@@ -22,6 +22,8 @@ def is_real(x) -> bool:
         return False
     if isinstance(x, np.ndarray):
         return x.ndim == 0 and x.dtype.kind in "iuf"
+    if isinstance(x, np.generic):
+        return isinstance(x, (np.integer, np.floating))
     if isinstance(x, numbers.Real):
         return True
     return hasattr(type(x), "__float__") and not isinstance(x, numbers.Complex)
@@ -31,7 +33,7 @@ def is_finite(x) -> bool:
     """A finite real number (an integer too large for a float is not)."""
     try:
         return is_real(x) and math.isfinite(x)
-    except OverflowError:
+    except (OverflowError, TypeError, ValueError):
         return False
 
 
@@ -63,6 +65,8 @@ def real(name: str, x, unit: str, *, optional: bool = False):
             return float(x)
         except OverflowError:
             kind += " within the floating-point range"
+        except (TypeError, ValueError):
+            pass
     raise error(name, x, f"{kind} ({unit})")
 
 

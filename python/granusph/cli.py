@@ -85,7 +85,7 @@ def main(argv=None) -> int:
         try:
             _output_folder(args.output)
         except ParameterError as e:
-            parser.error(f"argument --output: {e}")
+            parser.error(str(e))
     return args.func(args)
 
 

@@ -48,7 +48,7 @@ class Simulation(_core.Simulation):
         Accept a ``dt`` (or ``cfl``) above the safe limit ``MAX_SAFE_CFL h / c_v``
         (``MAX_SAFE_CFL = 0.6``, half the largest stable value measured, at Poisson's
         ratio 0.3), lowered for a material whose pressure waves are faster against
-        ``c_v`` than at 0.3 (a ratio above 0.3, or below about -0.41) by that ratio of
+        ``c_v`` than at 0.3 (a ratio above 0.3, or below -3/7) by that ratio of
         speeds (0.168 h / c_v at 0.49; docs/stability.md); otherwise the first step
         raises :class:`TimeStepError`.
     gradient_correction : bool, default False

@@ -2,8 +2,8 @@
 //!
 //! Rayon splits a loop adaptively, down to single items where the other thread steals
 //! often, and each piece costs a task of its own: on two threads a loop of 1,000 trivial
-//! items took 4.4 µs split so, against 1.7 µs in pieces of at least 250 (1.5 µs on one
-//! thread). A step runs about seven such loops, so on small scenes that overhead was a
+//! items took 4.4 µs split so, against 1.7 µs in pieces of at least 250, a quarter of it
+//! (1.5 µs on one thread). A step runs about seven such loops, so on small scenes that overhead was a
 //! tenth of the step (docs/performance.md). The pieces change only how the work is
 //! shared, never a result: every loop writes each particle's own output, and its
 //! reductions are integer counts, minima and logical ors.

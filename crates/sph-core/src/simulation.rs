@@ -45,13 +45,16 @@ pub const SAFE_CFL_POISSON_RATIO: Real = 0.3;
 /// closer, they coincide (a block added twice, or two blocks on one lattice that
 /// overlap). A flow brings pairs far closer than a lattice's spacing (0.46 of it in the
 /// a = 2 column's collapse, 0.16 in the 65-degree flume's impact, 0.58 to 0.65 in
-/// settled deposits), so a scene restarted from a flow's positions must pass; a lattice
-/// finer than the spacing is caught by its kernel sums instead ([`MAX_START_PACKING`]).
+/// settled deposits), so a scene restarted from a flow's positions must pass; blocks
+/// that overlap without coinciding, and lattices finer than the spacing, are caught by
+/// their kernel sums instead ([`MAX_START_PACKING`]).
 pub const MIN_START_SPACING: Real = 0.01;
-/// The densest start accepted, as the sediment's median kernel sum over a square (cubic)
-/// lattice's: a hexagonal packing of spacing `particle_spacing` reads 1.155 in 2D; a
-/// square lattice of 0.85 of the spacing 1.38 (its particles carry too much mass).
-pub const MAX_START_PACKING: Real = 1.3;
+/// The densest start accepted, as a sediment particle's kernel sum over a square (cubic)
+/// lattice's: a hexagonal packing of spacing `particle_spacing` reads 1.155 in 2D, a
+/// scene restarted from a flow's positions up to 1.12 (the 65-degree flume's impact
+/// zone); two blocks that overlap by a fifth of a spacing read 1.5, a square lattice of
+/// 0.88 of the spacing 1.29.
+pub const MAX_START_PACKING: Real = 1.25;
 
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
@@ -630,7 +633,7 @@ impl<const D: usize> Simulation<D> {
     /// `MAX_SAFE_CFL h / c_v` (measured at Poisson's ratio 0.3, docs/stability.md),
     /// lowered by `(c_p/c_v)(0.3) / (c_p/c_v)(nu)` for each material whose pressure
     /// waves travel faster against the rule's `c_v = sqrt(E / rho_0)` than at 0.3 (a
-    /// ratio above 0.3, or below about -0.41): 12.9 times `c_v` at `nu = 0.499`,
+    /// ratio above 0.3, or below -3/7): 12.9 times `c_v` at `nu = 0.499`,
     /// against 1.16 at 0.3.
     pub fn time_step(&self) -> Result<Real> {
         let cv = self.max_wave_speed();
@@ -660,7 +663,7 @@ impl<const D: usize> Simulation<D> {
                 note: if alpha < MAX_SAFE_CFL * (1.0 - 1e-12) {
                     "; the limit is lowered below 0.6 for a material whose pressure waves \
                      travel faster, against sqrt(E / rho_0), than at a Poisson's ratio of 0.3 \
-                     (a ratio above 0.3, or below about -0.41)"
+                     (a ratio above 0.3, or below -3/7)"
                 } else {
                     ""
                 },
@@ -905,11 +908,15 @@ impl<const D: usize> Simulation<D> {
         let dx = self.config.particle_spacing;
         for (k, p) in self.config.symmetry_planes.iter().enumerate() {
             if let Some(i) = (0..n)
-                .find(|&i| (self.sediment.position[i][p.axis] - p.position).abs() < 0.25 * dx)
+                .find(|&i| {
+                    (self.sediment.position[i][p.axis] - p.position).abs()
+                        < 0.5 * MIN_START_SPACING * dx
+                })
                 .map(|i| self.insertion_index[i])
             {
                 return Err(SphError::InvalidInput(format!(
-                    "sediment particle {i} lies on symmetry plane {k} (closer than particle_spacing/4): it would coincide with its own image; place particles at cell centres"
+                    "sediment particle {i} lies on symmetry plane {k} (closer than {} particle_spacing): it would coincide with its own image; place particles at cell centres",
+                    0.5 * MIN_START_SPACING
                 )));
             }
         }
@@ -941,15 +948,17 @@ impl<const D: usize> Simulation<D> {
                          overlap itself (a block added twice, or two blocks that overlap)"
                     )));
                 }
-                let ratio = self.median_kernel_sum() / self.lattice_kernel_sum();
+                let (k, sum) = self.densest_particle();
+                let ratio = sum / self.lattice_kernel_sum();
                 if ratio > MAX_START_PACKING {
                     return Err(SphError::InvalidInput(format!(
-                        "the sediment's median kernel sum is {ratio:.3} times that of a \
-                         lattice of spacing particle_spacing (at most {MAX_START_PACKING} \
-                         is accepted): the particles are packed about {:.2} times closer \
-                         than particle_spacing, and each carries the mass rho_0 dx^dim of \
-                         one lattice cell",
-                        ratio.powf(1.0 / D as Real)
+                        "sediment particle {} has a kernel sum {ratio:.3} times that of a \
+                         lattice of spacing particle_spacing (at most {MAX_START_PACKING} is \
+                         accepted): the sediment overlaps itself there (two blocks, or a \
+                         particle and its mirror image) or is packed closer than \
+                         particle_spacing, and each particle carries the mass rho_0 dx^dim \
+                         of one lattice cell",
+                        self.insertion_index[k]
                     )));
                 }
             }
@@ -1044,12 +1053,13 @@ impl<const D: usize> Simulation<D> {
             .filter(move |&(_, _, r)| r < radius)
     }
 
-    /// The median over the sediment of its kernel sums `sum_j V_j W_ij` (itself, its
-    /// sediment neighbours and their images; no walls), at the current positions.
-    fn median_kernel_sum(&self) -> Real {
+    /// The sediment particle of the largest kernel sum `sum_j V_j W_ij` (itself, its
+    /// sediment neighbours and their images; no walls) at the current positions, the
+    /// lowest insertion index among equals, with that sum (storage index).
+    fn densest_particle(&self) -> (usize, Real) {
         let s = &self.sediment;
         let w0 = self.kernel.value(0.0);
-        let mut sums: Vec<Real> = (0..s.len())
+        let sums: Vec<Real> = (0..s.len())
             .into_par_iter()
             .map(|i| {
                 let mut sum = s.volume(i) * w0;
@@ -1057,8 +1067,16 @@ impl<const D: usize> Simulation<D> {
                 sum
             })
             .collect();
-        let mid = sums.len() / 2;
-        *sums.select_nth_unstable_by(mid, Real::total_cmp).1
+        let mut best = 0;
+        for (i, &sum) in sums.iter().enumerate().skip(1) {
+            let order = sum.total_cmp(&sums[best]);
+            if order.is_gt()
+                || (order.is_eq() && self.insertion_index[i] < self.insertion_index[best])
+            {
+                best = i;
+            }
+        }
+        (best, sums[best])
     }
 
     /// The kernel sum of an interior particle of the square (cubic) lattice of spacing
@@ -2231,8 +2249,12 @@ impl<const D: usize> Simulation<D> {
                 du.len()
             )));
         }
-        self.prepare()?;
+        if self.sediment.is_empty() {
+            // The scene's own error ("no sediment"), before the input's.
+            self.prepare()?;
+        }
         check_positions("displacements", du)?;
+        self.prepare()?;
         let pool = self.pool();
         let du = self.in_storage_order(du);
         let saved = std::mem::replace(&mut self.displacement, du);
@@ -2251,8 +2273,9 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Advances `n` steps. Stops at the first non-finite value with a diagnosis. The
-    /// state is then that of the failed step, partly updated (velocities and stresses,
-    /// not yet the positions or the time), and every later call returns the same error.
+    /// state is then that of the failed step, partly updated (velocities, stresses and
+    /// the wall impulses, not yet the positions or the time), and every later call
+    /// returns the same error.
     pub fn step(&mut self, n: u64) -> Result<()> {
         if let Some(e) = &self.failed {
             return Err(stopped_earlier(e));
