@@ -347,6 +347,16 @@ def test_a_non_finite_initial_stress_is_named_as_such():
     assert "plane strain" not in str(info.value)
 
 
+def test_a_plane_strain_initial_stress_with_out_of_plane_shear_is_refused():
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    block = scenes.block([0, 0], [0.3, 0.3], 0.1)
+    stress = np.tile(-1e3 * np.eye(3), (len(block), 1, 1))
+    stress[4, 0, 2] = stress[4, 2, 0] = 5.0
+    with pytest.raises(InputError, match="particle 4: in plane strain .* tau_13 = tau_23 = 0"):
+        sim.add_sediment(block, granusph.DruckerPrager(**SAND), initial_stress=stress)
+    assert sim.n_sediment == 0
+
+
 def test_overlapping_sediment_is_refused_before_stepping():
     """Each particle carries one lattice cell's mass: a block added twice, or a lattice
     finer than the spacing, is refused at the first step with the particles named."""

@@ -286,7 +286,7 @@ pub struct Simulation<const D: usize> {
     dt: Real,
     prepared: bool,
     /// The error of a step that went unstable: its state is partly updated (velocities,
-    /// stresses), so no further step is taken.
+    /// stresses, wall impulses), so no further step is taken.
     failed: Option<SphError>,
     diagnostics: Diagnostics,
     pool: Arc<rayon::ThreadPool>,
@@ -714,17 +714,8 @@ impl<const D: usize> Simulation<D> {
                         first + k
                     )));
                 }
-                if D == 2 {
-                    if let Some(k) = s.iter().position(|t| {
-                        t[(0, 2)] != 0.0 || t[(1, 2)] != 0.0 || t[(2, 0)] != 0.0 || t[(2, 1)] != 0.0
-                    }) {
-                        return Err(SphError::InvalidInput(format!(
-                            "the initial stress of particle {}: in plane strain it must have \
-                             sigma_13 = sigma_23 = 0",
-                            first + k
-                        )));
-                    }
-                }
+                // Plane strain's out-of-plane coupling is refused, particle by particle,
+                // by `elastic_state_from_stress` below.
                 s
             }
         };
@@ -1057,16 +1048,7 @@ impl<const D: usize> Simulation<D> {
     /// sediment neighbours and their images; no walls) at the current positions, the
     /// lowest insertion index among equals, with that sum (storage index).
     fn densest_particle(&self) -> (usize, Real) {
-        let s = &self.sediment;
-        let w0 = self.kernel.value(0.0);
-        let sums: Vec<Real> = (0..s.len())
-            .into_par_iter()
-            .map(|i| {
-                let mut sum = s.volume(i) * w0;
-                self.for_each_kernel_weight(i, |_, w| sum += w);
-                sum
-            })
-            .collect();
+        let sums = self.stored_kernel_sums();
         let mut best = 0;
         for (i, &sum) in sums.iter().enumerate().skip(1) {
             let order = sum.total_cmp(&sums[best]);
@@ -2696,19 +2678,22 @@ impl<const D: usize> Simulation<D> {
     /// In insertion order.
     pub fn kernel_sum(&mut self) -> Result<Vec<Real>> {
         self.prepare()?;
+        let stored = self.pool.install(|| self.stored_kernel_sums());
+        Ok(self.in_insertion_order(&stored))
+    }
+
+    /// [`Self::kernel_sum`] in storage order, on the pool the caller runs in.
+    fn stored_kernel_sums(&self) -> Vec<Real> {
         let s = &self.sediment;
         let w0 = self.kernel.value(0.0);
-        let stored: Vec<Real> = self.pool.install(|| {
-            (0..s.len())
-                .into_par_iter()
-                .map(|i| {
-                    let mut sum = s.volume(i) * w0;
-                    self.for_each_kernel_weight(i, |_, w| sum += w);
-                    sum
-                })
-                .collect()
-        });
-        Ok(self.in_insertion_order(&stored))
+        (0..s.len())
+            .into_par_iter()
+            .map(|i| {
+                let mut sum = s.volume(i) * w0;
+                self.for_each_kernel_weight(i, |_, w| sum += w);
+                sum
+            })
+            .collect()
     }
 
     /// Calls `visit(j, V_j W_ij)` for the sediment neighbours of `i` and their images
