@@ -481,18 +481,26 @@ def test_material_calls_refuse_what_they_would_silently_change():
 
 
 def test_a_bad_simd_setting_in_the_environment_is_an_error():
-    code = ("import granusph\n"
+    code = ("import numpy as np, granusph\n"
             "try:\n"
             "    granusph.Simulation(2, particle_spacing=0.1)\n"
             "except granusph.GranusphError as e:\n"
-            "    print('error:', e)\n")
+            "    print('error:', e)\n"
+            "m = granusph.DruckerPrager(density=2000.0, youngs_modulus=1e7, poisson_ratio=0.3,"
+            " friction_angle=30.0)\n"
+            "try:\n"
+            "    m.update(np.eye(3), np.eye(3))\n"
+            "except granusph.GranusphError as e:\n"
+            "    print('material error:', e)\n")
     for value, refused in [("off", True), ("avx3", True), ("0", False), ("avx2", False),
                            ("1", False), ("", False)]:
         env = {**os.environ, "GRANUSPH_SIMD": value}
         out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                              text=True, timeout=60)
         assert out.returncode == 0, out
-        assert ("GRANUSPH_SIMD" in out.stdout) == refused, (value, out.stdout)
+        simulation_refused = "error: invalid input: the environment variable GRANUSPH_SIMD"
+        assert (simulation_refused in out.stdout) == refused, (value, out.stdout)
+        assert ("material error:" in out.stdout) == refused, (value, out.stdout)
 
 
 def test_the_flume_refuses_a_gravity_that_contradicts_its_slope():

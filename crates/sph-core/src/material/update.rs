@@ -141,13 +141,15 @@ impl DruckerPrager {
     /// [`Self::update`] of each pair `(f[n], be_n[n])`: [`planar::LANES`] at a time
     /// through the lane updates (the simulation's arithmetic, the same results as one
     /// at a time), the per-particle general path for the Mohr–Coulomb surface. An error
-    /// names the first entry that fails.
+    /// names the first entry that fails; a `GRANUSPH_SIMD` value that the lanes' dispatch
+    /// would ignore is an error too, as in `Simulation::new`.
     pub fn update_batch(
         &self,
         f: &[Mat3],
         be_n: &[Mat3],
         plane_strain: bool,
     ) -> Result<Vec<MaterialUpdate>> {
+        crate::neighbors::simd::check_environment().map_err(SphError::InvalidInput)?;
         if f.len() != be_n.len() {
             return Err(SphError::InvalidInput(format!(
                 "`f` and `be` must hold the same number of tensors, got {} and {}",
