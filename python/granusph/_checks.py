@@ -37,13 +37,24 @@ def is_finite(x) -> bool:
         return False
 
 
-def count(name: str, n, minimum: int = 0, unit: str = "steps", maximum: int = MAX_COUNT,
-          maximum_text: str = "2**53") -> int:
+def count(name: str, n, minimum: int = 0, unit: str = "steps",
+          maximum: int = MAX_COUNT) -> int:
     """A whole number in ``[minimum, maximum]``: an integer, or a float with no
     fraction."""
     if not (is_finite(n) and n == int(n) and minimum <= n <= maximum):
-        raise error(name, n, f"a whole number in [{minimum}, {maximum_text}] ({unit})")
+        top = "2**53" if maximum == MAX_COUNT else str(maximum)
+        raise error(name, n, f"a whole number in [{minimum}, {top}] ({unit})")
     return int(n)
+
+
+def pair(name: str, value, must: str) -> tuple:
+    """The two items of ``value``, or a :class:`ParameterError` naming ``name`` where it
+    is not a pair (``must`` says what it must be)."""
+    try:
+        first, second = value
+    except (TypeError, ValueError):
+        raise error(name, value, must) from None
+    return first, second
 
 
 def error(name: str, value, must: str) -> ParameterError:

@@ -14,10 +14,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import _core
+from . import _checks, _core
 from .errors import ConvergenceError, InputError, ParameterError
 from .material import DruckerPrager
-from .simulation import _count
 
 __all__ = ["StressPath", "triaxial_compression", "simple_shear", "plot_stress_path"]
 
@@ -109,7 +108,7 @@ def _start(material, sigma0, name: str, value: float, plane_strain: bool = False
 
 
 def _check_increments(increments) -> int:
-    return _count("increments", increments, minimum=1, unit="load increments")
+    return _checks.count("increments", increments, minimum=1, unit="load increments")
 
 
 def triaxial_compression(

@@ -23,9 +23,6 @@ def _points(name: str, a, dim: int) -> np.ndarray:
     return arr
 
 
-_count = _checks.count
-
-
 class Simulation(_core.Simulation):
     """An SPH simulation of dry granular flow (updated Lagrangian, Hencky–Drucker–Prager).
 
@@ -113,8 +110,8 @@ class Simulation(_core.Simulation):
     tension-positive (Pa). ``GRANUSPH_SIMD=0`` in the environment turns off the vector
     paths chosen at run time (AVX-512 where the processor has AVX-512F, AVX2 where it
     has AVX2); ``GRANUSPH_SIMD=avx2`` uses at most the AVX2 ones (read once per
-    process; ``1``, ``avx512`` or unset: no cap; any other value is refused). Results are the same bit for bit at every setting; the switch is for
-    comparisons.
+    process; ``1``, ``avx512`` or unset: no cap; any other value is refused). Results
+    are the same bit for bit at every setting; the switch is for comparisons.
     """
 
     def __new__(cls, dim=2, *, particle_spacing, smoothing_length=None, gravity=None,
@@ -131,35 +128,24 @@ class Simulation(_core.Simulation):
         if gravity is not None:
             gravity = _checks.vector("gravity", gravity, dim, "m/s^2")
         if domain is not None:
-            try:
-                lower, upper = domain
-            except (TypeError, ValueError):
-                raise ParameterError(f"invalid parameter `domain` = {domain!r}: must be "
-                                     "(lower, upper), two corners of the box (m)") from None
+            lower, upper = _checks.pair("domain", domain,
+                                        "(lower, upper), two corners of the box (m)")
             domain = (_checks.vector("domain lower", lower, dim, "m"),
                       _checks.vector("domain upper", upper, dim, "m"))
         if symmetry_planes is not None:
             planes = []
             for plane in symmetry_planes:
-                try:
-                    axis, position = plane
-                except (TypeError, ValueError):
-                    raise ParameterError(f"invalid parameter `symmetry_planes`: {plane!r} is "
-                                         "not an (axis, position) pair") from None
+                axis, position = _checks.pair("symmetry_planes", plane,
+                                              "a sequence of (axis, position) pairs")
                 planes.append((_checks.count("symmetry_planes axis", axis, 0, "an axis",
-                                             maximum=dim - 1, maximum_text=str(dim - 1)),
+                                             maximum=dim - 1),
                                _checks.real("symmetry_planes position", position, "m")))
             symmetry_planes = planes
-        try:
-            alpha, beta = artificial_viscosity
-        except (TypeError, ValueError):
-            raise ParameterError(f"invalid parameter `artificial_viscosity` = "
-                                 f"{artificial_viscosity!r}: must be a pair (alpha, beta) "
-                                 "of numbers >= 0") from None
+        alpha, beta = _checks.pair("artificial_viscosity", artificial_viscosity,
+                                   "a pair (alpha, beta) of numbers >= 0")
         if threads is not None:
             threads = _checks.count("threads", threads, 1, "worker threads, or None for "
-                                    "all cores", maximum=_core.MAX_THREADS,
-                                    maximum_text=str(_core.MAX_THREADS))
+                                    "all cores", maximum=_core.MAX_THREADS)
         return super().__new__(
             cls, dim,
             particle_spacing=_checks.real("particle_spacing", particle_spacing, "m"),
@@ -271,7 +257,7 @@ class Simulation(_core.Simulation):
         state is then that of the failed step, partly updated (velocities, stresses and
         the wall impulses, not the positions or the time), and every later call raises
         the same error."""
-        self._step(_count("n", n))
+        self._step(_checks.count("n", n))
 
     def run(self, until: float, *, progress: bool = True, chunk_seconds: float = 0.5,
             callback=None) -> None:

@@ -44,20 +44,14 @@ pub enum SimdLevel {
     Avx512 = 2,
 }
 
-/// The level the paths use: the processor's, capped by `GRANUSPH_SIMD` (`0`: baseline,
-/// `avx2`: at most AVX2; unset, empty, `1` or `avx512`: no cap; any other value refused by
-/// [`check_environment`]; read once per process) and by
-/// [`set_simd_cap`].
+/// The level the paths use: the processor's, capped by `GRANUSPH_SIMD` (read once per
+/// process; [`environment_cap`]) and by [`set_simd_cap`].
 pub fn simd_level() -> SimdLevel {
     use std::sync::OnceLock;
     static DETECTED: OnceLock<SimdLevel> = OnceLock::new();
     let detected = *DETECTED.get_or_init(|| {
-        let cap = match std::env::var("GRANUSPH_SIMD") {
-            Ok(v) if v.trim() == "0" => SimdLevel::Baseline,
-            Ok(v) if v.trim().eq_ignore_ascii_case("avx2") => SimdLevel::Avx2,
-            _ => SimdLevel::Avx512,
-        };
-        detected().min(cap)
+        // A refused value caps nothing here: `check_environment` reports it.
+        detected().min(environment_cap().unwrap_or(SimdLevel::Avx512))
     });
     let cap = match CAP.load(Ordering::Relaxed) {
         0 => SimdLevel::Baseline,
@@ -67,29 +61,27 @@ pub fn simd_level() -> SimdLevel {
     detected.min(cap)
 }
 
-/// Checks the value of `GRANUSPH_SIMD`: unset or empty, `0`, `avx2`, or `1` or `avx512`
-/// (the last two, like unset, no cap). Any other value is an error naming the variable, so that a
+/// The cap `GRANUSPH_SIMD` sets: `0` the baseline, `avx2` at most AVX2; unset, empty,
+/// `1` or `avx512` none. Any other value is an error naming the variable, so that a
 /// misspelt cap is not silently ignored.
-pub fn check_environment() -> Result<(), String> {
-    match std::env::var("GRANUSPH_SIMD") {
-        Err(_) => Ok(()),
-        Ok(v) => {
-            let t = v.trim();
-            if t.is_empty()
-                || t == "0"
-                || t == "1"
-                || t.eq_ignore_ascii_case("avx2")
-                || t.eq_ignore_ascii_case("avx512")
-            {
-                Ok(())
-            } else {
-                Err(format!(
-                    "the environment variable GRANUSPH_SIMD = {v:?} must be 0 (no vector \
-                     paths), avx2 (at most AVX2), or 1, avx512 or unset (no cap)"
-                ))
-            }
-        }
+fn environment_cap() -> Result<SimdLevel, String> {
+    let Ok(v) = std::env::var("GRANUSPH_SIMD") else {
+        return Ok(SimdLevel::Avx512);
+    };
+    match v.trim() {
+        "0" => Ok(SimdLevel::Baseline),
+        t if t.eq_ignore_ascii_case("avx2") => Ok(SimdLevel::Avx2),
+        t if t.is_empty() || t == "1" || t.eq_ignore_ascii_case("avx512") => Ok(SimdLevel::Avx512),
+        _ => Err(format!(
+            "the environment variable GRANUSPH_SIMD = {v:?} must be 0 (no vector paths), \
+             avx2 (at most AVX2), or 1, avx512 or unset (no cap)"
+        )),
     }
+}
+
+/// Checks the value of `GRANUSPH_SIMD` ([`environment_cap`]).
+pub fn check_environment() -> Result<(), String> {
+    environment_cap().map(|_| ())
 }
 
 static CAP: AtomicU8 = AtomicU8::new(SimdLevel::Avx512 as u8);
