@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 import granusph
-from granusph import measure, scenes
+from granusph import measure, scenes, validation
 
 
 def plot(initial, sim, path):
@@ -53,9 +53,11 @@ def main(argv=None):
     parser.add_argument("--output", default="examples/output", help="folder for the PNG")
     args = parser.parse_args(argv)
 
+    # The seed's d0 (cases.md §1): 0.2 m, 0.4 m for a = 0.5.
     sim = scenes.column_collapse(aspect=args.aspect, friction_angle=args.friction_angle,
+                                 d0=0.4 if args.aspect == 0.5 else 0.2,
                                  particle_spacing=args.dx, threads=args.threads)
-    d0, h0 = sim.scene["d0"], sim.scene["h0"]
+    d0, h0, aspect = sim.scene["d0"], sim.scene["h0"], sim.scene["aspect"]
     initial = sim.positions
     until = args.until if args.until is not None else 3.5 * np.sqrt(h0 / 9.81) + 0.5
     print(f"column collapse: a = {args.aspect}, phi = {args.friction_angle} deg, "
@@ -75,14 +77,18 @@ def main(argv=None):
     d = sim.diagnostics()
     runout = measure.runout(sim) / d0
     height = measure.final_height(sim) / d0
-    law_d = float(scenes.lube_2005_runout(args.aspect))
-    law_h = float(scenes.lube_2005_height(args.aspect))
+    law_d = float(scenes.lube_2005_runout(aspect))
+    law_h = float(scenes.lube_2005_height(aspect))
+    # In the band 1.8 < a < 2.8 the two branches of the law do not meet: a runout is
+    # scored against the band between them (cases.md §1).
+    band = validation.runout_band_2d(aspect)
+    band = "" if band is None else f" (scored against the band {band[0]:.3f} to {band[1]:.3f})"
     print(f"stopped: {ended} at t = {sim.time:.3f} s")
     print(f"{'particles':>10} {'steps':>8} {'wall (s)':>9} {'threads':>7} {'p-steps/s':>10}")
     print(f"{sim.n_sediment:>10d} {sim.step_count:>8d} {wall:>9.2f} {sim.threads:>7d} "
           f"{sim.n_sediment * sim.step_count / wall:>10.3e}")
     print(f"d_inf/d0 = {runout:.3f}  Lube {law_d:.3f}  relative error "
-          f"{abs(runout - law_d) / law_d:.1%}  (deposit threshold "
+          f"{validation.score_runout_2d(aspect, runout):.1%}{band}  (deposit threshold "
           f"{measure.DEFAULT_DEPOSIT_THRESHOLD} of the interior kernel sum)")
     print(f"h_inf/d0 = {height:.3f}  Lube {law_h:.3f}  relative error "
           f"{abs(height - law_h) / law_h:.1%}")

@@ -5,6 +5,9 @@ import pathlib
 import re
 
 import matplotlib
+import pytest
+
+from granusph import validation
 
 matplotlib.use("Agg")
 
@@ -36,6 +39,19 @@ def test_column_collapse_example(tmp_path, capsys):
     assert float(line.group(1)) == round(result["runout"], 3)
     assert "escaped 0, inside walls 0" in out
     assert (tmp_path / "column_collapse_a1.png").exists()
+
+
+def test_column_example_scores_the_transition_against_the_band(tmp_path, capsys):
+    """At the main job's a = 2, in the band 1.8 < a < 2.8 where Lube's branches do not
+    meet, the runout is scored against the band between them (cases.md §1)."""
+    result = load("column_collapse_2d").main(
+        ["--aspect", "2", "--dx", "0.04", "--until", "0.3", "--output", str(tmp_path)])
+    out = capsys.readouterr().out
+    line = re.search(r"relative error ([0-9.]+)% \(scored against the band 3.400 to 4.016\)",
+                     out)
+    assert line, out
+    error = validation.score_runout_2d(2.0, result["runout"])
+    assert float(line.group(1)) == pytest.approx(100 * error, abs=0.051)
 
 
 def test_axisymmetric_example(capsys):

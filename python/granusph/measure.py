@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _checks
 from .errors import ParameterError
 
 
@@ -138,13 +139,24 @@ def runout(sim, *, origin: float = 0.0, threshold: float = DEFAULT_DEPOSIT_THRES
 
     ``side`` is ``"right"`` or ``"left"`` (one side of a symmetric column), ``"mean"``
     (the mean of both) or ``"max"``; ``"auto"`` (default) takes ``"right"`` against a
-    symmetry plane normal to x and ``"mean"`` otherwise.
+    symmetry plane normal to x, the deposit's side where it lies on one side of
+    ``origin`` only (a column against a back wall), and ``"mean"`` otherwise. The
+    distance is along x, in 2D and in a 3D slab alike (for an axisymmetric deposit see
+    :func:`radial_runout`).
     """
-    origin = float(_origin("origin", origin, 2))
-    if side == "auto":
-        side = "right" if any(axis == 0 for axis, _ in sim.symmetry_planes) else "mean"
+    if not _checks.is_finite(origin):
+        raise _checks.error("origin", origin, "a finite number: the x of the centreline or "
+                            "back wall (m)")
+    origin = float(origin)
     x = sim.positions[:, 0] - origin
     keep = deposit_mask(sim, threshold=threshold)
+    if side == "auto":
+        if any(axis == 0 for axis, _ in sim.symmetry_planes) or not np.any(x[keep] < 0.0):
+            side = "right"
+        elif not np.any(x[keep] > 0.0):
+            side = "left"
+        else:
+            side = "mean"
     half = 0.5 * sim.particle_spacing
     right = x[keep].max(initial=0.0) + half
     left = -x[keep].min(initial=0.0) + half

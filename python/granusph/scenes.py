@@ -74,12 +74,23 @@ def _axis(lo: float, hi: float, dx: float) -> np.ndarray:
     return lo + (np.arange(n) + 0.5) * dx
 
 
-def block(lower: Sequence[float], upper: Sequence[float], dx: float) -> np.ndarray:
+def _whole(value: float, dx: float) -> float:
+    """``value`` (m) as a whole number of spacings ``dx``: itself where it is one already
+    (to 1e-9 of a spacing), else the nearest multiple (at least one)."""
+    cells = value / dx
+    if abs(cells - round(cells)) <= 1e-9 * max(1.0, cells):
+        return value
+    return max(1, round(cells)) * dx
+
+
+def block(lower: Sequence[float], upper: Sequence[float], dx: float, *,
+          name: str = "dx") -> np.ndarray:
     """Cell centres of the lattice filling the box ``[lower, upper]`` (m), shape (N, dim).
 
-    The box sides should be multiples of ``dx``; the count per axis is rounded.
+    The box sides should be multiples of ``dx``; the count per axis is rounded. ``name``
+    is the spacing's name in the caller's terms, for the errors.
     """
-    _positive("dx", dx)
+    _positive(name, dx)
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     if lower.shape != upper.shape or lower.ndim != 1 or lower.size not in (2, 3):
         raise ParameterError(f"`lower` and `upper` must be corners of 2 or 3 coordinates (m), "
@@ -90,7 +101,7 @@ def block(lower: Sequence[float], upper: Sequence[float], dx: float) -> np.ndarr
         raise ParameterError("`lower` and `upper` must be corners with upper > lower")
     count = float(np.prod(np.round((upper - lower) / dx)))
     if count > MAX_LATTICE_POINTS:
-        raise ParameterError(f"invalid parameter `dx` = {dx}: the box would hold {count:.3g} "
+        raise ParameterError(f"invalid parameter `{name}` = {dx}: the box would hold {count:.3g} "
                              f"lattice points, more than {MAX_LATTICE_POINTS:.0e}")
     axes = [_axis(a, b, dx) for a, b in zip(lower, upper)]
     grid = np.meshgrid(*axes, indexing="ij")
@@ -98,16 +109,25 @@ def block(lower: Sequence[float], upper: Sequence[float], dx: float) -> np.ndarr
 
 
 def cylinder(center: Sequence[float], radius: float, height: float, dx: float,
-             base: float = 0.0) -> np.ndarray:
+             base: float = 0.0, *, name: str = "dx") -> np.ndarray:
     """3D cell centres inside a vertical cylinder (axis along z) of ``radius`` and
-    ``height`` (m) standing on ``z = base``, shape (N, 3)."""
+    ``height`` (m) standing on ``z = base``, shape (N, 3).
+
+    The lattice is aligned with the axis: its points lie at ``dx/2, 3 dx/2, ...`` from
+    the planes ``x = cx`` and ``y = cy``, so that a quarter of it sits on the lattice of
+    its mirror images across those planes (whether or not ``radius`` is a multiple of
+    ``dx``). The height is rounded to whole spacings.
+    """
     _positive("radius", radius)
     _positive("height", height)
+    _positive(name, dx)
     if np.shape(center) != (2,):
         raise ParameterError(f"invalid parameter `center` = {center!r}: must be the axis's "
                              "(x, y) (m)")
     cx, cy = center
-    pts = block([cx - radius, cy - radius, base], [cx + radius, cy + radius, base + height], dx)
+    reach = radius if _whole(radius, dx) == radius else math.ceil(radius / dx) * dx
+    pts = block([cx - reach, cy - reach, base], [cx + reach, cy + reach, base + height], dx,
+                name=name)
     keep = (pts[:, 0] - cx) ** 2 + (pts[:, 1] - cy) ** 2 < radius**2
     return pts[keep]
 
@@ -152,8 +172,9 @@ def box(lower: Sequence[float], upper: Sequence[float], dx: float, layers: int, 
         open_top: bool = True, sides: Optional[Sequence[bool]] = None) -> np.ndarray:
     """Wall particles around the box ``[lower, upper]`` (m): ``layers`` lattice layers
     outside each face. The last axis is vertical; with ``open_top`` there is no lid.
-    ``sides`` (one flag per horizontal axis) drops the side walls of an axis with False,
-    leaving a floor that extends ``layers`` cells past the box."""
+    ``sides`` (one flag per horizontal axis) drops the side walls normal to an axis with
+    False, leaving the floor (and the lid, if any) extending ``layers`` cells past the
+    box along that axis; the side walls of the other axes stay."""
     _positive("dx", dx)
     layers = _layers(layers)
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
@@ -173,10 +194,13 @@ def box(lower: Sequence[float], upper: Sequence[float], dx: float, layers: int, 
     pts = block(outer_lo, outer_hi, dx)
     inside = np.all((pts > lower) & (pts < upper), axis=1)
     keep = ~inside
+    # The side walls' band: neither below the floor nor above the lid.
+    band = (pts[:, -1] > lower[-1]) & (pts[:, -1] < upper[-1])
     for axis, has_side in enumerate(sides):
         if not has_side:
-            # Without side walls along this axis: keep only what lies below the floor.
-            keep &= pts[:, -1] < lower[-1]
+            # The side walls normal to this axis: the band's points beyond the box along it.
+            beyond = (pts[:, axis] < lower[axis]) | (pts[:, axis] > upper[axis])
+            keep &= ~(band & beyond)
     return pts[keep]
 
 
@@ -262,7 +286,10 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     Returns
     -------
     Simulation
-        With ``scene`` (a dict of the case's parameters) set.
+        With ``scene`` (a dict of the case's parameters) set. It records the column as
+        built: ``d0`` and ``h0`` are whole numbers of spacings, rounded to the nearest
+        where the arguments are not (``aspect`` is then ``h0 / d0``), and
+        ``scene["requested"]`` holds the arguments.
     """
     if dim != 2:
         raise ParameterError(f"invalid parameter `dim` = {dim}: column_collapse is the "
@@ -278,9 +305,13 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     if half:
         simulation_options.setdefault("symmetry_planes", [(0, 0.0)])
     sim = Simulation(2, particle_spacing=dx, **simulation_options)
-    h0 = aspect * d0
     _check_noise(position_noise)
-    sand = block([0.0 if half else -d0, 0.0], [d0, h0], dx)
+    # The column as built: whole spacings wide and high (the floor's lattice too).
+    requested = dict(d0=d0, h0=aspect * d0, aspect=aspect)
+    d0, h0 = _whole(d0, dx), _whole(aspect * d0, dx)
+    if (d0, h0) != (requested["d0"], requested["h0"]):
+        aspect = h0 / d0
+    sand = block([0.0 if half else -d0, 0.0], [d0, h0], dx, name="particle_spacing")
     if floor_length is None:
         floor_length = 1.5 * float(lube_2005_runout(aspect)) * d0 + 4 * dx
     length = math.ceil(floor_length / dx) * dx
@@ -293,7 +324,7 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
                      initial_stress=initial_stress, floor_half_length=length, half=half,
                      position_noise=position_noise, seed=seed,
                      origin=0.0, runout_side="right" if half else "mean",
-                     material=material)
+                     material=material, requested=requested)
     return sim
 
 
@@ -312,6 +343,9 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     is modelled between two mirror planes. Defaults as the seed (cases.md §2):
     ``dx = 0.01 m``, ``h = 1.5 dx``, the elastic constants of §4.1, compression-cone
     Drucker–Prager match. ``position_noise`` and ``seed`` as in :func:`column_collapse`.
+    The lattice is aligned with the axis, so that the quarter's mirror images continue
+    it; ``sim.scene`` records the height as built, a whole number of spacings (``aspect``
+    is then ``h0 / r0``), and ``scene["requested"]`` the arguments.
     """
     _positive("aspect", aspect, "dimensionless")
     _positive("r0", r0)
@@ -325,8 +359,12 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     if quarter:
         simulation_options.setdefault("symmetry_planes", [(0, 0.0), (1, 0.0)])
     sim = Simulation(3, particle_spacing=dx, **simulation_options)
-    h0 = aspect * r0
-    pts = cylinder((0.0, 0.0), r0, h0, dx)
+    # The cylinder as built: whole spacings high, on a lattice aligned with the axis.
+    requested = dict(r0=r0, h0=aspect * r0, aspect=aspect)
+    h0 = _whole(aspect * r0, dx)
+    if h0 != requested["h0"]:
+        aspect = h0 / r0
+    pts = cylinder((0.0, 0.0), r0, h0, dx, name="particle_spacing")
     if quarter:
         pts = pts[(pts[:, 0] > 0) & (pts[:, 1] > 0)]
     _check_noise(position_noise)
@@ -342,7 +380,7 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
                      friction_angle=friction_angle, match=match, particle_spacing=dx,
                      initial_stress=initial_stress, quarter=quarter, origin=(0.0, 0.0),
                      position_noise=position_noise, seed=seed,
-                     material=material)
+                     material=material, requested=requested)
     return sim
 
 
@@ -371,7 +409,9 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
     ``sim.scene["sensor"]`` marks the wall particles of the impact wall's first layer
     (in contact with the sand) and ``sim.scene["sensor_normal"]`` its normal, for
     :func:`granusph.measure.impact_force` with the flume ``width`` (0.3 m).
-    ``position_noise`` and ``seed`` as in :func:`column_collapse`.
+    ``position_noise`` and ``seed`` as in :func:`column_collapse`. ``sim.scene``
+    records the block as built, whole spacings long and high (rounded to the nearest
+    where the arguments are not), and ``scene["requested"]`` the arguments.
     """
     for name, value in [("particle_spacing", particle_spacing), ("flume_length", flume_length),
                         ("block_length", block_length), ("block_height", block_height),
@@ -405,8 +445,11 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
     sim.add_wall(bed)
     sim.add_wall(back)
     impact_group = sim.add_wall(wall)
-    _add_sand(sim, block([0.0, 0.0], [block_length, block_height], dx), material,
-              initial_stress, position_noise, seed)
+    # The block as built: whole spacings long and high.
+    requested = dict(block_length=block_length, block_height=block_height)
+    block_length, block_height = _whole(block_length, dx), _whole(block_height, dx)
+    _add_sand(sim, block([0.0, 0.0], [block_length, block_height], dx, name="particle_spacing"),
+              material, initial_stress, position_noise, seed)
     groups = sim.wall_groups
     wpos = sim.wall_positions
     sensor = (groups == impact_group) & (np.abs(wpos[:, 0] - (L + 0.5 * dx)) < 0.25 * dx)
@@ -415,5 +458,6 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
                      block_height=block_height, wall_height=wall_height, width=width,
                      match=match, initial_stress=initial_stress, impact_group=impact_group,
                      position_noise=position_noise, seed=seed,
-                     sensor=sensor, sensor_normal=np.array([-1.0, 0.0]), material=material)
+                     sensor=sensor, sensor_normal=np.array([-1.0, 0.0]), material=material,
+                     requested=requested)
     return sim

@@ -18,7 +18,7 @@ from typing import Dict, Iterable, List, Optional
 
 import numpy as np
 
-from . import measure, scenes
+from . import _checks, measure, scenes
 from ._core import MAX_CFL, MAX_SAFE_CFL
 from .errors import InstabilityError, ParameterError
 
@@ -26,6 +26,7 @@ __all__ = [
     "TABLE_1",
     "TABLE_2",
     "FLUME_FRICTION_ANGLES",
+    "runout_band_2d",
     "score_runout_2d",
     "run_column_2d",
     "run_column_3d",
@@ -46,14 +47,22 @@ TABLE_2 = [(a, phi) for phi in (37.0, 33.0) for a in (0.5, 1.0, 2.0, 4.0)]
 FLUME_FRICTION_ANGLES = (33.0, 35.0, 44.0)
 
 
+def runout_band_2d(aspect: float) -> Optional[tuple]:
+    """The band ``(low, high)`` of ``d_inf/d0`` between Lube's (2005) two branches in
+    the transition 1.8 < a < 2.8, where they do not meet (cases.md §1); None outside."""
+    if not 1.8 < aspect < 2.8:
+        return None
+    low, high = 1 + 1.2 * aspect, 1 + 1.9 * aspect ** (2.0 / 3.0)
+    return min(low, high), max(low, high)
+
+
 def score_runout_2d(aspect: float, value: float) -> float:
     """Relative error of a plane-strain runout ``d_inf/d0`` against Lube (2005). In the
     transition band 1.8 < a < 2.8, where the two branches do not meet, a value between
     the branches scores 0 and one outside scores its distance to the nearer branch."""
-    low = 1 + 1.2 * aspect
-    high = 1 + 1.9 * aspect ** (2.0 / 3.0)
-    if 1.8 < aspect < 2.8:
-        lo, hi = min(low, high), max(low, high)
+    band = runout_band_2d(aspect)
+    if band is not None:
+        lo, hi = band
         if lo <= value <= hi:
             return 0.0
         ref = lo if value < lo else hi
@@ -136,12 +145,14 @@ def _cost(sim, wall: float) -> Dict:
 def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spacing: float = 0.02,
                   half: bool = True, match: str = "plane_strain", threads: Optional[int] = None,
                   until: Optional[float] = None, keep_positions: bool = False, **options) -> Dict:
-    """One plane-strain column collapse (seed §4.1) run to rest and scored."""
-    d0 = 0.4 if aspect == 0.5 else 0.2
-    sim = scenes.column_collapse(aspect=aspect, d0=d0, friction_angle=friction_angle,
+    """One plane-strain column collapse (seed §4.1) run to rest and scored, against the
+    column as built (``aspect_built``: whole spacings wide and high, the nearest to
+    ``aspect`` where its height is not)."""
+    sim = scenes.column_collapse(aspect=aspect, d0=0.4 if aspect == 0.5 else 0.2,
+                                 friction_angle=friction_angle,
                                  particle_spacing=particle_spacing, half=half, match=match,
                                  threads=threads, **options)
-    h0 = aspect * d0
+    d0, h0, built = sim.scene["d0"], sim.scene["h0"], sim.scene["aspect"]
     until = 3.5 * math.sqrt(h0 / G) + 0.5 if until is None else until
     flow = _FlowFriction()
     wall, ended = _run_to_rest(sim, until, observe=flow)
@@ -150,12 +161,13 @@ def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
     # The deposit's reach by mass quantiles, which converge where the runout does so
     # slowly (docs/validation.md, section 1c).
     ext90, ext99 = (measure.mass_extent(sim, fraction=f) / d0 for f in (0.9, 0.99))
-    out = dict(case="column_2d", aspect=aspect, friction_angle=friction_angle, match=match,
+    out = dict(case="column_2d", aspect=aspect, aspect_built=built,
+               friction_angle=friction_angle, match=match,
                particle_spacing=particle_spacing, d0=d0, half=half, ended=ended,
                time_s=float(sim.time), runout=runout, height=height,
                deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                mass_extent_90=ext90, mass_extent_99=ext99,
-               **_scores("column_2d", aspect, runout, height, ext99), **flow.summary(),
+               **_scores("column_2d", built, runout, height, ext99), **flow.summary(),
                diagnostics=sim.diagnostics(), **_cost(sim, wall))
     if keep_positions:
         out["positions"] = sim.positions.tolist()
@@ -166,23 +178,27 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
                   quarter: bool = True, match: str = "compression_cone",
                   threads: Optional[int] = None, until: Optional[float] = None,
                   **options) -> Dict:
-    """One axisymmetric collapse (seed §4.2) run to rest and scored."""
+    """One axisymmetric collapse (seed §4.2) run to rest and scored, against the
+    cylinder as built (``aspect_built``: whole spacings high, the nearest to ``aspect``
+    where its height is not)."""
     r0 = 0.2
     sim = scenes.axisymmetric_collapse(aspect=aspect, r0=r0, friction_angle=friction_angle,
                                        particle_spacing=particle_spacing, quarter=quarter,
                                        match=match, threads=threads, **options)
-    until = 3.5 * math.sqrt(aspect * r0 / G) + 0.5 if until is None else until
+    built = sim.scene["aspect"]
+    until = 3.5 * math.sqrt(sim.scene["h0"] / G) + 0.5 if until is None else until
     flow = _FlowFriction()
     wall, ended = _run_to_rest(sim, until, observe=flow)
     runout = measure.radial_runout(sim) / r0
     height = measure.final_height(sim) / r0
     ext90, ext99 = (measure.mass_extent(sim, fraction=f) / r0 for f in (0.9, 0.99))
-    return dict(case="column_3d", aspect=aspect, friction_angle=friction_angle, match=match,
+    return dict(case="column_3d", aspect=aspect, aspect_built=built,
+                friction_angle=friction_angle, match=match,
                 particle_spacing=particle_spacing, r0=r0, quarter=quarter, ended=ended,
                 time_s=float(sim.time), runout=runout, height=height,
                 deposit_threshold=measure.DEFAULT_DEPOSIT_THRESHOLD,
                 mass_extent_90=ext90, mass_extent_99=ext99,
-                **_scores("column_3d", aspect, runout, height, ext99), **flow.summary(),
+                **_scores("column_3d", built, runout, height, ext99), **flow.summary(),
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
 
 
@@ -322,8 +338,18 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
 
     ``peak_force`` is the peak of the contact force averaged over ``peak_window``
     (50 ms, centred; a load cell's bandwidth), ``peak_force_instantaneous`` the peak of
-    the raw samples.
+    the raw samples. ``duration`` must hold the window: at least ``peak_window`` (s).
     """
+    for name, value in [("duration", duration), ("sample_interval", sample_interval),
+                        ("peak_window", peak_window)]:
+        if not (_checks.is_finite(value) and value > 0):
+            raise _checks.error(name, value, "a finite time > 0 (s)")
+    if peak_window < sample_interval:
+        raise _checks.error("peak_window", peak_window,
+                            f"at least `sample_interval` = {sample_interval} (s)")
+    if duration < peak_window:
+        raise _checks.error("duration", duration, f"at least `peak_window` = {peak_window} "
+                            "(s), the window of the peak force")
     sim = scenes.flume_impact(friction_angle=friction_angle, particle_spacing=particle_spacing,
                               threads=threads, **options)
     sc = sim.scene
@@ -356,7 +382,7 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     contact_arr = np.array(contact)
     # The contact force is noisy at the particle scale; a load cell sees it through its
     # bandwidth. The peak is that of the 50 ms centred moving average.
-    window = max(1, int(round(peak_window / sample_interval)))
+    window = min(max(1, int(round(peak_window / sample_interval))), len(contact_arr))
     smooth = np.convolve(contact_arr, np.ones(window) / window, mode="valid")
     k = int(np.argmax(smooth)) + (window - 1) // 2
     # A static wedge: sand at rest against the impact wall at the end.
