@@ -103,7 +103,9 @@ pub struct Config<const D: usize> {
     /// walls) and must lie at least the neighbour radius `H (1 + skin)` apart.
     pub symmetry_planes: Vec<SymmetryPlane>,
     /// Monaghan artificial viscosity `(alpha, beta)`; `(0, 0)` (default) is none, as in the
-    /// seed paper. `Pi_ij = (-alpha c h mu_ij + beta mu_ij^2) / rho_ij` for approaching pairs.
+    /// seed paper. `Pi_ij = (-alpha c mu_ij + beta mu_ij^2) / rho_ij`, `mu_ij = h v_ij.x_ij /
+    /// (r_ij^2 + 0.01 h^2)`, for approaching pairs (`v_ij.x_ij < 0`), `rho_ij` the pair's
+    /// mean density (the particle's own against a wall).
     pub artificial_viscosity: (Real, Real),
     /// Duration (s) over which gravity ramps up linearly from zero, for equilibration;
     /// 0 (default): full gravity from the start.
