@@ -125,6 +125,7 @@ def cylinder(center: Sequence[float], radius: float, height: float, dx: float,
         raise ParameterError(f"invalid parameter `center` = {center!r}: must be the axis's "
                              "(x, y) (m)")
     cx, cy = center
+    # Whole spacings from the axis to the lattice's edge (the radius itself if it is one).
     reach = radius if _whole(radius, dx) == radius else math.ceil(radius / dx) * dx
     pts = block([cx - reach, cy - reach, base], [cx + reach, cy + reach, base + height], dx,
                 name=name)

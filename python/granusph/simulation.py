@@ -70,8 +70,9 @@ class Simulation(_core.Simulation):
         or frictionless side walls) and must lie at least ``2 h (1 + skin)`` apart.
     artificial_viscosity : (alpha, beta), default (0, 0)
         Monaghan artificial viscosity ``Pi_ij = (-alpha c mu + beta mu^2) / rho`` for
-        approaching pairs, ``mu = h v_ij.x_ij / (r_ij^2 + 0.01 h^2)``, ``rho`` the pair's
-        mean density (the particle's own against a wall) and ``c = sqrt(E / rho_0)``; off by default (the seed used none).
+        approaching pairs, ``mu = h v_ij.x_ij / (r_ij^2 + 0.01 h^2)``, ``rho`` the
+        pair's mean density (the particle's own against a wall), ``c = sqrt(E /
+        rho_0)``; off by default (the seed used none).
     gravity_ramp : float, default 0
         Seconds over which gravity ramps up from zero (equilibration); 0: none. Meant
         for sediment added with ``initial_stress="none"``: a geostatic start already
