@@ -154,12 +154,22 @@ def test_an_asymmetric_initial_stress_is_refused():
         granusph.DruckerPrager(**SAND).elastic_state_from_stress(tau)
 
 
-def test_an_ordinary_initial_stress_round_trips():
+@pytest.mark.parametrize("plane_strain", [False, True])
+def test_an_ordinary_initial_stress_round_trips(plane_strain):
+    """The elastic state of a stress inside the cone, with shear, gives the stress back
+    through the Hencky law (an update with f = 1, elastic branch)."""
     tau = np.diag([-2e4, -1e4, -1.5e4])
     tau[0, 1] = tau[1, 0] = 300.0
+    if not plane_strain:
+        tau[0, 2] = tau[2, 0] = -200.0
+        tau[1, 2] = tau[2, 1] = 150.0
     material = granusph.DruckerPrager(**SAND)
-    be = material.elastic_state_from_stress(tau)
+    be = material.elastic_state_from_stress(tau, plane_strain=plane_strain)
     assert np.all(np.linalg.eigvalsh(be) > 0)
+    back, be_back, branch = material.update_with_branch(np.eye(3), be, plane_strain=plane_strain)
+    assert branch == 0
+    np.testing.assert_allclose(back, tau, rtol=0, atol=1e-10 * np.abs(tau).max())
+    np.testing.assert_allclose(be_back, be, rtol=0, atol=1e-14)
 
 
 # ---- Scene builders ------------------------------------------------------------------

@@ -26,7 +26,8 @@ def reference_coefficients(match, angle_deg, cohesion):
 
 
 def reference_update(params, f, be):
-    """physics.md's update: predictor, spectral decomposition, Hencky, closed-form return."""
+    """physics.md's update: predictor, spectral decomposition, Hencky, closed-form return.
+    Returns tau, be and the branch (0 elastic, 1 cone, 2 apex)."""
     E, nu, phi, psi, c, match = params
     K = E / (3 * (1 - 2 * nu))
     mu = E / (2 * (1 + nu))
@@ -42,17 +43,17 @@ def reference_update(params, f, be):
     q = np.sqrt(1.5 * s @ s)
     F = q + a_phi * p - kappa
     if F <= 1e-12 * max(q, abs(p), kappa):
-        tau_p = tau_tr
+        tau_p, branch = tau_tr, 0
     else:
         dg = F / (3 * mu + K * a_phi * a_psi)
         q_new = q - 3 * mu * dg
         if q_new <= 0:
-            tau_p = np.full(3, kappa / a_phi)
+            tau_p, branch = np.full(3, kappa / a_phi), 2
         else:
-            tau_p = (p - K * a_psi * dg) + s * q_new / q
+            tau_p, branch = (p - K * a_psi * dg) + s * q_new / q, 1
     pm = tau_p.mean()
     eps_e = (tau_p - pm) / (2 * mu) + pm / (3 * K)
-    return n @ np.diag(tau_p) @ n.T, n @ np.diag(np.exp(2 * eps_e)) @ n.T
+    return n @ np.diag(tau_p) @ n.T, n @ np.diag(np.exp(2 * eps_e)) @ n.T, branch
 
 
 def random_states(material, rng, count, amplitude, plane_strain=False):
@@ -88,6 +89,7 @@ def test_update_matches_numpy_reference(rng, match, amplitude, cohesion):
     assert mat.kappa == pytest.approx(kappa, rel=1e-14, abs=1e-12)
     assert mat.alpha_psi == pytest.approx(reference_coefficients(match, 10.0, 0)[0], rel=1e-14)
 
+    seen = set()
     for plane_strain in (False, True):
         f, be = random_states(mat, rng, 64, amplitude, plane_strain)
         tau, be_new, branch = mat.update_with_branch(f, be, plane_strain=plane_strain)
@@ -98,7 +100,14 @@ def test_update_matches_numpy_reference(rng, match, amplitude, cohesion):
         scale = np.abs(tau_ref).max() + 1e-6 * params[0]
         np.testing.assert_allclose(tau, tau_ref, rtol=1e-10, atol=1e-10 * scale)
         np.testing.assert_allclose(be_new, be_ref, rtol=1e-10, atol=1e-12)
-        assert set(np.unique(branch)) <= {0, 1, 2}
+        np.testing.assert_array_equal(branch, [r[2] for r in ref])
+        seen.update(int(b) for b in branch)
+    # The parametrisation reaches the returns: the larger amplitudes put states on the
+    # cone, the largest (without cohesion) at the apex too.
+    if amplitude >= 2e-2:
+        assert 1 in seen, seen
+    if amplitude == 0.3 and cohesion == 0.0:
+        assert 2 in seen, seen
 
 
 def test_single_tensor_and_stack_agree(sand, rng):

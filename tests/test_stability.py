@@ -337,7 +337,8 @@ def test_coarse_3d_column_runs_to_rest(coarse_3d_column):
     order on and off). When first measured, 2026-12-12, 4 particles ended inside the
     floor without the viscosity, which this test then used."""
     sim, peak = coarse_3d_column
-    assert measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-3)
+    assert measure.at_rest(sim.kinetic_energy(), peak, fraction=1e-4)
+    assert sim.time < 3.5 * np.sqrt(0.4 / 9.81) + 1.0
     assert_healthy(sim)
 
 

@@ -544,7 +544,7 @@ mod tests {
             volume: Volumes::All(1.25),
             ..each
         };
-        let wide = crate::neighbors::simd::simd_level() >= crate::neighbors::simd::SimdLevel::Avx2;
+        let wide = crate::neighbors::simd::processor_has_avx2();
         let xi = [0.002, -0.001, 0.003];
         let dui = [0.1, -0.2, 0.3];
         let pi: [Real; 9] = std::array::from_fn(|c| 0.5 - 0.1 * c as Real);

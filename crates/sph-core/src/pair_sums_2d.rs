@@ -237,7 +237,7 @@ mod tests {
     }
 
     fn wide() -> bool {
-        crate::neighbors::simd::simd_level() >= crate::neighbors::simd::SimdLevel::Avx2
+        crate::neighbors::simd::processor_has_avx2()
     }
 
     /// The sums as `Simulation` formed them pair by pair before this module, in nalgebra:

@@ -3091,6 +3091,7 @@ mod tests {
     #[test]
     fn bit_identical_with_and_without_the_simd_paths() {
         use crate::neighbors::SimdLevel;
+        let _cap = crate::neighbors::simd::hold_cap();
         let mut runs = Vec::new();
         let levels = [SimdLevel::Baseline, SimdLevel::Avx2, SimdLevel::Avx512];
         for level in levels {
@@ -3124,6 +3125,7 @@ mod tests {
     #[test]
     fn stored_kernel_gradients_change_no_bit_in_3d() {
         use crate::neighbors::SimdLevel;
+        let _cap = crate::neighbors::simd::hold_cap();
         let dx = 0.02;
         let run = |store: bool, scene: usize| {
             let mut sim = match scene {

@@ -675,8 +675,12 @@ pub(crate) mod tests {
 
     #[test]
     fn lanes_equal_the_general_update() {
-        // Each valid lane against the 3x3 path of `DruckerPrager::update` (nalgebra's
-        // decomposition, the standard library's ln and exp).
+        // Each valid lane against `DruckerPrager::update_general` in plane strain, which
+        // shares no code with the lanes: nalgebra's products, the scalar closed-form
+        // decomposition and return, the standard library's ln and exp. Every output is
+        // compared: tau, be, the Piola stress `P = (rho_n/rho_0) tau f^-T` (in-plane
+        // block, row by row), det f and the plastic multiplier.
+        let mut branches = [0usize; 3];
         for seed in 0..200 {
             let (input, materials) = random_input(seed);
             let mut out = PlanarOutput::default();
@@ -686,20 +690,45 @@ pub(crate) mod tests {
                 let f = Mat3::new(f11, f12, 0.0, f21, f22, 0.0, 0.0, 0.0, f33);
                 let be = planar_tensor(&input.be, l);
                 let mat = &materials[l];
-                let general = mat.update(&f, &be, false).unwrap();
+                let general = mat.update_general(&f, &be, true).unwrap();
                 let tau = general.kirchhoff_stress;
                 let scale = tau.norm() + mat.kappa() + 1e-6 * 20e6;
-                let got = [out.tau[0][l], out.tau[1][l], out.tau[2][l], out.tau[3][l]];
-                let want = [tau[(0, 0)], tau[(0, 1)], tau[(1, 1)], tau[(2, 2)]];
-                for (g, w) in got.iter().zip(want) {
-                    assert!(
-                        (g - w).abs() <= 1e-9 * scale,
-                        "seed {seed}, lane {l}: {got:?} vs {want:?}"
-                    );
-                }
+                let close = |what: &str, got: &[Real], want: &[Real], scale: Real| {
+                    for (g, w) in got.iter().zip(want) {
+                        assert!(
+                            (g - w).abs() <= 1e-9 * scale,
+                            "seed {seed}, lane {l}, {what}: {got:?} vs {want:?}"
+                        );
+                    }
+                };
+                let entries = |m: &Mat3| [m[(0, 0)], m[(0, 1)], m[(1, 1)], m[(2, 2)]];
+                close("tau", &out.tau.map(|x| x[l]), &entries(&tau), scale);
+                let be_next = general.elastic_left_cauchy_green;
+                close(
+                    "be",
+                    &out.be.map(|x| x[l]),
+                    &entries(&be_next),
+                    be_next.norm(),
+                );
+                let piola = tau * f.try_inverse().unwrap().transpose() * input.density_ratio[l];
+                let rows = [piola[(0, 0)], piola[(0, 1)], piola[(1, 0)], piola[(1, 1)]];
+                close("P", &out.piola.map(|x| x[l]), &rows, piola.norm() + scale);
+                close("det f", &[out.det[l]], &[f.determinant()], 1.0);
+                let dgamma = general.plastic_multiplier;
+                close(
+                    "plastic multiplier",
+                    &[out.plastic_multiplier[l]],
+                    &[dgamma],
+                    1.0,
+                );
                 assert_eq!(out.return_branch(l), general.branch);
+                branches[out.branch[l] as usize] += 1;
             }
         }
+        assert!(
+            branches.iter().all(|&n| n > 50),
+            "branches taken: {branches:?}"
+        );
     }
 
     #[test]

@@ -521,7 +521,7 @@ mod tests {
                     assert_eq!(*u, mat.update(&fs[n], &bes[n], plane_strain).unwrap());
                     branches.insert(u.branch);
                 }
-                assert!(branches.len() >= 2, "{branches:?}");
+                assert_eq!(branches.len(), 3, "{branches:?}");
                 let mut bad = fs.clone();
                 bad[13][(0, 0)] = -1.0;
                 let err = mat.update_batch(&bad, &bes, plane_strain).unwrap_err();

@@ -600,7 +600,8 @@ mod tests {
     /// stash, and a point at exactly the support radius (outside).
     #[test]
     fn the_3d_partition_is_the_same_four_at_a_time() {
-        if crate::neighbors::simd::simd_level() < crate::neighbors::simd::SimdLevel::Avx2 {
+        if !crate::neighbors::simd::processor_has_avx2() {
+            // No AVX2 on this processor: no vector copy to compare.
             return;
         }
         let kernel = WendlandC6::new(3, 0.015).unwrap();

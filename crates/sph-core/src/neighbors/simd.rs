@@ -103,6 +103,35 @@ pub fn set_simd_enabled(enabled: bool) {
     });
 }
 
+/// Held by the unit tests that set the process-wide cap ([`set_simd_cap`]): cargo runs
+/// tests on several threads, and a cap set by one would otherwise change the paths the
+/// other compares. On drop it lifts the cap again. (Tests that call a vector copy
+/// directly ask [`processor_has_avx2`], which no cap changes.)
+#[cfg(test)]
+pub(crate) struct CapGuard(#[allow(dead_code)] std::sync::MutexGuard<'static, ()>);
+
+#[cfg(test)]
+impl Drop for CapGuard {
+    fn drop(&mut self) {
+        set_simd_cap(SimdLevel::Avx512);
+    }
+}
+
+/// Waits for the other tests that hold the cap ([`CapGuard`]) and holds it.
+#[cfg(test)]
+pub(crate) fn hold_cap() -> CapGuard {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    // A test that failed while holding it leaves the lock poisoned, not the cap wrong.
+    CapGuard(LOCK.lock().unwrap_or_else(|e| e.into_inner()))
+}
+
+/// Whether the processor runs the AVX2 copies, whatever the cap: for the tests that
+/// compare those copies with the baseline ones by calling both.
+#[cfg(test)]
+pub(crate) fn processor_has_avx2() -> bool {
+    detected() >= SimdLevel::Avx2
+}
+
 #[cfg(target_arch = "x86_64")]
 fn detected() -> SimdLevel {
     // Each level includes the ones below it.
