@@ -54,8 +54,19 @@ def test_dilation_shows_in_the_volumetric_strain():
     # With psi = 0 plastic flow is isochoric: the volume stops changing at failure.
     plastic = still.plastic
     np.testing.assert_allclose(np.diff(still.volumetric_strain[plastic]), 0.0, atol=1e-12)
-    # With psi > 0 the sample dilates (volumetric strain decreases, compression-positive).
+    # With psi > 0 the sample dilates (volumetric strain decreases, compression-positive),
+    # at the rate of the flow rule: plastic log strains dgamma (3/2 s/q + alpha_psi/3 1),
+    # so d eps_v / d eps_a = -alpha_psi / (1 - alpha_psi / 3) once the stress stays on
+    # the cone (-0.420 here; an associative rule, alpha_phi, would give -3.0). Within
+    # 3%: the Kirchhoff stress still grows as the sample dilates at a held Cauchy
+    # confining pressure, and the path is one of finite strain (measured -0.412).
+    assert dense.plastic.sum() > 50 and still.plastic.sum() > 50
     assert np.all(np.diff(dense.volumetric_strain[dense.plastic]) < 0)
+    late = np.nonzero(dense.plastic)[0]
+    late = late[len(late) // 2:]
+    rate = np.diff(dense.volumetric_strain[late]) / np.diff(dense.axial_strain[late])
+    a = dense.material.alpha_psi
+    np.testing.assert_allclose(rate, -a / (1 - a / 3), rtol=0.03)
 
 
 @pytest.mark.parametrize("phi", [25.0, 30.0, 40.0])

@@ -172,20 +172,29 @@ def on_yield_surface(material, b):
 def test_each_cone_mobilises_the_friction_angle_at_its_lode_parameter(match, lode):
     """A stress on the yield surface (found by bisection on the yield function) at the
     Lode parameter where the cone equals Mohr–Coulomb mobilises phi = 37 deg to 1e-6
-    (measure.mobilised_friction); at any other Lode parameter the compression cone
-    mobilises more and the extension cone less."""
+    (measure.mobilised_friction); at every other Lode parameter b it mobilises the
+    cone's closed form: with s1 = -(1 - x), s3 = -(1 + x), s2 = s3 + b (s1 - s3) on
+    the cone q = alpha (-p), sin phi_mob = x = alpha / (2 sqrt(1 - b + b^2) -
+    alpha (1 - 2 b) / 3), so the compression cone mobilises more than phi away from
+    b = 1 (and near b = 0 holds every compressive state: sin phi_mob >= 1)."""
     sand = granusph.DruckerPrager(density=2016, youngs_modulus=20.16e6, poisson_ratio=0.3,
                                   friction_angle=37, match=match)
     phi, b = measure.mobilised_friction(on_yield_surface(sand, lode))
     assert b[0] == pytest.approx(lode, abs=1e-9)
     assert phi[0] == pytest.approx(37.0, abs=1e-6)
     other = [x for x in (0.0, 0.25, 0.5, 0.75, 1.0) if x != lode]
-    mobilised = [measure.mobilised_friction(on_yield_surface(sand, x))[0][0] for x in other]
-    if match == "compression_cone":
-        assert min(mobilised) > 37.1
-    if match == "extension_cone":
-        assert max(mobilised) < 37.0 + 1.0  # 37.8 deg at b = 0.25, below elsewhere
-        assert mobilised[-1] < 26.0  # triaxial compression: 25.4 deg
+    a = sand.alpha_phi
+    for x in other:
+        sin_phi = a / (2 * np.sqrt(1 - x + x * x) - a * (1 - 2 * x) / 3)
+        if sin_phi >= 1:
+            # The cone reaches past every compressive state at this b (the compression
+            # cone near triaxial extension): s1 = 0 still lies inside it.
+            assert sand.yield_function(np.diag([0.0, 2 * x - 2, -2.0])[None] * 1e3)[0] < 0
+            continue
+        phi_mob = measure.mobilised_friction(on_yield_surface(sand, x))[0][0]
+        assert phi_mob == pytest.approx(np.degrees(np.arcsin(sin_phi)), abs=1e-6), x
+        if match == "compression_cone":
+            assert phi_mob > 37.1
 
 
 def test_mohr_coulomb_mobilises_the_friction_angle_at_every_lode_parameter():
