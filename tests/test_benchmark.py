@@ -110,8 +110,11 @@ def test_probes_refuse_bad_input_by_name():
 
 
 def test_a_probe_on_one_thread_reads_about_one():
-    # t(1) / t(1): the same work twice on one thread. Loose bounds: the ratio of two
-    # timings on a shared machine, which only a broken probe (one of the runs doing
-    # none or many times the work) leaves.
-    assert 0.1 < benchmark.compute_ceiling(1, seconds=0.02) < 10
-    assert 0.1 < benchmark.memory_ceiling(1, megabytes=64, seconds=0.02) < 10
+    # t(1) / t(1): the same work twice on one thread, so 1 up to the machine's noise.
+    # The median of five readings, within a factor of two: a probe whose two runs did
+    # different work (none, or twice as much) leaves that band; one slow reading on a
+    # shared machine does not.
+    compute = [benchmark.compute_ceiling(1, seconds=0.02) for _ in range(5)]
+    memory = [benchmark.memory_ceiling(1, megabytes=64, seconds=0.02) for _ in range(5)]
+    assert 0.5 < np.median(compute) < 2, compute
+    assert 0.5 < np.median(memory) < 2, memory

@@ -285,7 +285,8 @@ def test_steep_flume_with_wall_contact_keeps_the_sand_out_of_the_walls():
     """The 65 deg flume without viscosity: one particle ends inside the bed (measured
     with the storage order on and off); with the wall contact none does, and the walls'
     impulse, the contact forces included, still closes the momentum balance to
-    round-off. The peak force moves by under 0.1% (measured: 1,160.8 -> 1,161.1 N)."""
+    round-off. (The contact moved the peak force by under 0.1% when measured, 1,160.8 ->
+    1,161.1 N; not asserted, since the run without it is another test's.)"""
     r = validation.run_flume(35.0, particle_spacing=DX, duration=1.2, slope=65.0,
                              wall_contact=WALL_CONTACT)
     assert r["diagnostics"]["escaped"] == 0
