@@ -89,11 +89,12 @@ fn steps_allocate_nothing_once_sized() {
             assert!(rebuilds >= 10, "{dim}: only {rebuilds} neighbour rebuilds");
             // A rebuild reuses the buffers of the last; it allocates only where a list or
             // a grid outgrows every earlier one as the flow spreads (the lists with 5%
-            // room, to keep the memory per particle low): fewer times than it rebuilds.
-            // Before the step kept its buffers it allocated twice a step and three times
-            // a rebuild.
+            // room, to keep the memory per particle low): at most once in two rebuilds
+            // (measured: 2 allocations in 17 rebuilds in 2D, 7 in 22 in 3D, the same at
+            // one and two threads). Before the step kept its buffers it allocated twice
+            // a step and three times a rebuild.
             assert!(
-                count < rebuilds as usize,
+                2 * count <= rebuilds as usize,
                 "{dim}, {threads} threads: {count} allocations in {rebuilds} rebuilds"
             );
             eprintln!("{dim}, {threads} threads: {count} allocations in {rebuilds} rebuilds");
