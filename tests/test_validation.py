@@ -61,6 +61,43 @@ def test_3d_slab_between_two_mirrors_reproduces_the_plane_strain_column():
     assert top(p3[:, 0], p3[:, 2]) == pytest.approx(top(p2[:, 0], p2[:, 1]), rel=0.04)
 
 
+def _slab(y0, y1, dx=0.02, h=0.04, steps=150):
+    """A 3D block collapsing against a back wall on a floor, between mirrors at y0 and
+    y1, the walls built across them by their thickness; h = 2 dx (4 wall layers)."""
+    sim = granusph.Simulation(3, particle_spacing=dx, smoothing_length=h, threads=1,
+                              symmetry_planes=[(1, y0), (1, y1)])
+    pad = scenes.wall_layers(h, dx) * dx
+    sim.add_wall(scenes.block([-pad, y0 - pad, -pad], [0.4 + pad, y1 + pad, 0.0], dx))
+    sim.add_wall(scenes.block([-pad, y0 - pad, 0.0], [0.0, y1 + pad, 0.3], dx))
+    sand = granusph.DruckerPrager(density=2016.0, youngs_modulus=20.16e6, poisson_ratio=0.3,
+                                  friction_angle=30.0, match="compression_cone")
+    sim.add_sediment(scenes.block([0.0, y0, 0.0], [0.1, y1, 0.2], dx), sand)
+    sim.step(steps)
+    return sim
+
+
+@pytest.mark.parametrize("cells", [5, 6])
+def test_a_narrow_slice_between_two_mirrors_equals_the_doubled_slice(cells):
+    """Mirrors at 0 and L make the scene of mirrors at -L and L (the unfolded scene is
+    the same), so the slice [0, L] runs as the half y > 0 of the slice [-L, L]. At L =
+    5 dx, under H plus the walls' depth behind a plane (4 + 3.5 dx), the walls across
+    a plane reach the sediment's images translated by 2 L: without them the velocities
+    differed by 4.2e-10 m/s (5e-9 of the largest speed, 0.080 m/s) and the positions by
+    1.7e-12 m after 150 steps; with them by 4.6e-13 m/s and 2.7e-15 m, the round-off of
+    the two runs' summation orders (4.9e-13 m/s at L = 6 dx, where no translated image
+    is in reach). Held to 1e-10 of the largest speed and 1e-12 m."""
+    dx = 0.02
+    width = cells * dx
+    narrow, doubled = _slab(0.0, width), _slab(-width, width)
+    upper = scenes.block([0.0, -width, 0.0], [0.1, width, 0.2], dx)[:, 1] > 0
+    v = np.abs(narrow.velocities).max()
+    assert v > 0.05
+    np.testing.assert_allclose(narrow.velocities, doubled.velocities[upper], rtol=0,
+                               atol=1e-10 * v)
+    np.testing.assert_allclose(narrow.positions, doubled.positions[upper], rtol=0,
+                               atol=1e-12)
+
+
 def test_two_mirrors_on_one_axis_must_enclose_the_sediment_a_neighbour_radius_apart():
     sand = granusph.DruckerPrager(density=2016, youngs_modulus=20.16e6, poisson_ratio=0.3,
                                   friction_angle=37, match="compression_cone")

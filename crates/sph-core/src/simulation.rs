@@ -524,8 +524,8 @@ impl<const D: usize> Simulation<D> {
             }),
         };
         // Two mirrors normal to one axis bound a slice; reflecting by both is a
-        // translation, which the sums leave out (symmetry.rs): exact while they lie at
-        // least the neighbour radius apart.
+        // translation (symmetry.rs), which only the walls built across a plane reach
+        // while the mirrors lie at least the neighbour radius apart (checked there).
         let g = config.gravity;
         for (k, p) in config.symmetry_planes.iter().enumerate() {
             if p.axis < D && g[p.axis].abs() > 1e-12 * g.norm() {
@@ -1137,9 +1137,7 @@ impl<const D: usize> Simulation<D> {
             let pos = &self.sediment.position;
             let near = |out: &mut Vec<u32>, r: Real| {
                 out.clear();
-                out.extend(
-                    (0..pos.len() as u32).filter(|&j| image.near(&pos[j as usize], planes, r)),
-                );
+                out.extend((0..pos.len() as u32).filter(|&j| image.near(&pos[j as usize], r)));
             };
             near(for_sediment, radius);
             near(for_walls, radius + wall_depth);
