@@ -76,12 +76,6 @@ impl<const D: usize> Image<D> {
             plane.is_nan() || (x[a] - plane).abs() < radius - self.near_less[a]
         })
     }
-
-    /// Whether the image translates along some axis (reflects by both planes normal
-    /// to it): only walls built across a plane can have such neighbours.
-    pub fn translates(&self) -> bool {
-        (0..D).any(|a| self.near_less[a] > 0.0)
-    }
 }
 
 /// Checks the planes (axes below `D`, at most two per axis, two on one axis at least
@@ -257,7 +251,6 @@ mod tests {
         assert_eq!(im[1].point(&x), VecD::<3>::new(0.1, 0.55, 0.2));
         assert_eq!(im[5].point(&x), VecD::<3>::new(-0.1, 0.55, 0.2));
         assert!(im[1].near(&x, 0.1) && !im[0].near(&x, 0.1));
-        assert!(!im[1].translates() && !im[5].translates());
         // Both y planes: translations by twice the width, 0.5, one way and the other,
         // their vectors and tensors unchanged along y; with x = 0 reflected across it.
         let (up, down) = (im[2], im[7]);
@@ -265,7 +258,6 @@ mod tests {
         assert_eq!(down.point(&x), VecD::<3>::new(0.1, -0.55, 0.2));
         assert_eq!(im[6].point(&x), VecD::<3>::new(-0.1, 1.45, 0.2));
         assert_eq!(im[8].point(&x), VecD::<3>::new(-0.1, -0.55, 0.2));
-        assert!([up, down, im[6], im[8]].iter().all(|i| i.translates()));
         let v = VecD::<3>::new(1.0, 2.0, 3.0);
         assert_eq!(up.vector(&v), v);
         assert_eq!(im[6].vector(&v), VecD::<3>::new(-1.0, 2.0, 3.0));
