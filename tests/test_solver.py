@@ -604,3 +604,35 @@ def test_moving_wall_follows_its_prescribed_motion():
     np.testing.assert_allclose(moved, gate0 + [0.0, lift], atol=1e-12)
     assert np.all(np.isfinite(sim.positions))
     assert sim.diagnostics()["inside_walls"] == 0
+
+
+@pytest.mark.parametrize("viscosity", [(0.0, 0.0), (0.5, 0.0)])
+def test_a_block_sliding_with_its_floor_feels_what_it_feels_at_rest(viscosity):
+    """Galilean invariance from the first step: a block moving at 0.1 m/s together with
+    its floor (a wall group moving so since before t = 0) has the accelerations of the
+    same scene at rest, to round-off, at the start and after 20 steps. The first
+    accelerations see the walls' mirrored velocity as every step does (2 v_wall minus
+    the sediment's); they had seen the walls at rest, which with the viscosity read
+    16.6 m/s^2 apart at the start (the accelerations' scale 14) and 2.3 after a step."""
+    dx, v = 0.02, 0.1
+
+    def scene(speed):
+        sim = granusph.Simulation(2, particle_spacing=dx, artificial_viscosity=viscosity,
+                                  threads=1)
+        sim.add_wall(scenes.floor(-0.5, 0.5, dx, 3),
+                     motion=([-1.0, 10.0], [[-speed, 0.0], [10.0 * speed, 0.0]]))
+        sim.add_sediment(scenes.block([-0.1, 0.0], [0.1, 0.1], dx), sand())
+        sim.set_velocities(np.tile([speed, 0.0], (sim.n_sediment, 1)))
+        sim.prepare()
+        return sim
+
+    moving, still = scene(v), scene(0.0)
+    scale = np.abs(still.accelerations).max()
+    np.testing.assert_allclose(moving.accelerations, still.accelerations, rtol=0,
+                               atol=1e-9 * scale)
+    moving.step(20)
+    still.step(20)
+    np.testing.assert_allclose(moving.accelerations, still.accelerations, rtol=0,
+                               atol=1e-8 * scale)
+    np.testing.assert_allclose(moving.velocities - [v, 0.0], still.velocities, rtol=0,
+                               atol=1e-9)

@@ -965,11 +965,22 @@ impl<const D: usize> Simulation<D> {
                 .for_each(|((p, tau), (rho, rho0))| {
                     *p = in_plane(&(tau.to_mat3() * (rho / rho0)))
                 });
-            self.wall_shepard_and_displacement(&vec![VecD::<D>::zeros(); self.motions.len()]);
+            // The walls' mirrored displacement as a step forms it, for the viscosity's
+            // wall velocity in the first accelerations: the sediment's `dt v` and the
+            // walls' prescribed displacement over the next step (zero for a scene that
+            // starts at rest between fixed walls, as before).
+            let dt = self.dt;
+            let (velocity, displacement) = (&self.sediment.velocity, &mut self.displacement);
+            for (du, v) in displacement.iter_mut().zip(velocity) {
+                *du = v * dt;
+            }
+            let mut group_du = Vec::new();
+            self.wall_displacements(self.time, dt, &mut group_du);
+            self.wall_shepard_and_displacement(&group_du);
             let mut wall_acc = Vec::new();
-            self.wall_accelerations(0.0, &mut wall_acc);
-            self.wall_stress(&wall_acc, 0.0);
-            self.accelerations(0.0)?;
+            self.wall_accelerations(self.time, &mut wall_acc);
+            self.wall_stress(&wall_acc, self.time);
+            self.accelerations(self.time)?;
             Ok(())
         })?;
         self.prepared = true;
