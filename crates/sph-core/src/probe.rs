@@ -262,7 +262,7 @@ mod tests {
     }
 
     #[test]
-    fn the_probes_run_every_thread_and_return_a_time() {
+    fn the_probes_take_one_to_three_threads_and_return_a_time() {
         for threads in [1, 2, 3] {
             let t = compute_probe(threads, 1_000).unwrap();
             assert!(t.is_finite() && t > 0.0, "{threads} threads: {t} s");
