@@ -1,0 +1,191 @@
+//! The neighbour lists' rebuild, the sediment's storage order (the cells' order,
+//! renewed at each rebuild) and the particles that cross a symmetry plane.
+
+use super::*;
+
+impl<const D: usize> Simulation<D> {
+    /// A particle that crossed a symmetry plane is replaced by its image, which is the
+    /// twin that crossed from the other side in the full scene: position, velocity,
+    /// acceleration and tensors are reflected.
+    pub(super) fn reflect_across_planes(&mut self) -> u64 {
+        let planes = &self.config.symmetry_planes;
+        if planes.is_empty() {
+            return 0;
+        }
+        let s = &mut self.sediment;
+        let mut crossed = 0;
+        for (k, (plane, side)) in planes.iter().zip(&self.plane_side).enumerate() {
+            let image = &self.images[(1usize << k) - 1];
+            for i in 0..s.len() {
+                if (s.position[i][plane.axis] - plane.position) * side < 0.0 {
+                    s.position[i] = image.point(&s.position[i]);
+                    s.velocity[i] = image.vector(&s.velocity[i]);
+                    s.acceleration[i] = image.vector(&s.acceleration[i]);
+                    s.piola_stress[i] = image.tensor(&s.piola_stress[i]);
+                    s.kirchhoff_stress[i] = s.kirchhoff_stress[i].reflected(plane.axis);
+                    s.elastic_left_cauchy_green[i] =
+                        s.elastic_left_cauchy_green[i].reflected(plane.axis);
+                    crossed += 1;
+                }
+            }
+        }
+        self.diagnostics.plane_reflections += crossed;
+        crossed
+    }
+
+    pub(super) fn rebuild_neighbors(&mut self) {
+        if self.config.reorder {
+            self.reorder_by_cell();
+        }
+        let support = self.kernel.support_radius();
+        self.neighbors.build(
+            &self.sediment.position,
+            &self.walls.position,
+            support,
+            self.config.skin_fraction * support,
+            self.domain,
+        );
+        let radius = self.neighbors.radius();
+        // Walls extend across a plane: a wall particle at depth d behind it needs the
+        // images of sediment up to d + radius from the plane.
+        let planes = &self.config.symmetry_planes;
+        let wall_depth = planes
+            .iter()
+            .zip(&self.plane_side)
+            .flat_map(|(p, side)| {
+                self.walls
+                    .position
+                    .iter()
+                    .map(move |x| ((p.position - x[p.axis]) * side).max(0.0))
+            })
+            .fold(0.0, Real::max);
+        // Scratch kept between rebuilds (large buffers freed and taken again at each
+        // rebuild come back as fresh pages).
+        let (for_sediment, for_walls) = &mut self.image_scratch;
+        for image in &self.images {
+            let pos = &self.sediment.position;
+            let near = |out: &mut Vec<u32>, r: Real| {
+                out.clear();
+                out.extend((0..pos.len() as u32).filter(|&j| image.near(&pos[j as usize], r)));
+            };
+            near(for_sediment, radius);
+            near(for_walls, radius + wall_depth);
+            self.neighbors.add_image(
+                pos,
+                &self.walls.position,
+                |x| image.point(x),
+                for_sediment,
+                for_walls,
+                self.domain,
+            );
+        }
+        let (lo, hi) = self.domain;
+        let escaped = {
+            let this = &*self;
+            this.sediment
+                .position
+                .par_iter()
+                .filter(|x| this.outside(x, lo, hi))
+                .count()
+        };
+        let d = &mut self.diagnostics;
+        d.neighbor_builds = self.neighbors.builds;
+        d.escaped = escaped;
+        let inside = {
+            let this = &*self;
+            (0..this.sediment.len())
+                .into_par_iter()
+                .filter(|&i| this.wall_too_close(i).is_some())
+                .count()
+        };
+        self.diagnostics.inside_walls = inside;
+    }
+
+    /// Stores the sediment in the cell order of the neighbour grid (cells in row-major
+    /// order, particles in their previous order within a cell), so that the neighbours
+    /// of a particle, and the particles of neighbouring cells, lie close in memory.
+    pub(super) fn reorder_by_cell(&mut self) {
+        let radius = self.kernel.support_radius() * (1.0 + self.config.skin_fraction);
+        let order = self
+            .neighbors
+            .cell_order(&self.sediment.position, radius, self.domain);
+        if order.iter().enumerate().all(|(k, &i)| k == i as usize) {
+            return;
+        }
+        self.reorder_cycles.rebuild(order);
+        let cycles = &self.reorder_cycles;
+        let s = &mut self.sediment;
+        cycles.apply(&mut s.position);
+        cycles.apply(&mut s.velocity);
+        cycles.apply(&mut s.acceleration);
+        cycles.apply(&mut s.mass);
+        cycles.apply(&mut s.reference_density);
+        cycles.apply(&mut s.density);
+        cycles.apply(&mut s.elastic_left_cauchy_green);
+        cycles.apply(&mut s.kirchhoff_stress);
+        cycles.apply(&mut s.piola_stress);
+        cycles.apply(&mut s.material);
+        cycles.apply(&mut s.branch);
+        cycles.apply(&mut self.insertion_index);
+        // The per-particle wall forces of the last step are only ever summed: they need
+        // no reordering.
+        for (k, &id) in self.insertion_index.iter().enumerate() {
+            self.slot[id as usize] = k as u32;
+        }
+    }
+}
+
+/// A permutation `v[k] <- v[order[k]]` as its cycles, to apply in place to many arrays
+/// without allocating a copy of each (a large transient copy per array would raise the
+/// peak memory of every rebuild). Kept by the simulation and rebuilt into its own
+/// buffers at each reordering, so that a rebuild allocates nothing.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Cycles {
+    /// The cycles one after another, each as the slots it visits from its start.
+    slots: Vec<u32>,
+    /// `slots[starts[c]..starts[c + 1]]` is cycle `c`.
+    starts: Vec<u32>,
+    /// Scratch of [`Self::rebuild`]: the slots visited so far.
+    seen: Vec<bool>,
+}
+
+impl Cycles {
+    /// The cycles of `order`, into the buffers of the last call.
+    fn rebuild(&mut self, order: &[u32]) {
+        let Self {
+            slots,
+            starts,
+            seen,
+        } = self;
+        seen.clear();
+        seen.resize(order.len(), false);
+        slots.clear();
+        slots.reserve(order.len());
+        starts.clear();
+        starts.push(0);
+        for first in 0..order.len() {
+            if seen[first] || order[first] as usize == first {
+                continue;
+            }
+            let mut k = first;
+            while !seen[k] {
+                seen[k] = true;
+                slots.push(k as u32);
+                k = order[k] as usize;
+            }
+            starts.push(slots.len() as u32);
+        }
+    }
+
+    fn apply<T: Copy>(&self, v: &mut [T]) {
+        for c in self.starts.windows(2) {
+            let cycle = &self.slots[c[0] as usize..c[1] as usize];
+            // Along a cycle each slot takes the value of the next one: v[k] <- v[order[k]].
+            let first = v[cycle[0] as usize];
+            for w in cycle.windows(2) {
+                v[w[0] as usize] = v[w[1] as usize];
+            }
+            v[cycle[cycle.len() - 1] as usize] = first;
+        }
+    }
+}

@@ -1,0 +1,267 @@
+//! The walls: their prescribed motion, the mirrored displacement and the stress
+//! extrapolated from the sediment (physics.md, "Walls"), the optional contact spring,
+//! and the forces and impulses they receive.
+
+use super::*;
+
+impl<const D: usize> Simulation<D> {
+    /// Per wall group: prescribed displacement over `[t, t + dt]`, into `out` (cleared
+    /// first; its buffer reused).
+    pub(super) fn wall_displacements(&self, t: Real, dt: Real, out: &mut Vec<VecD<D>>) {
+        out.clear();
+        out.extend(
+            self.motions
+                .iter()
+                .map(|m| m.displacement(t + dt) - m.displacement(t)),
+        );
+    }
+
+    /// Per wall group: acceleration at `t`, into `out` (cleared first; its buffer
+    /// reused).
+    pub(super) fn wall_accelerations(&self, t: Real, out: &mut Vec<VecD<D>>) {
+        let dt = if self.dt > 0.0 { self.dt } else { 1e-6 };
+        out.clear();
+        out.extend(self.motions.iter().map(|m| m.acceleration(t, dt)));
+    }
+
+    /// Shepard normalisation of each wall and its mirrored displacement
+    /// `du_w = 2 du_wall - sum_s V_s du_s W~_ws` (physics.md, "Walls").
+    pub(super) fn wall_shepard_and_displacement(&mut self, group_du: &[VecD<D>]) {
+        let w = &mut self.walls;
+        shepard_and_displacement(
+            &self.kernel,
+            &self.sediment.position,
+            &self.volume,
+            &self.displacement,
+            &self.neighbors.wall_sediment,
+            (&self.images, &self.neighbors.wall_image),
+            (&w.position, &w.group, group_du),
+            (&mut w.shepard, &mut w.mirrored_displacement),
+        );
+    }
+
+    /// Wall stress (point 6): `P_w = sum_s V_s [P_s + rho_s ((g - a_w).(x_s - x_w)) 1] W~_ws`.
+    pub(super) fn wall_stress(&mut self, group_acc: &[VecD<D>], t: Real) {
+        let kernel = self.kernel;
+        let g = self.gravity_at(t);
+        let sed = &self.sediment;
+        let volume = &self.volume;
+        let lists = &self.neighbors.wall_sediment;
+        let (images, image_lists) = (&self.images, &self.neighbors.wall_image);
+        let w = &mut self.walls;
+        let (pos, shep, group) = (&w.position, &w.shepard, &w.group);
+        w.piola_stress
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(crate::parallel::HEAVY)
+            .for_each(|(k, pw)| {
+                *pw = MatD::<D>::zeros();
+                if shep[k] == 0.0 {
+                    return;
+                }
+                let xw = pos[k];
+                let body = g - group_acc[group[k] as usize];
+                let mut sum = MatD::<D>::zeros();
+                let mut hydro = 0.0;
+                for &s in lists.of(k) {
+                    let s = s as usize;
+                    let r = sed.position[s] - xw;
+                    let wk = kernel.value(r.norm());
+                    if wk > 0.0 {
+                        let vw = volume[s] * wk;
+                        sum += sed.piola_stress[s] * vw;
+                        hydro += sed.density[s] * body.dot(&r) * vw;
+                    }
+                }
+                for (image, list) in images.iter().zip(image_lists) {
+                    for &s in list.of(k) {
+                        let s = s as usize;
+                        let r = image.point(&sed.position[s]) - xw;
+                        let wk = kernel.value(r.norm());
+                        if wk > 0.0 {
+                            let vw = volume[s] * wk;
+                            sum += image.tensor(&sed.piola_stress[s]) * vw;
+                            hydro += sed.density[s] * body.dot(&r) * vw;
+                        }
+                    }
+                }
+                *pw = (sum + MatD::<D>::identity() * hydro) * shep[k];
+            });
+    }
+
+    /// The wall contact's spring constant for sediment particle `i` (N/m; N/m per m
+    /// in plane strain): `kappa E dx^(D-2)` ([`Config::wall_contact`]).
+    #[inline]
+    pub(super) fn wall_contact_stiffness(&self, i: usize) -> Real {
+        let material = &self.materials[self.sediment.material[i] as usize];
+        self.config.wall_contact
+            * material.params().youngs_modulus
+            * self.config.particle_spacing.powi(D as i32 - 2)
+    }
+
+    /// The wall particles inside the wall contact's range `r_c` of sediment particle `i`,
+    /// as [`Self::walls_within`] gives them, with the overlap `r_c - r`.
+    #[inline]
+    pub(super) fn wall_contacts(
+        &self,
+        i: usize,
+    ) -> impl Iterator<Item = (usize, VecD<D>, Real, Real)> + '_ {
+        let range = WALL_CONTACT_FRACTION * self.kernel.support_radius();
+        self.walls_within(i, range)
+            .map(move |(w, xiw, r)| (w, xiw, r, range - r))
+    }
+
+    /// The wall contact's acceleration of sediment particle `i` ([`Config::wall_contact`]);
+    /// its forces are added to `wall_force` by wall group.
+    #[inline(never)]
+    pub(super) fn wall_contact_acceleration(
+        &self,
+        i: usize,
+        wall_force: &mut [VecD<D>],
+    ) -> VecD<D> {
+        let k = self.wall_contact_stiffness(i);
+        let mut force = VecD::<D>::zeros();
+        for (w, xiw, r, overlap) in self.wall_contacts(i) {
+            // A sediment particle exactly on a wall particle has no direction to be
+            // pushed in; it is reported by the inside-wall count.
+            if r > 0.0 {
+                let f = xiw * (k * overlap / r);
+                force += f;
+                wall_force[self.walls.group[w] as usize] += f;
+            }
+        }
+        force / self.sediment.mass[i]
+    }
+
+    /// The energy stored in the wall contact's springs, `sum k (r_c - r)^2 / 2` over the
+    /// sediment–wall pairs in contact (J; J/m in 2D; 0 without [`Config::wall_contact`]).
+    /// It belongs to the total energy with the elastic energy. Builds the neighbour
+    /// lists if no step has yet.
+    pub fn contact_energy(&mut self) -> Result<Real> {
+        if self.config.wall_contact <= 0.0 {
+            return Ok(0.0);
+        }
+        self.prepare()?;
+        let mut energy = 0.0;
+        for i in 0..self.sediment.len() {
+            let k = self.wall_contact_stiffness(i);
+            for (_, _, _, overlap) in self.wall_contacts(i) {
+                energy += 0.5 * k * overlap * overlap;
+            }
+        }
+        Ok(energy)
+    }
+
+    /// Adds the wall terms of [`Self::acceleration_of`] to `sum`, pair by pair, and each
+    /// to its wall group's entry of `wall_force` (zeroed by the caller).
+    #[inline(always)]
+    pub(super) fn add_wall_momentum(
+        &self,
+        i: usize,
+        sum: &mut VecD<D>,
+        wall_force: &mut [VecD<D>],
+    ) {
+        let pi = self.sediment.piola_stress[i];
+        let wall_p = &self.walls.piola_stress;
+        let wall_volume = self.config.particle_spacing.powi(D as i32);
+        self.for_each_wall_pair(i, |w, gw| {
+            // SAFETY: w < the list's targets (checked by the caller against these lengths).
+            let (pw, group) = unsafe { (gather(wall_p, w), gather(&self.walls.group, w)) };
+            let term = (pi + pw) * (gw * wall_volume);
+            *sum += term;
+            wall_force[group as usize] += term;
+        });
+    }
+
+    /// The force (N; N/m in plane strain) that each wall group exerts on the sediment in
+    /// the accelerations of the last step: the wall terms of Eq. 25,
+    /// `sum_i sum_{w in group} m_i V_w (P_i + P_w)/rho_i grad W_iw`, at the positions and
+    /// densities the step used, plus the walls' artificial-viscosity terms and the wall
+    /// contact's springs when those options are on. Its negative is the reaction the
+    /// wall carries.
+    pub fn wall_forces(&self) -> Vec<VecD<D>> {
+        let mut out = vec![VecD::<D>::zeros(); self.motions.len()];
+        self.add_wall_forces(&mut out, 1.0);
+        out
+    }
+
+    /// Adds `scale` times each wall group's force of the last accelerations to `out`
+    /// (one entry a group), summed in particle order: independent of the thread count.
+    pub(super) fn add_wall_forces(&self, out: &mut [VecD<D>], scale: Real) {
+        let groups = self.motions.len();
+        if groups == 0 {
+            return;
+        }
+        for forces in self.wall_force.chunks(groups) {
+            for (o, f) in out.iter_mut().zip(forces) {
+                *o += f * scale;
+            }
+        }
+    }
+
+    /// The impulse (N s; N s/m in plane strain) that each wall group has given the
+    /// sediment over the steps taken: `sum_n dt F_n` of the forces of `wall_forces` that
+    /// drove each step's velocity update, summed exactly as the step applies them. With
+    /// gravity's `M g t` it is the whole change of the sediment's momentum, to round-off,
+    /// in a scene without symmetry planes (a mirror's images exert forces of their own).
+    pub fn wall_impulses(&self) -> Vec<VecD<D>> {
+        let mut out = self.wall_impulse.clone();
+        out.resize(self.motions.len(), VecD::<D>::zeros());
+        out
+    }
+}
+
+/// Shepard normalisation of each wall and its mirrored displacement
+/// `du_w = 2 du_wall - sum_s V_s du_s W~_ws` (physics.md, "Walls"), from the sediment's
+/// positions, volumes and displacements: the parts it reads and writes passed apart, so
+/// that it can run beside loops over other parts of the state.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn shepard_and_displacement<const D: usize>(
+    kernel: &WendlandC6,
+    position: &[VecD<D>],
+    volume: &[Real],
+    du: &[VecD<D>],
+    lists: &crate::neighbors::NeighborList,
+    (images, image_lists): (&[Image<D>], &[crate::neighbors::NeighborList]),
+    (wall_position, wall_group, group_du): (&[VecD<D>], &[u32], &[VecD<D>]),
+    (shepard, mirrored): (&mut [Real], &mut [VecD<D>]),
+) {
+    shepard
+        .par_iter_mut()
+        .zip(mirrored.par_iter_mut())
+        .enumerate()
+        .with_min_len(crate::parallel::HEAVY)
+        .for_each(|(k, (shepard, mirrored))| {
+            let xw = wall_position[k];
+            let mut sum_w = 0.0;
+            let mut sum_du = VecD::<D>::zeros();
+            for &s in lists.of(k) {
+                let s = s as usize;
+                let wk = kernel.value((position[s] - xw).norm());
+                if wk > 0.0 {
+                    let vw = volume[s] * wk;
+                    sum_w += vw;
+                    sum_du += du[s] * vw;
+                }
+            }
+            for (image, list) in images.iter().zip(image_lists) {
+                for &s in list.of(k) {
+                    let s = s as usize;
+                    let wk = kernel.value((image.point(&position[s]) - xw).norm());
+                    if wk > 0.0 {
+                        let vw = volume[s] * wk;
+                        sum_w += vw;
+                        sum_du += image.vector(&du[s]) * vw;
+                    }
+                }
+            }
+            let prescribed = group_du[wall_group[k] as usize];
+            if sum_w > 0.0 {
+                *shepard = 1.0 / sum_w;
+                *mirrored = prescribed * 2.0 - sum_du / sum_w;
+            } else {
+                *shepard = 0.0;
+                *mirrored = prescribed;
+            }
+        });
+}
