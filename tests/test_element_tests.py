@@ -134,3 +134,21 @@ def test_simple_shear_mobilises_the_friction_angle_of_the_surface(match, expecte
     assert path.plastic[-1]
     phi, b = granusph.measure.mobilised_friction(path.stress[-1:])
     assert phi[0] == pytest.approx(expected, abs=1e-3)
+
+
+@pytest.mark.parametrize("youngs_modulus,confining", [(20.16e6, 10.0), (20.16e6, 1.0),
+                                                      (1e9, 500.0)])
+def test_element_tests_hold_stresses_far_below_the_stiffness(youngs_modulus, confining):
+    """A confining stress 1e-6 of Young's modulus or less is held to the stretch's
+    round-off (the driver had given up there: its tolerance, 1e-10 of the stress, lay
+    below what a stretch resolved to one unit in the last place can give). The peak is
+    still the cone's, and the lateral stress the confining one to 1e-6."""
+    mat = granusph.DruckerPrager(density=2016.0, youngs_modulus=youngs_modulus,
+                                 poisson_ratio=0.3, friction_angle=37.0,
+                                 match="compression_cone")
+    path = granusph.triaxial_compression(mat, confining_pressure=confining, axial_strain=0.01)
+    s = np.sin(np.radians(37.0))
+    assert path.stress_ratio.max() == pytest.approx(6 * s / (3 - s), rel=1e-6)
+    np.testing.assert_allclose(path.stress[:, 1, 1], -confining, rtol=1e-6)
+    shear = granusph.simple_shear(mat, normal_stress=3 * confining, shear_strain=0.01)
+    np.testing.assert_allclose(shear.stress[:, 1, 1], -3 * confining, rtol=1e-6)

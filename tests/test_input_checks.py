@@ -256,10 +256,11 @@ def test_element_test_increments_are_a_whole_number(increments):
 
 
 def test_element_test_driver_failure_is_a_granusph_error():
-    # A shear strain of 50 in one increment: Newton on the free stretch cannot follow it.
+    # A shear strain of 10 (the largest accepted) in one increment: Newton on the free
+    # stretch cannot follow it.
     with pytest.raises(ConvergenceError) as info:
         granusph.simple_shear(granusph.DruckerPrager(**SAND), normal_stress=1e4,
-                              shear_strain=50.0, increments=1)
+                              shear_strain=10.0, increments=1)
     assert isinstance(info.value, RuntimeError) and isinstance(info.value, granusph.GranusphError)
 
 
@@ -572,3 +573,150 @@ def test_plotting_a_stress_path_leaves_the_backend_alone():
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().lower() == "svg"
+
+
+# ---- Arrays and scalars of the wrong kind ------------------------------------------
+
+@pytest.mark.parametrize("bad", [
+    np.ones((3, 2), dtype=bool),
+    np.ones((3, 2)) + 1j,
+    np.array([["2026-01-01", "2026-01-02"]] * 3, dtype="datetime64[D]"),
+    np.array([[object(), object()]] * 3, dtype=object),
+    [["a", "b"]] * 3,
+    [[0.0, 0.0], [0.1]],
+])
+def test_arrays_of_anything_but_real_numbers_are_refused(bad):
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    with pytest.raises(InputError, match="`positions`"):
+        sim.add_sediment(bad, granusph.DruckerPrager(**SAND))
+    with pytest.raises(InputError, match="`positions`"):
+        sim.add_wall(bad)
+    material = granusph.DruckerPrager(**SAND)
+    with pytest.raises(InputError, match="`tau`"):
+        material.yield_function(np.ones((3, 3), dtype=bool))
+    # Integers are real numbers: a lattice of whole metres is accepted.
+    sim.add_sediment(np.array([[0, 0], [1, 0]]), material, initial_stress="none")
+
+
+def test_wall_motion_arrays_must_hold_real_numbers():
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    wall = scenes.block([0.0, 0.0], [0.3, 0.3], 0.1)
+    with pytest.raises(InputError, match="`motion times`"):
+        sim.add_wall(wall, motion=(np.array([0.0, 1.0]) + 0j, np.zeros((2, 2))))
+    with pytest.raises(InputError, match="`motion displacements`"):
+        sim.add_wall(wall, motion=([0.0, 1.0], np.zeros((2, 2), dtype=bool)))
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda: scenes.column_collapse(aspect="2"), "aspect"),
+    (lambda: scenes.column_collapse(aspect=None), "aspect"),
+    (lambda: scenes.column_collapse(d0=True), "d0"),
+    (lambda: scenes.column_collapse(half="yes"), "half"),
+    (lambda: scenes.column_collapse(position_noise="0.01"), "position_noise"),
+    (lambda: scenes.column_collapse(position_noise=0.01, seed=2.5), "seed"),
+    (lambda: scenes.axisymmetric_collapse(r0="a"), "r0"),
+    (lambda: scenes.axisymmetric_collapse(quarter=1), "quarter"),
+    (lambda: scenes.flume_impact(slope="45"), "slope"),
+    (lambda: granusph.triaxial_compression(granusph.DruckerPrager(**SAND),
+                                           confining_pressure="1e5"), "confining_pressure"),
+    (lambda: granusph.triaxial_compression(granusph.DruckerPrager(**SAND),
+                                           confining_pressure=[1e5]), "confining_pressure"),
+    (lambda: granusph.simple_shear(granusph.DruckerPrager(**SAND), normal_stress=None),
+     "normal_stress"),
+    (lambda: granusph.DruckerPrager(**SAND).update(np.eye(3), np.eye(3), plane_strain="no"),
+     "plane_strain"),
+    (lambda: granusph.Simulation(2, particle_spacing=0.1, symmetry_planes=5),
+     "symmetry_planes"),
+    (lambda: measure.at_rest("a", 2.0), "kinetic_energy"),
+    (lambda: measure.clusters(np.zeros((2, 2)), link="2"), "link"),
+])
+def test_scalars_of_the_wrong_type_name_their_parameter(call, name):
+    with pytest.raises(ParameterError, match=f"`{name}`"):
+        call()
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda sim: measure.runout(sim, threshold="0.5"), "threshold"),
+    (lambda sim: measure.mass_extent(sim, fraction="0.5"), "fraction"),
+    (lambda sim: measure.main_body(sim, link="2"), "link"),
+    (lambda sim: measure.final_height(sim, origin="a"), "origin"),
+    (lambda sim: measure.impact_force(sim, [0], (1.0, 0.0), width="1"), "width"),
+])
+def test_measures_name_a_parameter_of_the_wrong_type(call, name):
+    sim = small_scene()
+    with pytest.raises(ParameterError, match=f"`{name}`"):
+        call(sim)
+
+
+def test_a_scene_builder_refuses_planes_it_sets_itself():
+    """``half=True`` and ``quarter=True`` set the mirror planes their lattice is cut for;
+    planes of the caller's own would leave a free face where the cut is."""
+    with pytest.raises(ParameterError, match="`symmetry_planes`.*half=False"):
+        scenes.column_collapse(half=True, symmetry_planes=[(0, 0.0)])
+    with pytest.raises(ParameterError, match="`symmetry_planes`.*quarter=False"):
+        scenes.axisymmetric_collapse(particle_spacing=0.05, symmetry_planes=[(0, 0.0)])
+    whole = scenes.axisymmetric_collapse(particle_spacing=0.05, quarter=False,
+                                         symmetry_planes=[(0, 0.0)])
+    assert whole.symmetry_planes == [(0, 0.0)]
+
+
+def test_element_tests_take_the_package_material_only():
+    bare = granusph._core.DruckerPrager(**SAND)
+    for driver, kwargs in ((granusph.triaxial_compression, dict(confining_pressure=1e5)),
+                           (granusph.simple_shear, dict(normal_stress=1e5))):
+        with pytest.raises(InputError, match="`material`"):
+            driver(bare, **kwargs)
+
+
+def test_element_test_strains_are_bounded_and_the_bounds_run():
+    """At most ln 20 of axial strain (5% of the height left) and a shear of ten heights;
+    at the bounds, in one increment, the drivers still reach the cone (q/p = alpha_phi:
+    6 sin(phi) / (3 - sin(phi)) with the compression cone)."""
+    material = granusph.DruckerPrager(**SAND, match="compression_cone")
+    with pytest.raises(ParameterError, match="`axial_strain`.*at most 3"):
+        granusph.triaxial_compression(material, confining_pressure=1e5, axial_strain=1e300)
+    with pytest.raises(ParameterError, match="`shear_strain`.*at most 10"):
+        granusph.simple_shear(material, normal_stress=1e5, shear_strain=1e10)
+    s = np.sin(np.radians(SAND["friction_angle"]))
+    path = granusph.triaxial_compression(material, confining_pressure=1e5, axial_strain=3.0,
+                                         increments=1)
+    assert path.stress_ratio[-1] == pytest.approx(6 * s / (3 - s), rel=1e-9)
+
+
+def test_a_stress_given_to_the_material_is_named_tau():
+    material = granusph.DruckerPrager(**SAND)
+    with pytest.raises(InputError, match="`tau`"):
+        material.elastic_state_from_stress(np.full((3, 3), np.nan))
+    with pytest.raises(InputError, match="`tau`"):
+        material.elastic_state_from_stress(np.array([[0.0, 1.0, 0.0], [0.0] * 3, [0.0] * 3]))
+
+
+# ---- Magnitudes outside any physical range -------------------------------------------
+
+@pytest.mark.parametrize("spacing", [1e-200, 1e-7, 1e5, 1e300])
+def test_a_particle_spacing_outside_a_micrometre_to_ten_kilometres_is_refused(spacing):
+    with pytest.raises(ParameterError, match="`particle_spacing`") as info:
+        granusph.Simulation(2, particle_spacing=spacing)
+    assert info.value.parameter == "particle_spacing"
+    granusph.Simulation(2, particle_spacing=1e-6)
+    granusph.Simulation(3, particle_spacing=1e4)
+
+
+def test_gravity_beyond_a_million_metres_per_second_squared_is_refused():
+    with pytest.raises(ParameterError, match="`gravity`"):
+        granusph.Simulation(2, particle_spacing=0.1, gravity=(1e308, 1e308))
+    with pytest.raises(ParameterError, match="`gravity`"):
+        granusph.Simulation(3, particle_spacing=0.1, gravity=(0.0, 0.0, -2e6))
+    granusph.Simulation(2, particle_spacing=0.1, gravity=(0.0, -1e3))
+
+
+def test_a_time_step_that_is_not_a_positive_number_is_refused_before_stepping():
+    """A density far below any material's makes the wave speed infinite and the CFL step
+    zero: the run is refused, where it had stepped with the time frozen."""
+    sim = granusph.Simulation(2, particle_spacing=0.1)
+    sim.add_sediment(scenes.block([0.0, 0.0], [0.3, 0.3], 0.1),
+                     granusph.DruckerPrager(**dict(SAND, density=1e-320)),
+                     initial_stress="none")
+    with pytest.raises(InputError, match="time step"):
+        sim.step(3)
+    assert sim.step_count == 0 and sim.time == 0.0

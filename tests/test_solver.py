@@ -433,6 +433,7 @@ def test_time_step_above_the_safe_limit_is_an_error():
         with pytest.raises(TimeStepError) as info:
             sim.step()
         assert info.value.limit == pytest.approx(limit)
+        assert info.value.parameter == next(iter(kwargs))
         assert sim.step_count == 0
     ok = granusph.Simulation(2, particle_spacing=DX, dt=2 * limit, allow_large_dt=True)
     ok.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
@@ -636,3 +637,44 @@ def test_a_block_sliding_with_its_floor_feels_what_it_feels_at_rest(viscosity):
                                atol=1e-8 * scale)
     np.testing.assert_allclose(moving.velocities - [v, 0.0], still.velocities, rtol=0,
                                atol=1e-9)
+
+
+def test_velocities_set_after_a_measure_start_the_run_as_before_it():
+    """A measure prepares the scene (the first accelerations, with the viscosity's
+    velocity terms); velocities set after it must start the same run as velocities set
+    before it. They had kept the first accelerations of the scene at rest: 0.015 m/s
+    apart after 5 steps, the wall impulse 20% apart."""
+    def scene():
+        return scenes.column_collapse(particle_spacing=DX, threads=1,
+                                      artificial_viscosity=(1.0, 0.5), initial_stress="none")
+
+    first = scene()
+    v = np.zeros_like(first.positions)
+    v[:, 0] = 0.5 * np.sign(first.positions[:, 0])
+    first.set_velocities(v)
+    first.step(5)
+    measured = scene()
+    measured.kernel_sum()
+    measured.set_velocities(v)
+    measured.step(5)
+    assert np.array_equal(first.velocities, measured.velocities)
+    assert np.array_equal(first.positions, measured.positions)
+    assert np.array_equal(first.wall_impulses(), measured.wall_impulses())
+
+
+def test_wall_forces_after_a_wall_is_added_are_those_of_the_new_scene():
+    """A wall group added after the scene was prepared must not inherit the old groups'
+    forces: until the next accelerations every group reads zero, and after them the new
+    group, which touches no sediment, reads exactly zero and the old one what it did."""
+    sim = granusph.Simulation(2, particle_spacing=DX, threads=1)
+    sim.add_wall(scenes.floor(-0.3, 0.3, DX, layers=3))
+    sim.add_sediment(scenes.block([-0.1, 0.0], [0.1, 0.1], DX), sand())
+    sim.prepare()
+    before = sim.wall_forces()
+    assert before.shape == (1, 2) and before[0, 1] > 0.0
+    sim.add_wall(scenes.block([1.0, 1.0], [1.1, 1.1], DX))
+    assert np.array_equal(sim.wall_forces(), np.zeros((2, 2)))
+    sim.prepare()
+    after = sim.wall_forces()
+    assert np.array_equal(after[1], [0.0, 0.0])
+    assert np.array_equal(after[0], before[0])

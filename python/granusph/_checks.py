@@ -81,6 +81,22 @@ def real(name: str, x, unit: str, *, optional: bool = False):
     raise error(name, x, f"{kind} ({unit})")
 
 
+def positive(name: str, x, unit: str) -> float:
+    """A finite real number above zero, as a float: a :class:`ParameterError` naming
+    ``name`` otherwise (a string, ``None`` or a bool included)."""
+    if not (is_finite(x) and x > 0):
+        raise error(name, x, f"a finite number > 0 ({unit})")
+    return float(x)
+
+
+def in_range(name: str, x, must: str, ok) -> float:
+    """A finite real number for which ``ok(x)`` holds, as a float: a
+    :class:`ParameterError` naming ``name`` and saying what it ``must`` be otherwise."""
+    if not (is_finite(x) and ok(float(x))):
+        raise error(name, x, must)
+    return float(x)
+
+
 def flag(name: str, x) -> bool:
     """A bool (Python or numpy)."""
     if not isinstance(x, (bool, np.bool_)):
@@ -101,3 +117,18 @@ def vector(name: str, v, dim: int, unit: str) -> list:
     if not all(is_finite(c) for c in items):
         raise error(name, v, f"a sequence of {dim} finite numbers ({unit})")
     return [float(c) for c in items]
+
+
+def real_array(name: str, a) -> np.ndarray:
+    """``a`` (an array or nested sequences of integers or floats) as a C-contiguous
+    float64 array; an :class:`InputError` naming ``name`` for anything else: bools,
+    complex numbers, dates, strings, objects, or sequences of uneven lengths."""
+    try:
+        raw = np.asarray(a)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"`{name}` must be an array of real numbers: {e}") from None
+    if raw.dtype.kind not in "iuf":
+        raise InputError(
+            f"`{name}` must be an array of real numbers (integers or floats), got dtype "
+            f"{raw.dtype}")
+    return np.ascontiguousarray(raw, dtype=np.float64)

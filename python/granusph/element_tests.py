@@ -9,12 +9,13 @@ tensors in :attr:`StressPath.stress` keep the engine's tension-positive conventi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
 
-from . import _checks, _core
+from . import _checks
 from .errors import ConvergenceError, InputError, ParameterError
 from .material import DruckerPrager
 
@@ -83,19 +84,31 @@ def _solve_stretch(residual: Callable[[float], float], guess: float, scale: floa
         slope = (residual(x + h) - r) / h
         if slope == 0.0 or not np.isfinite(slope):
             break
+        # Within a few units in the last place of the stretch, no better one exists:
+        # the residual's round-off is the material's stiffness times the stretch's
+        # resolution, which a stress far below the stiffness (1e-7 of it) cannot beat.
+        if abs(r) <= 16.0 * np.finfo(float).eps * abs(slope * x):
+            return x
         x -= r / slope
     raise ConvergenceError("the element-test driver could not hold the prescribed stress "
                            "(Newton on the free stretch did not converge in 60 iterations)")
 
 
+#: The largest final strains the drivers take: a sample compressed to 5% of its height
+#: (``ln 20``), sheared by ten times its height.
+MAX_AXIAL_STRAIN = 3.0
+MAX_SHEAR_STRAIN = 10.0
+
+
 def _check_material(material):
-    if not isinstance(material, _core.DruckerPrager):
+    if not isinstance(material, DruckerPrager):
         raise InputError(f"`material` must be a granusph.DruckerPrager, got {material!r}")
 
 
-def _check_driver(name: str, value: float, lo: float, allowed: str):
-    if not (np.isfinite(value) and value > lo):
-        raise ParameterError(f"invalid parameter `{name}` = {value}: must be {allowed}")
+def _check_driver(name: str, value: float, unit: str, most: float = math.inf):
+    _checks.positive(name, value, unit)
+    if value > most:
+        raise _checks.error(name, value, f"at most {most:g} ({unit})")
 
 
 def _start(material, sigma0, name: str, value: float, plane_strain: bool = False):
@@ -130,7 +143,7 @@ def triaxial_compression(
     confining_pressure : float
         Cell pressure (Pa), > 0, compression-positive.
     axial_strain : float, default 0.1
-        Final logarithmic axial strain, > 0.
+        Final logarithmic axial strain, in (0, 3].
     increments : int, default 200
         Number of strain increments, >= 1.
 
@@ -141,8 +154,8 @@ def triaxial_compression(
         ``6 sin(phi) / (3 - sin(phi))`` with the compression cone and ``c = 0``).
     """
     _check_material(material)
-    _check_driver("confining_pressure", confining_pressure, 0.0, "> 0 (Pa)")
-    _check_driver("axial_strain", axial_strain, 0.0, "> 0")
+    _check_driver("confining_pressure", confining_pressure, "Pa")
+    _check_driver("axial_strain", axial_strain, "logarithmic strain", MAX_AXIAL_STRAIN)
     increments = _check_increments(increments)
     sigma_c = float(confining_pressure)
     d_eps = axial_strain / increments
@@ -192,13 +205,13 @@ def simple_shear(
     normal_stress : float
         Vertical stress (Pa), > 0, compression-positive.
     shear_strain : float, default 0.2
-        Final engineering shear strain, > 0.
+        Final engineering shear strain, in (0, 10].
     increments : int, default 200
         Number of increments, >= 1.
     """
     _check_material(material)
-    _check_driver("normal_stress", normal_stress, 0.0, "> 0 (Pa)")
-    _check_driver("shear_strain", shear_strain, 0.0, "> 0")
+    _check_driver("normal_stress", normal_stress, "Pa")
+    _check_driver("shear_strain", shear_strain, "engineering shear strain", MAX_SHEAR_STRAIN)
     increments = _check_increments(increments)
     sigma_n = float(normal_stress)
     d_gamma = shear_strain / increments

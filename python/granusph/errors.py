@@ -31,7 +31,9 @@ class ParameterError(GranusphError, ValueError):
 
 
 class TimeStepError(ParameterError):
-    """A requested time step above the stable (CFL) limit; ``limit`` holds the limit."""
+    """A requested time step above the stable (CFL) limit: ``limit`` holds the limit (s),
+    ``cfl`` its CFL number, ``value`` the step asked for (s) and ``parameter`` what set
+    it, ``"dt"`` or, where no ``dt`` was given, ``"cfl"``."""
 
 
 class DeformationError(GranusphError, ValueError):

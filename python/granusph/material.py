@@ -25,7 +25,7 @@ MATCHES = DP_MATCHES + ("mohr_coulomb",)
 
 def _as_stack(name: str, a) -> Tuple[np.ndarray, bool]:
     """``a`` as a C-contiguous float64 ``(N, 3, 3)`` array, and whether it was one tensor."""
-    arr = np.ascontiguousarray(a, dtype=np.float64)
+    arr = _checks.real_array(name, a)
     if arr.shape == (3, 3):
         return arr.reshape(1, 3, 3), True
     if arr.ndim == 3 and arr.shape[1:] == (3, 3):
@@ -173,7 +173,7 @@ class DruckerPrager(_core.DruckerPrager):
             raise InputError(
                 f"`f` and `be` must have the same shape, got {np.shape(f)} and {np.shape(be)}"
             )
-        tau, be_new, branch = self._update(f_arr, be_arr, bool(plane_strain))
+        tau, be_new, branch = self._update(f_arr, be_arr, _checks.flag("plane_strain", plane_strain))
         if single:
             return tau[0], be_new[0], int(branch[0])
         return tau, be_new, branch
@@ -190,7 +190,7 @@ class DruckerPrager(_core.DruckerPrager):
     def elastic_state_from_stress(self, tau, *, plane_strain: bool = False):
         """The elastic left Cauchy–Green tensor whose Hencky stress is ``tau`` (Pa)."""
         arr, single = _as_stack("tau", tau)
-        be = self._elastic_state_from_stress(arr, bool(plane_strain))
+        be = self._elastic_state_from_stress(arr, _checks.flag("plane_strain", plane_strain))
         return be[0] if single else be
 
     @property

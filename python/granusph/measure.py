@@ -10,12 +10,17 @@ from .errors import ParameterError
 
 def _origin(name, origin, dim):
     """A 2D origin (a number, x) or a 3D one (a number for both, or (x, y)), in m."""
-    o = np.asarray(origin, dtype=float)
+    allowed = "a finite number (x, m)" if dim == 2 else "a finite number or (x, y) (m)"
+    try:
+        o = np.asarray(origin, dtype=float)
+    except (TypeError, ValueError):
+        raise _checks.error(name, origin, f"{allowed} in a {dim}D scene") from None
+    if isinstance(origin, (bool, np.bool_, str, bytes)):
+        raise _checks.error(name, origin, f"{allowed} in a {dim}D scene")
     if dim == 3 and o.ndim == 0:
         o = np.array([o, o])
     want = () if dim == 2 else (2,)
     if o.shape != want or not np.all(np.isfinite(o)):
-        allowed = "a finite number (x, m)" if dim == 2 else "a finite number or (x, y) (m)"
         raise ParameterError(f"invalid parameter `{name}` = {origin!r}: must be {allowed} "
                              f"in a {dim}D scene")
     return o
@@ -54,8 +59,7 @@ def deposit_mask(sim, *, threshold: float = DEFAULT_DEPOSIT_THRESHOLD) -> np.nda
     least ``threshold`` times the interior value (the 95th percentile of the kernel
     sums), so that isolated grains thrown ahead do not count. See
     :data:`DEFAULT_DEPOSIT_THRESHOLD` for the default."""
-    if not (0.0 < threshold <= 1.0):
-        raise ParameterError(f"invalid parameter `threshold` = {threshold}: must be in (0, 1]")
+    threshold = _checks.in_range("threshold", threshold, "in (0, 1]", lambda t: 0.0 < t <= 1.0)
     ks = np.asarray(sim.kernel_sum())
     return ks >= threshold * np.percentile(ks, 95)
 
@@ -96,8 +100,7 @@ def clusters(positions, link: float) -> np.ndarray:
     pos = np.asarray(positions, dtype=float)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3):
         raise ParameterError(f"invalid parameter `positions`: shape {pos.shape}, must be (N, 2) or (N, 3)")
-    if not (np.isfinite(link) and link > 0.0):
-        raise ParameterError(f"invalid parameter `link` = {link}: must be a finite length > 0")
+    link = _checks.positive("link", link, "m")
     n = pos.shape[0]
     label = np.arange(n)
     if n == 0:
@@ -124,8 +127,7 @@ def main_body(sim, *, link: float = 1.5) -> np.ndarray:
     lattice diagonal). The grains and small clumps thrown ahead of the deposit, which
     physics.md's measures leave out, are the particles outside it. Unlike
     :func:`deposit_mask` it keeps the free surface and the floor row."""
-    if not (np.isfinite(link) and link >= 1.0):
-        raise ParameterError(f"invalid parameter `link` = {link}: must be >= 1 (particle spacings)")
+    link = _checks.in_range("link", link, ">= 1 (particle spacings)", lambda x: x >= 1.0)
     label = clusters(sim.positions, link * sim.particle_spacing)
     if label.size == 0:
         return np.zeros(0, dtype=bool)
@@ -213,8 +215,7 @@ def mass_extent(sim, *, fraction: float = 0.9, origin=0.0) -> float:
     runout, which is the deposit's edge (``fraction -> 1``). Both sides of a full column
     are pooled.
     """
-    if not (0.0 < fraction < 1.0):
-        raise ParameterError(f"invalid parameter `fraction` = {fraction}: must be in (0, 1)")
+    fraction = _checks.in_range("fraction", fraction, "in (0, 1)", lambda f: 0.0 < f < 1.0)
     pos = sim.positions
     origin = _origin("origin", origin, pos.shape[1])
     if pos.shape[1] == 3:
@@ -277,8 +278,7 @@ def impact_force(sim, sensor, normal, *, width: float = 1.0) -> float:
     if not (np.isfinite(length) and length > 0.0):
         raise ParameterError(f"invalid parameter `normal` = {normal!r}: must be a finite, "
                              f"non-zero vector of {dim} components")
-    if not (np.isfinite(width) and width > 0):
-        raise ParameterError(f"invalid parameter `width` = {width}: must be > 0 (m)")
+    width = _checks.positive("width", width, "m")
     n = n / length
     dx = sim.particle_spacing
     area = width * dx if dim == 2 else dx * dx
@@ -288,8 +288,11 @@ def impact_force(sim, sensor, normal, *, width: float = 1.0) -> float:
 
 def at_rest(kinetic_energy: float, peak_kinetic_energy: float, *, fraction: float = 1e-4) -> bool:
     """Whether the deposit is at rest: kinetic energy below ``fraction`` of its peak."""
-    if not (fraction > 0):
-        raise ParameterError(f"invalid parameter `fraction` = {fraction}: must be > 0")
+    fraction = _checks.positive("fraction", fraction, "of the peak")
+    kinetic_energy = _checks.in_range("kinetic_energy", kinetic_energy, "a finite number >= 0 (J)",
+                                      lambda e: e >= 0.0)
+    peak_kinetic_energy = _checks.in_range("peak_kinetic_energy", peak_kinetic_energy,
+                                           "a finite number >= 0 (J)", lambda e: e >= 0.0)
     return kinetic_energy <= fraction * peak_kinetic_energy
 
 

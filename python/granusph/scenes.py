@@ -11,6 +11,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from . import _checks
 from .errors import ParameterError
 from .material import DruckerPrager
 from .simulation import Simulation
@@ -32,8 +33,7 @@ __all__ = [
 
 
 def _positive(name, value, unit="m"):
-    if not (np.isfinite(value) and value > 0):
-        raise ParameterError(f"invalid parameter `{name}` = {value}: must be > 0 ({unit})")
+    _checks.positive(name, value, unit)
 
 
 #: Most lattice points a builder makes (about 2.4 GB of 3D coordinates): a spacing far
@@ -133,10 +133,11 @@ def cylinder(center: Sequence[float], radius: float, height: float, dx: float,
     return pts[keep]
 
 
-def _check_noise(position_noise: float) -> None:
-    if not (np.isfinite(position_noise) and 0.0 <= position_noise <= 0.1):
-        raise ParameterError(f"invalid parameter `position_noise` = {position_noise}: must be "
-                             "in [0, 0.1] (a fraction of the particle spacing)")
+def _check_noise(position_noise: float, seed: int) -> None:
+    _checks.in_range("position_noise", position_noise,
+                     "in [0, 0.1] (a fraction of the particle spacing)",
+                     lambda p: 0.0 <= p <= 0.1)
+    _checks.count("seed", seed, 0, "a random seed")
 
 
 def _add_sand(sim: Simulation, lattice: np.ndarray, material, initial_stress,
@@ -303,10 +304,14 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
                      ("floor_length", floor_length))
     material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
                      cohesion, match)
+    half = _checks.flag("half", half)
     if half:
-        simulation_options.setdefault("symmetry_planes", [(0, 0.0)])
+        if "symmetry_planes" in simulation_options:
+            raise ParameterError("`symmetry_planes` is set by `half=True` (the plane x = 0): "
+                                 "pass half=False to give planes of your own")
+        simulation_options["symmetry_planes"] = [(0, 0.0)]
     sim = Simulation(2, particle_spacing=dx, **simulation_options)
-    _check_noise(position_noise)
+    _check_noise(position_noise, seed)
     # The column as built: whole spacings wide and high (the floor's lattice too).
     requested = dict(d0=d0, h0=aspect * d0, aspect=aspect)
     d0, h0 = _whole(d0, dx), _whole(aspect * d0, dx)
@@ -357,8 +362,12 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     # The scene records the material the sediment gets (match=None: the 3D default).
     material = _sand(density, youngs_modulus, poisson_ratio, friction_angle, dilation_angle,
                      cohesion, match).for_dimension(3)
+    quarter = _checks.flag("quarter", quarter)
     if quarter:
-        simulation_options.setdefault("symmetry_planes", [(0, 0.0), (1, 0.0)])
+        if "symmetry_planes" in simulation_options:
+            raise ParameterError("`symmetry_planes` is set by `quarter=True` (the planes x = 0 "
+                                 "and y = 0): pass quarter=False to give planes of your own")
+        simulation_options["symmetry_planes"] = [(0, 0.0), (1, 0.0)]
     sim = Simulation(3, particle_spacing=dx, **simulation_options)
     # The cylinder as built: whole spacings high, on a lattice aligned with the axis.
     requested = dict(r0=r0, h0=aspect * r0, aspect=aspect)
@@ -368,7 +377,7 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     pts = cylinder((0.0, 0.0), r0, h0, dx, name="particle_spacing")
     if quarter:
         pts = pts[(pts[:, 0] > 0) & (pts[:, 1] > 0)]
-    _check_noise(position_noise)
+    _check_noise(position_noise, seed)
     if floor_radius is None:
         floor_radius = 1.4 * float(lube_2004_runout(aspect)) * r0 + 4 * dx
     extent = math.ceil(floor_radius / dx) * dx
@@ -418,9 +427,8 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
                         ("block_length", block_length), ("block_height", block_height),
                         ("wall_height", wall_height), ("width", width)]:
         _positive(name, value)
-    if not (0.0 <= slope < 90.0):
-        raise ParameterError(f"invalid parameter `slope` = {slope}: must be in [0, 90) degrees")
-    _check_noise(position_noise)
+    slope = _checks.in_range("slope", slope, "in [0, 90) (degrees)", lambda s: 0.0 <= s < 90.0)
+    _check_noise(position_noise, seed)
     dx = particle_spacing
     _at_least_two("block_length", block_length, "particle_spacing", dx)
     _at_least_two("block_height", block_height, "particle_spacing", dx)

@@ -17,7 +17,7 @@ __all__ = ["Simulation"]
 
 
 def _points(name: str, a, dim: int) -> np.ndarray:
-    arr = np.ascontiguousarray(a, dtype=np.float64)
+    arr = _checks.real_array(name, a)
     if arr.ndim != 2 or arr.shape[1] != dim:
         raise InputError(f"`{name}` must have shape (N, {dim}), got {arr.shape}")
     return arr
@@ -31,12 +31,12 @@ class Simulation(_core.Simulation):
     dim : {2, 3}, default 2
         Spatial dimension; 2 is plane strain (x horizontal, y vertical).
     particle_spacing : float
-        Initial particle spacing ``dx`` (m); sediment mass is ``rho_0 dx^dim``, wall
-        particles have volume ``dx^dim``.
+        Initial particle spacing ``dx`` (m), in [1e-6, 1e4]; sediment mass is
+        ``rho_0 dx^dim``, wall particles have volume ``dx^dim``.
     smoothing_length : float, optional
         Smoothing length ``h`` (m), default ``1.5 dx``; the kernel support is ``2h``.
     gravity : sequence of float, optional
-        Gravity (m/s^2), default ``-9.81`` along the last axis.
+        Gravity (m/s^2), default ``-9.81`` along the last axis; of length at most 1e6.
     cfl : float, default 0.2
         CFL number ``alpha`` of ``dt = alpha h / c_v``, ``c_v = sqrt(E / rho_0)``.
     dt : float, optional
@@ -135,8 +135,13 @@ class Simulation(_core.Simulation):
             domain = (_checks.vector("domain lower", lower, dim, "m"),
                       _checks.vector("domain upper", upper, dim, "m"))
         if symmetry_planes is not None:
+            try:
+                given = list(symmetry_planes)
+            except TypeError:
+                raise _checks.error("symmetry_planes", symmetry_planes,
+                                    "a sequence of (axis, position) pairs") from None
             planes = []
-            for plane in symmetry_planes:
+            for plane in given:
                 axis, position = _checks.pair("symmetry_planes", plane,
                                               "a sequence of (axis, position) pairs")
                 planes.append((_checks.count("symmetry_planes axis", axis, 0, "an axis",
@@ -206,7 +211,7 @@ class Simulation(_core.Simulation):
         pos = _points("positions", positions, self.dim)
         if isinstance(initial_stress, str):
             return self._add_sediment(pos, material, initial_stress)
-        stress = np.asarray(initial_stress, dtype=np.float64)
+        stress = _checks.real_array("initial_stress", initial_stress)
         if stress.shape == (3, 3):
             stress = np.broadcast_to(stress, (len(pos), 3, 3))
         if stress.shape != (len(pos), 3, 3):
@@ -244,8 +249,8 @@ class Simulation(_core.Simulation):
             times, disp = motion
         except (TypeError, ValueError):
             raise InputError("`motion` must be None or a (times, displacements) pair") from None
-        times = np.ascontiguousarray(times, dtype=np.float64)
-        disp = np.ascontiguousarray(disp, dtype=np.float64)
+        times = _checks.real_array("motion times", times)
+        disp = _checks.real_array("motion displacements", disp)
         if times.ndim != 1 or disp.shape != (times.size, self.dim):
             raise InputError(
                 f"`motion` must be (times of shape (K,), displacements of shape (K, "

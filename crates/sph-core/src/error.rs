@@ -22,8 +22,10 @@ pub enum SphError {
     #[error("invalid input: {0}")]
     InvalidInput(String),
     /// The time step asked for is larger than the stable limit.
-    #[error("time step dt = {requested:.6e} s exceeds the safe limit {limit:.6e} s (CFL alpha = {alpha:.4}){note}; pass a smaller dt or cfl, or allow_large_dt=True")]
+    #[error("time step dt = {requested:.6e} s (from `{parameter}`) exceeds the safe limit {limit:.6e} s (CFL alpha = {alpha:.4e}){note}; pass a smaller dt or cfl, or allow_large_dt=True")]
     TimeStepTooLarge {
+        /// The parameter that set the time step: `dt`, or `cfl` where no `dt` was given.
+        parameter: &'static str,
         /// The requested time step (s).
         requested: f64,
         /// The stable limit (s).

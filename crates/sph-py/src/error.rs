@@ -36,12 +36,13 @@ pub fn to_py_err(e: SphError) -> PyErr {
                     exc.setattr("allowed", *allowed)?;
                 }
                 SphError::TimeStepTooLarge {
+                    parameter,
                     requested,
                     limit,
                     alpha,
                     ..
                 } => {
-                    exc.setattr("parameter", "dt")?;
+                    exc.setattr("parameter", *parameter)?;
                     exc.setattr("value", *requested)?;
                     exc.setattr("limit", *limit)?;
                     exc.setattr("cfl", *alpha)?;

@@ -233,13 +233,13 @@ impl DruckerPrager {
     pub fn elastic_state_from_stress(&self, tau: &Mat3, plane_strain: bool) -> Result<Mat3> {
         if !tau.iter().all(|x| x.is_finite()) {
             return Err(SphError::InvalidInput(
-                "the initial stress has a non-finite entry".into(),
+                "the stress `tau` has a non-finite entry".into(),
             ));
         }
         let asymmetry = (tau - tau.transpose()).norm();
         if asymmetry > 1e-10 * tau.norm() {
             return Err(SphError::InvalidInput(format!(
-                "the initial stress must be symmetric, got a skew part of norm {asymmetry:e} Pa \
+                "the stress `tau` must be symmetric, got a skew part of norm {asymmetry:e} Pa \
                  (the stress's own norm is {:e} Pa)",
                 tau.norm()
             )));

@@ -80,6 +80,14 @@ pub const MAX_START_PACKING: Real = 1.25;
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
 
+/// The range of `particle_spacing` (m): a micrometre to ten kilometres. Far outside
+/// it the masses `rho_0 dx^D` and the kernel's `1 / h^D` leave the floating-point range.
+pub const MIN_PARTICLE_SPACING: Real = 1e-6;
+/// See [`MIN_PARTICLE_SPACING`].
+pub const MAX_PARTICLE_SPACING: Real = 1e4;
+/// The largest gravity accepted (m/s^2): a centrifuge's is some 1e3.
+pub const MAX_GRAVITY: Real = 1e6;
+
 /// Below this density ratio `rho / rho_0` an unstable particle's diagnosis points to
 /// [`Config::min_density_ratio`].
 const DILATED_DENSITY_RATIO: Real = 0.25;
@@ -189,8 +197,9 @@ impl<const D: usize> Config<D> {
         check(
             "particle_spacing",
             self.particle_spacing,
-            self.particle_spacing > 0.0,
-            "> 0 (m)",
+            (MIN_PARTICLE_SPACING..=MAX_PARTICLE_SPACING).contains(&self.particle_spacing),
+            // The bounds, spelled out for the message.
+            "in [1e-6, 1e4] (m): a micrometre to ten kilometres",
         )?;
         check(
             "smoothing_length",
@@ -209,6 +218,13 @@ impl<const D: usize> Config<D> {
         for g in self.gravity.iter() {
             check("gravity", *g, true, "finite (m/s^2)")?;
         }
+        let g = self.gravity.norm();
+        check(
+            "gravity",
+            g,
+            g <= MAX_GRAVITY,
+            "a vector of length at most 1e6 (m/s^2)",
+        )?;
         if let Some(dt) = self.dt {
             check("dt", dt, dt > 0.0, "> 0 (s)")?;
         }
@@ -674,6 +690,13 @@ impl<const D: usize> Simulation<D> {
         }
         let h = self.config.smoothing_length;
         let dt = self.config.dt.unwrap_or(self.config.cfl * h / cv);
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(SphError::InvalidInput(format!(
+                "the time step {dt:e} s is not a positive, finite number (smoothing length \
+                 {h:e} m, largest elastic wave speed sqrt(E / rho_0) = {cv:e} m/s): a \
+                 material's density or Young's modulus is out of any physical range"
+            )));
+        }
         let reference = DruckerPrager::pressure_wave_ratio_at(SAFE_CFL_POISSON_RATIO);
         let limit = self
             .materials
@@ -687,6 +710,11 @@ impl<const D: usize> Simulation<D> {
         } else {
             let alpha = limit * cv / h;
             Err(SphError::TimeStepTooLarge {
+                parameter: if self.config.dt.is_some() {
+                    "dt"
+                } else {
+                    "cfl"
+                },
                 requested: dt,
                 limit,
                 alpha,
@@ -802,6 +830,8 @@ impl<const D: usize> Simulation<D> {
             self.insertion_index.push(id);
             self.slot.push(id);
         }
+        // The wall forces of earlier accelerations belong to the scene before this block.
+        self.wall_force.clear();
         self.prepared = false;
         Ok(first)
     }
@@ -856,6 +886,8 @@ impl<const D: usize> Simulation<D> {
             w.mirrored_displacement.push(VecD::<D>::zeros());
             w.shepard.push(0.0);
         }
+        // The wall forces of earlier accelerations belong to the scene before this group.
+        self.wall_force.clear();
         self.prepared = false;
         Ok(group)
     }
@@ -905,6 +937,12 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Sets the sediment velocities (m/s), for example an initial perturbation.
+    ///
+    /// Before the first step the first accelerations are formed anew from them (with the
+    /// artificial viscosity they depend on the velocities). After a step, the
+    /// accelerations that the last step formed drive the next one as they are, their
+    /// viscous terms from the velocities before: the new velocities enter the
+    /// accelerations from the step after.
     pub fn set_velocities(&mut self, velocities: &[VecD<D>]) -> Result<()> {
         if velocities.len() != self.sediment.len() {
             return Err(SphError::InvalidInput(format!(
@@ -915,6 +953,9 @@ impl<const D: usize> Simulation<D> {
         }
         check_positions("velocities", velocities)?;
         self.sediment.velocity = self.in_storage_order(velocities);
+        if self.step_count == 0 {
+            self.prepared = false;
+        }
         Ok(())
     }
 
