@@ -689,6 +689,10 @@ def test_a_stress_given_to_the_material_is_named_tau():
         material.elastic_state_from_stress(np.full((3, 3), np.nan))
     with pytest.raises(InputError, match="`tau`"):
         material.elastic_state_from_stress(np.array([[0.0, 1.0, 0.0], [0.0] * 3, [0.0] * 3]))
+    for match in ("plane_strain", "mohr_coulomb"):
+        with pytest.raises(InputError, match="`tau` must be symmetric"):
+            granusph.DruckerPrager(**SAND, match=match).yield_function(
+                np.array([[-1e5, 1e3, 0.0], [0.0, -1e5, 0.0], [0.0, 0.0, -1e5]]))
 
 
 # ---- Magnitudes outside any physical range -------------------------------------------
@@ -720,3 +724,21 @@ def test_a_time_step_that_is_not_a_positive_number_is_refused_before_stepping():
     with pytest.raises(InputError, match="time step"):
         sim.step(3)
     assert sim.step_count == 0 and sim.time == 0.0
+
+
+def test_positions_in_millimetres_against_a_spacing_in_metres_are_refused_before_the_build():
+    """400 particles in each cell of side particle_spacing: refused before the neighbour
+    lists are built (they would hold every pair of the scene), naming the particle."""
+    sim = granusph.Simulation(2, particle_spacing=0.02)
+    sim.add_wall(scenes.floor(-1.0, 1.0, 0.02, layers=3))
+    sim.add_sediment(scenes.block([0.0, 0.0], [200.0, 200.0], 1.0) * 1e-3,
+                     granusph.DruckerPrager(**SAND))
+    with pytest.raises(InputError, match="sediment particle 0 shares a cell .* with 399 others"
+                                         ".*millimetres"):
+        sim.step()
+    walls = granusph.Simulation(2, particle_spacing=0.02)
+    walls.add_wall(scenes.floor(-1.0, 1.0, 0.02, layers=3) * 1e-3)
+    walls.add_sediment(scenes.block([0.0, 0.0], [0.2, 0.2], 0.02),
+                       granusph.DruckerPrager(**SAND))
+    with pytest.raises(InputError, match="wall particle"):
+        walls.step()

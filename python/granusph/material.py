@@ -184,6 +184,10 @@ class DruckerPrager(_core.DruckerPrager):
         sin(phi) - 2 c cos(phi)`` of the ordered principal stresses. Admissible states
         have ``F <= 0``."""
         arr, single = _as_stack("tau", tau)
+        skew = np.abs(arr - arr.transpose(0, 2, 1)).max(initial=0.0)
+        if skew > 1e-10 * np.abs(arr).max(initial=0.0):
+            raise InputError(f"`tau` must be symmetric (a stress), got a skew part of up to "
+                             f"{skew:g} Pa")
         values = self._yield_function(arr)
         return float(values[0]) if single else values
 

@@ -140,7 +140,7 @@ fn timed_on_threads<T: Send>(
     })
 }
 
-/// Runs the probe's arithmetic, `iterations` rounds of [`CHAINS`] multiply-adds, on each
+/// Runs the probe's arithmetic, `iterations` rounds of `CHAINS` multiply-adds, on each
 /// of `threads` threads at once (the calling thread and `threads - 1` others, released
 /// together), and returns the wall time in seconds from their release to the last one's
 /// end. On a machine that gives every thread a core of its own, the time is that of one

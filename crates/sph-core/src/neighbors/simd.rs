@@ -45,7 +45,7 @@ pub enum SimdLevel {
 }
 
 /// The level the paths use: the processor's, capped by `GRANUSPH_SIMD` (read once per
-/// process; [`environment_cap`]) and by [`set_simd_cap`].
+/// process; `environment_cap`) and by [`set_simd_cap`].
 pub fn simd_level() -> SimdLevel {
     use std::sync::OnceLock;
     static DETECTED: OnceLock<SimdLevel> = OnceLock::new();

@@ -77,6 +77,12 @@ pub const MIN_START_SPACING: Real = 0.01;
 /// 0.88 of the spacing 1.29.
 pub const MAX_START_PACKING: Real = 1.25;
 
+/// The most sediment (or wall) particles one cell of side `particle_spacing` may hold
+/// at the start, per axis: `4^D` in all, where a lattice of that spacing puts one (a
+/// hexagonal packing and a flow's positions two or three). Checked before the neighbour
+/// lists are built, against positions in other units than the spacing.
+pub const MAX_START_CELL_COUNT: usize = 4;
+
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
 

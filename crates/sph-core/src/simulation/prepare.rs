@@ -70,6 +70,9 @@ impl<const D: usize> Simulation<D> {
                 )));
             }
         }
+        if self.step_count == 0 {
+            self.check_cell_counts()?;
+        }
         let pool = self.pool();
         pool.install(|| -> Result<()> {
             self.rebuild_neighbors();
@@ -185,6 +188,38 @@ impl<const D: usize> Simulation<D> {
             .filter(move |&(_, _, r)| r < radius)
     }
 
+    /// Refuses, before the neighbour lists are built, sediment or walls packed so far
+    /// closer than `particle_spacing` that the lists would grow without bound (positions
+    /// in millimetres against a spacing in metres put the whole scene in a few cells).
+    /// The kernel-sum check after the build catches milder overpacking.
+    fn check_cell_counts(&self) -> Result<()> {
+        let dx = self.config.particle_spacing;
+        let limit = MAX_START_CELL_COUNT.pow(D as u32);
+        let groups = [
+            ("sediment", &self.sediment.position),
+            ("wall", &self.walls.position),
+        ];
+        for (kind, points) in groups {
+            let (first, count) = fullest_cell(points, dx);
+            if count > limit {
+                let id = if kind == "sediment" {
+                    self.insertion_index[first] as usize
+                } else {
+                    first
+                };
+                return Err(SphError::InvalidInput(format!(
+                    "{kind} particle {id} shares a cell of side particle_spacing = {dx:e} m \
+                     with {} others (a lattice of that spacing puts one particle in each \
+                     cell; more than {limit} are refused): the positions are packed far \
+                     closer than particle_spacing. Are they in other units than \
+                     particle_spacing (millimetres against metres)?",
+                    count - 1
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// The sediment particle of the largest kernel sum `sum_j V_j W_ij` (itself, its
     /// sediment neighbours and their images; no walls) at the current positions, the
     /// lowest insertion index among equals, with that sum (storage index).
@@ -242,4 +277,19 @@ impl<const D: usize> Simulation<D> {
     pub(super) fn first_inside_wall(&self) -> Option<(usize, usize, Real)> {
         (0..self.sediment.len()).find_map(|i| self.wall_too_close(i).map(|(w, r)| (i, w, r)))
     }
+}
+
+/// The fullest cell of side `dx` among `points`: the lowest index in it and its count
+/// (the lowest such index among equally full cells; `(0, 0)` without points).
+fn fullest_cell<const D: usize>(points: &[VecD<D>], dx: Real) -> (usize, usize) {
+    let mut cells: HashMap<[i64; D], (usize, usize)> = HashMap::new();
+    for (i, x) in points.iter().enumerate() {
+        let key = std::array::from_fn(|k| (x[k] / dx).floor() as i64);
+        let cell = cells.entry(key).or_insert((i, 0));
+        cell.1 += 1;
+    }
+    cells
+        .into_values()
+        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)))
+        .unwrap_or((0, 0))
 }
