@@ -38,6 +38,14 @@ def main(argv=None):
     parser.add_argument("--case", nargs=3, type=int, action="append",
                         metavar=("DIM", "N", "THREADS"))
     args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"argument --repeats: {args.repeats} must be >= 1")
+    if not args.seconds > 0:
+        parser.error(f"argument --seconds: {args.seconds} must be > 0")
+    for dim, n, threads in args.case or []:
+        if dim not in (2, 3) or n < 1 or threads < 1:
+            parser.error(f"argument --case: {dim} {n} {threads} must be a dimension (2 or 3), "
+                         "a particle count and a thread count (>= 1)")
     cases = [tuple(c) for c in args.case] if args.case else DEFAULT_CASES
     print(f"{'dim':>3} {'particles':>9} {'threads':>7} {'before p-steps/s':>16} "
           f"{'after p-steps/s':>15} {'after/before':>12} {'KiB/p before':>12} {'after':>6}")

@@ -151,7 +151,10 @@ PYSPH_TAYLOR_BAR = textwrap.dedent(r'''
         t0 = time.perf_counter()
         app.run(["--openmp", "--disable-output", "-q", "--max-steps", str(k), "-d", out])
         wall = time.perf_counter() - t0
-        n = sum(pa.get_number_of_particles() for pa in app.particles)
+        # The deformable bar only, as granusph counts its sediment and not its walls (the
+        # rigid plate it strikes is the example's other array).
+        solid = [pa for pa in app.particles if pa.name == "bar"] or app.particles
+        n = sum(pa.get_number_of_particles() for pa in solid)
         return n, wall
 
     run(2)  # compiles the generated extension once
@@ -190,6 +193,9 @@ def run_peer(python, script: str, args, threads: int, timeout: float, workdir: p
         tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
         return None, tail[0][:200]
     row = json.loads(done.stdout.strip().splitlines()[-1])
+    if not row["seconds"] > 0:
+        return None, (f"the run of {2 * row['steps']} steps took no longer than that of "
+                      f"{row['steps']} ({row['seconds']:.3g} s): raise --steps")
     row["particle_steps_per_s"] = row["particles"] * row["steps"] / row["seconds"]
     return row, None
 
@@ -208,6 +214,9 @@ def run_granusph(n_target: int, threads: int, steps: int) -> dict:
 
     n, t1 = run(steps)
     _, t2 = run(2 * steps)
+    if not t2 > t1:
+        raise SystemExit(f"granusph: the run of {2 * steps} steps took no longer than that of "
+                         f"{steps}: raise --steps")
     return dict(particles=n, steps=steps, seconds=t2 - t1,
                 particle_steps_per_s=n * steps / (t2 - t1))
 
@@ -222,6 +231,13 @@ def main(argv=None):
     parser.add_argument("--timeout", type=float, default=1800.0, help="per peer run (s)")
     parser.add_argument("--output", default="granusph-peers.json")
     args = parser.parse_args(argv)
+    if args.threads < 1 or args.steps < 1 or not args.timeout > 0 or min(args.sizes) < 4:
+        parser.error("--threads and --steps must be >= 1, --timeout > 0 and --sizes >= 4")
+    try:
+        with open(args.output, "a"):
+            pass
+    except OSError as e:
+        parser.error(f"argument --output: cannot write {args.output!r} ({e.strerror})")
     env = pathlib.Path(args.env).resolve()
     python = ensure_env(env)
     rows = []

@@ -30,9 +30,12 @@ def main(argv=None):
                         "1.1 KiB a particle more, a step about 1.1x faster, the same result)")
     args = parser.parse_args(argv)
     options = {"store_kernel_gradients": True} if args.store_kernel_gradients else {}
-    r = validation.run_column_3d(args.aspect, args.friction_angle, particle_spacing=args.dx,
-                                 match=args.match, threads=args.threads, until=args.until,
-                                 **options)
+    try:
+        r = validation.run_column_3d(args.aspect, args.friction_angle, particle_spacing=args.dx,
+                                     match=args.match, threads=args.threads, until=args.until,
+                                     **options)
+    except granusph.ParameterError as e:
+        parser.error(str(e))
     print(f"axisymmetric collapse: a = {args.aspect}, phi = {args.friction_angle} deg, "
           f"match = {r['match']}, dx = {args.dx} m (quarter cylinder)")
     print(f"{'particles':>10} {'steps':>8} {'wall (s)':>9} {'threads':>7} {'p-steps/s':>10}")

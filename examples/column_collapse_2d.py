@@ -52,11 +52,19 @@ def main(argv=None):
                         help="end time (s); default 3.5 sqrt(h0/g) + 0.5 s")
     parser.add_argument("--output", default="examples/output", help="folder for the PNG")
     args = parser.parse_args(argv)
+    out = pathlib.Path(args.output)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        parser.error(f"argument --output: cannot create the folder {str(out)!r} ({e.strerror})")
 
     # The seed's d0 (cases.md §1): 0.2 m, 0.4 m for a = 0.5.
-    sim = scenes.column_collapse(aspect=args.aspect, friction_angle=args.friction_angle,
-                                 d0=0.4 if args.aspect == 0.5 else 0.2,
-                                 particle_spacing=args.dx, threads=args.threads)
+    try:
+        sim = scenes.column_collapse(aspect=args.aspect, friction_angle=args.friction_angle,
+                                     d0=0.4 if args.aspect == 0.5 else 0.2,
+                                     particle_spacing=args.dx, threads=args.threads)
+    except granusph.ParameterError as e:
+        parser.error(str(e))
     d0, h0, aspect = sim.scene["d0"], sim.scene["h0"], sim.scene["aspect"]
     initial = sim.positions
     until = args.until if args.until is not None else 3.5 * np.sqrt(h0 / 9.81) + 0.5
@@ -94,8 +102,6 @@ def main(argv=None):
           f"{abs(height - law_h) / law_h:.1%}")
     print(f"health: escaped {d['escaped']}, inside walls {d['inside_walls']}, "
           f"apex returns {d['apex_returns_total']}, geostatic returns {d['geostatic_returned']}")
-    out = pathlib.Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
     png = out / f"column_collapse_a{args.aspect:g}.png"
     plot(initial, sim, png)
     print(f"wrote {png}")

@@ -9,8 +9,9 @@ Run: python3 examples/flume_impact.py [--friction-angle 35] [--dx 0.01] [--durat
 
 import argparse
 import pathlib
+import sys
 
-from granusph import validation
+from granusph import ParameterError, validation
 
 
 def main(argv=None):
@@ -23,11 +24,16 @@ def main(argv=None):
     parser.add_argument("--output", default="examples/output", help="folder for the PNGs")
     args = parser.parse_args(argv)
     shots = [t for t in (0.5, 1.0, 2.0, 3.0) if t <= args.duration]
-    results = validation.run_suite(
-        [dict(kind="flume", friction_angle=args.friction_angle, particle_spacing=args.dx,
-              duration=args.duration, slope=args.slope, snapshots=shots)],
-        pathlib.Path(args.output) / "flume", threads=args.threads, echo=lambda *_: None)
+    try:
+        results = validation.run_suite(
+            [dict(kind="flume", friction_angle=args.friction_angle, particle_spacing=args.dx,
+                  duration=args.duration, slope=args.slope, snapshots=shots)],
+            pathlib.Path(args.output) / "flume", threads=args.threads, echo=lambda *_: None)
+    except ParameterError as e:
+        parser.error(str(e))
     r = results[0]
+    if "failed" in r:
+        sys.exit(f"flume: the run failed, also with the rerun's options: {r['failed']}")
     print(f"flume: phi = {args.friction_angle} deg, slope = {args.slope} deg, dx = {args.dx} m, "
           f"{r['particles']} particles, {r['steps']} steps, {r['wall_time_s']:.1f} s, "
           f"{r['particle_steps_per_s']:.3e} particle-steps/s")

@@ -20,6 +20,13 @@ def main(argv=None):
     parser.add_argument("--output", default="examples/output", help="folder for the PNG")
     parser.add_argument("--increments", type=int, default=100)
     args = parser.parse_args(argv)
+    out = pathlib.Path(args.output)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        parser.error(f"argument --output: cannot create the folder {str(out)!r} ({e.strerror})")
+    if args.increments < 1:
+        parser.error(f"argument --increments: {args.increments} must be >= 1")
 
     phi = 37.0
     sand = granusph.DruckerPrager(
@@ -39,8 +46,6 @@ def main(argv=None):
     peak = path.stress_ratio.max()
     print(f"peak q/p' = {peak:.6f}, Drucker–Prager strength 6 sin(phi)/(3 - sin(phi)) = "
           f"{law:.6f}, relative error {abs(peak - law) / law:.2e}")
-    out = pathlib.Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
     fig = path.plot()
     fig.savefig(out / "triaxial_stress_path.png", dpi=120)
     print(f"wrote {out / 'triaxial_stress_path.png'}")

@@ -14,7 +14,7 @@ Run: python3 examples/time_step_ensemble.py [--members 200] [--dx 0.02] [--proce
 import argparse
 import os
 
-from granusph import validation
+from granusph import ParameterError, validation
 
 LABELS = dict(runout="runout (d0)", height="height (d0)",
               mass_extent_90="90% of the mass within (d0)",
@@ -33,10 +33,13 @@ def main(argv=None):
     parser.add_argument("--processes", type=int, default=os.cpu_count() or 1,
                         help="members run side by side, one thread each")
     args = parser.parse_args(argv)
-    r = validation.time_step_ensemble(args.members, aspect=args.aspect,
-                                      particle_spacing=args.dx, cfls=args.cfl,
-                                      until=args.until, processes=args.processes,
-                                      threads=1)
+    try:
+        r = validation.time_step_ensemble(args.members, aspect=args.aspect,
+                                          particle_spacing=args.dx, cfls=args.cfl,
+                                          until=args.until, processes=args.processes,
+                                          threads=1)
+    except ParameterError as e:
+        parser.error(str(e))
     a, b = r["cfls"]
     print(f"a = {args.aspect:g} half column, dx = {args.dx:g} m, {args.members} members "
           f"a time step (starts moved by up to {validation.ENSEMBLE_NOISE:g} dx)")

@@ -90,3 +90,21 @@ def test_time_step_ensemble_example(capsys):
     assert f"| runout (d0) | {a:.4f} |" in out and f"| {b:.4f} |" in out
     assert f"{100 * change['relative']:+.2f}% | {100 * change['standard_error']:.2f}% |" in out
     assert "2 members a time step" in out
+
+
+@pytest.mark.parametrize("name,args", [
+    ("column_collapse_2d", ["--dx", "-0.05"]),
+    ("column_collapse_2d", ["--output", __file__]),
+    ("material_point", ["--output", __file__]),
+    ("material_point", ["--increments", "0"]),
+    ("axisymmetric_collapse_3d", ["--dx", "0"]),
+    ("flume_impact", ["--duration", "0.01", "--dx", "0.04"]),
+    ("time_step_ensemble", ["--members", "1"]),
+])
+def test_examples_refuse_bad_arguments_as_usage_errors(name, args, capsys):
+    """A bad argument is a usage error (exit status 2, the parameter named) before any
+    run, not a traceback after it."""
+    with pytest.raises(SystemExit) as info:
+        load(name).main(args)
+    assert info.value.code == 2
+    assert "error:" in capsys.readouterr().err

@@ -285,6 +285,11 @@ def test_python_dash_m_granusph_runs_the_command_line():
     (["granusph", "validate", "--output", "/proc/no-such-folder"], "`output`"),
     (["granusph.benchmark", "--threads"], "--threads"),
     (["granusph.benchmark", "--seconds", "0"], "--seconds"),
+    (["granusph", "validate", "--output", ""], "`output`"),
+    (["granusph", "bench", "--output", ""], "--output"),
+    (["granusph", "bench", "--sizes", "5000"], "granusph bench: error: argument --sizes"),
+    (["granusph.benchmark", "--case", "7", "100", "1"], "dimension 7"),
+    (["granusph.benchmark", "--case", "2", "-5", "1"], "particle count"),
 ])
 def test_command_line_refuses_bad_arguments_before_any_work(args, text):
     done = run_module(*args)

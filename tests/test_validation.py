@@ -402,9 +402,67 @@ def test_a_case_that_stops_unstable_is_rerun_with_options_and_marked(tmp_path, m
     monkeypatch.setattr(validation, "run_flume", always_unstable)
     for options in (dict(artificial_viscosity=(0.1, 0.0)), dict(wall_contact=0.5)):
         tries.clear()
-        with pytest.raises(granusph.InstabilityError, match="unstable anyway"):
-            validation.run_suite([dict(case, **options)], tmp_path, echo=lambda *_: None)
+        results = validation.run_suite([dict(case, **options)], tmp_path, echo=lambda *_: None)
         assert len(tries) == 1, tries
+        assert "unstable anyway" in results[0]["failed"]
+
+
+def test_a_case_that_fails_is_recorded_and_the_suite_goes_on(tmp_path, monkeypatch):
+    """A case that stops unstable also with the rerun's options is recorded as failed,
+    the cases after it still run, the results are on disk after every case, and
+    `granusph validate` exits with 1."""
+    def always_unstable(*args, **kw):
+        raise granusph.InstabilityError("simulation went unstable at step 9, particle 4")
+
+    written = []
+    real_write = validation._write_results
+
+    def watch(out, results):
+        written.append(len(results))
+        real_write(out, results)
+
+    monkeypatch.setattr(validation, "run_flume", always_unstable)
+    monkeypatch.setattr(validation, "_write_results", watch)
+    monkeypatch.setattr(validation, "quick_cases", lambda: [
+        dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.05),
+        dict(kind="column_2d", aspect=1.0, particle_spacing=0.04, until=0.1),
+    ])
+    from granusph import cli
+
+    assert cli.main(["validate", "--output", str(tmp_path)]) == 1
+    assert written == [1, 2]
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert "step 9, particle 4" in data[0]["failed"] and data[0]["case"] == "flume"
+    assert data[1]["case"] == "column_2d" and "failed" not in data[1]
+    md = (tmp_path / "results.md").read_text()
+    assert "Failed" in md and "step 9, particle 4" in md and "| column_2d |" in md
+
+
+def test_an_ensemble_member_that_stops_unstable_is_rerun_and_the_ensemble_marked(monkeypatch):
+    """Ensemble members go through the suite's rerun: the member that stops unstable is run
+    again with RERUN_OPTIONS, and the pooled result names it."""
+    real = validation.run_column_2d
+
+    def second_unstable(*args, **kw):
+        if kw.get("seed") == 2 and "wall_contact" not in kw:
+            raise granusph.InstabilityError("simulation went unstable at step 5, particle 1")
+        return real(*args, **kw)
+
+    monkeypatch.setitem(validation._COLUMN_RUNNERS, "column_2d", second_unstable)
+    r = validation.run_ensemble("column_2d", 2, aspect=1.0, particle_spacing=0.04, until=0.1)
+    rerun = r["rerun_with_options"]
+    assert rerun["options"] == validation.RERUN_OPTIONS
+    assert "[2]" in rerun["reason"] and "step 5, particle 1" in rerun["reason"]
+
+
+def test_an_ensemble_is_scored_at_the_aspect_it_built():
+    """a = 1.5 at dx = 0.04 m builds a column 8 spacings high on 5 wide, a = 1.6: the
+    ensemble's laws and errors are those of 1.6, as a single run's are."""
+    r = validation.run_ensemble("column_2d", 2, aspect=1.5, particle_spacing=0.04, until=0.1)
+    assert r["aspect"] == 1.5 and r["aspect_built"] == pytest.approx(1.6)
+    assert r["runout_law"] == pytest.approx(float(scenes.lube_2005_runout(1.6)))
+    assert r["height_law"] == pytest.approx(float(scenes.lube_2005_height(1.6)))
+    assert r["runout_error"] == pytest.approx(validation.score_runout_2d(1.6, r["runout"]))
 
 
 def test_a_particle_crossing_a_symmetry_plane_is_replaced_by_its_image():

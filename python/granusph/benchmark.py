@@ -276,8 +276,8 @@ def _sizes(quick: bool):
     return [(2, n) for n in two] + [(3, n) for n in three]
 
 
-def main(argv=None) -> list:
-    parser = argparse.ArgumentParser(description="granusph throughput benchmark")
+def main(argv=None, prog=None) -> list:
+    parser = argparse.ArgumentParser(prog=prog, description="granusph throughput benchmark")
     parser.add_argument("--quick", action="store_true", help="small sizes only")
     parser.add_argument("--threads", type=int, nargs="*", default=[1, 2])
     parser.add_argument("--seconds", type=float, default=1.0, help="wall time per repeat")
@@ -305,7 +305,21 @@ def main(argv=None) -> list:
         parser.error(f"argument --threads: {bad[0]} is not a thread count, must be in [1, 1024]")
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         parser.error(f"argument --seconds: {args.seconds} must be > 0 (wall time per repeat)")
+    if args.sizes is not None:
+        known = sorted({n for _, n in _sizes(args.quick)})
+        unknown = [n for n in args.sizes if n not in known]
+        if unknown:
+            parser.error(f"argument --sizes: {unknown[0]} is not one of the table's particle "
+                         f"counts {known}")
+    if args.case:
+        dim, n, _ = args.case
+        if dim not in (2, 3):
+            parser.error(f"argument --case: dimension {dim} must be 2 or 3")
+        if n < 1:
+            parser.error(f"argument --case: {n} is not a particle count, must be >= 1")
     if not args.case:
+        if not args.output.strip():
+            parser.error("argument --output: must name a file")
         folder = os.path.dirname(os.path.abspath(args.output))
         if os.path.isdir(args.output):
             parser.error(f"argument --output: {args.output!r} is a folder; give a file name "

@@ -14,19 +14,27 @@ def _validate(args) -> int:
     cases = validation.full_cases() if args.full else validation.quick_cases()
     print(f"granusph validate: {'full' if args.full else 'quick'} suite, {len(cases)} runs, "
           f"output in {args.output}")
-    validation.run_suite(cases, args.output, threads=args.threads, ensemble=args.ensemble,
-                         processes=args.processes)
+    results = validation.run_suite(cases, args.output, threads=args.threads,
+                                   ensemble=args.ensemble, processes=args.processes)
+    failed = [r for r in results if "failed" in r]
+    if failed:
+        print(f"granusph validate: {len(failed)} of {len(results)} runs failed (stopped "
+              f"unstable; listed in {args.output}/results.md)", file=sys.stderr)
+        return 1
     return 0
 
 
 def _bench(args) -> int:
     from . import benchmark
 
-    benchmark.main(["--output", args.output, "--scaling-rounds", str(args.scaling_rounds)]
+    benchmark.main(["--output", args.output, "--scaling-rounds", str(args.scaling_rounds),
+                    "--seconds", str(args.seconds)]
+                   + (["--sizes", *map(str, args.sizes)] if args.sizes else [])
                    + (["--quick"] if args.quick else [])
                    + (["--no-accuracy"] if args.no_accuracy else [])
                    + (["--store-kernel-gradients"] if args.store_kernel_gradients else [])
-                   + (["--threads", *map(str, args.threads)] if args.threads else []))
+                   + (["--threads", *map(str, args.threads)] if args.threads else []),
+                   prog="granusph bench")
     return 0
 
 
@@ -38,7 +46,9 @@ def main(argv=None) -> int:
     mode.add_argument("--quick", action="store_true", help="coarse subset, minutes (default)")
     mode.add_argument("--full", action="store_true",
                       help="every case at the paper's resolution and the resolution studies")
-    v.add_argument("--output", default="granusph-validation", help="output folder")
+    v.add_argument("--output", default="granusph-validation",
+                   help="output folder (default ./granusph-validation); the exit code is 1 "
+                   "where a run stopped unstable also with the rerun's options")
     v.add_argument("--threads", type=int, default=None)
     v.add_argument("--ensemble", type=int, default=1, metavar="N",
                    help="run each column case N times from starts perturbed by up to 1%% of "
@@ -63,6 +73,10 @@ def main(argv=None) -> int:
                    help="time the 3D cases with Simulation(store_kernel_gradients=True), "
                    "which costs about 1.1 KiB a particle more")
     b.add_argument("--output", default="granusph-bench.json", help="JSON output file")
+    b.add_argument("--seconds", type=float, default=1.0,
+                   help="wall time of each timed repeat (s; default 1)")
+    b.add_argument("--sizes", type=int, nargs="+", metavar="N",
+                   help="only these of the table's particle counts (1000, 10000, ...)")
     b.set_defaults(func=_bench)
     b.add_argument("--threads", type=int, nargs="+", default=None, metavar="T",
                    help="thread counts of the throughput table (default 1 2)")
@@ -86,6 +100,8 @@ def main(argv=None) -> int:
             _output_folder(args.output)
         except ParameterError as e:
             parser.error(str(e))
+    if args.command == "bench" and not args.output.strip():
+        parser.error("argument --output: must name a file")
     return args.func(args)
 
 

@@ -219,8 +219,11 @@ _COLUMN_RUNNERS = dict(column_2d=run_column_2d, column_3d=run_column_3d)
 
 def _ensemble_member(kind: str, seed: int, spec: Dict) -> Dict:
     """One member of an ensemble: the column runner of ``kind`` from the start perturbed
-    with ``seed`` (module level, so that a process pool can run it)."""
-    return _COLUMN_RUNNERS[kind](position_noise=ENSEMBLE_NOISE, seed=seed, **spec)
+    with ``seed``, rerun with :data:`RERUN_OPTIONS` where it stops unstable without
+    options, as a single run of the suite is (module level, so that a process pool can
+    run it)."""
+    return _run_case(_COLUMN_RUNNERS[kind], dict(spec, position_noise=ENSEMBLE_NOISE, seed=seed),
+                     print)
 
 
 def _check_processes(processes) -> None:
@@ -270,8 +273,17 @@ def run_ensemble(kind: str, members: int, *, processes: int = 1, **spec) -> Dict
         out[field] = float(values.mean())
         out[f"{field}_sd"] = float(values.std(ddof=1))
         out[f"{field}_members"] = values.tolist()
-    out.update(_scores(kind, out["aspect"], out["runout"], out["height"],
+    out.update(_scores(kind, out["aspect_built"], out["runout"], out["height"],
                        out["mass_extent_99"]))
+    reran = [k for k, r in zip(seeds, runs) if "rerun_with_options" in r]
+    if reran:
+        first = next(r for r in runs if "rerun_with_options" in r)["rerun_with_options"]
+        out["rerun_with_options"] = dict(
+            options=first["options"],
+            reason=f"members (seeds) {reran} of {members} stopped unstable without them, "
+                   f"the first: {first['reason']}")
+    else:
+        out.pop("rerun_with_options", None)
     out["steps"] = int(round(np.mean([r["steps"] for r in runs])))
     out["particle_steps_per_s"] = float(np.mean([r["particle_steps_per_s"] for r in runs]))
     out["wall_time_s"] = float(sum(r["wall_time_s"] for r in runs))
@@ -415,41 +427,85 @@ def _sd(r: Dict, field: str) -> str:
     return "" if sd is None else f" ± {sd:.3f}"
 
 
+def _law(r: Dict) -> str:
+    """The runout law of a column row: Lube's band between the branches where the case
+    is scored against it (2D, 1.8 < a < 2.8), the law's value otherwise."""
+    band = runout_band_2d(r["aspect_built"]) if r["case"] == "column_2d" else None
+    return f"{r['runout_law']:.3f}" if band is None else f"{band[0]:.3f}–{band[1]:.3f}"
+
+
+def _aspect(r: Dict) -> str:
+    """The aspect ratio built, with the one asked for where they differ."""
+    built, asked = r["aspect_built"], r["aspect"]
+    return f"{built:g}" if built == asked else f"{built:g} (asked {asked:g})"
+
+
+def _health(r: Dict) -> str:
+    """How the run ended: at rest or at its end time, and the grains that left the domain
+    or ended inside a wall, if any."""
+    d = r.get("diagnostics", {})
+    notes = ["at rest" if str(r.get("ended", "")).startswith("at rest") else "end time"]
+    if d.get("escaped"):
+        notes.append(f"{d['escaped']} escaped")
+    if d.get("inside_walls"):
+        notes.append(f"{d['inside_walls']} inside walls")
+    return ", ".join(notes)
+
+
 def _markdown(results: List[Dict]) -> str:
     lines = []
-    cols = [r for r in results if r["case"] in ("column_2d", "column_3d")]
+    done = [r for r in results if "failed" not in r]
+    cols = [r for r in done if r["case"] in ("column_2d", "column_3d")]
     if cols:
-        lines += ["| case | a | phi | match | dx (m) | particles | steps | wall (s) | threads | "
-                  "p-steps/s | runout | law | error | height | law | error | 90% / 99% of mass within | "
-                  "flow: Lode b, mobilised phi |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["Columns: runouts, heights and mass extents in units of d0 (2D) or r0 (3D); "
+                  "the laws are Lube et al. 2005 (2D) and 2004 (3D) at the aspect as built; "
+                  "in the 2D transition band a runout between the branches scores 0. An "
+                  "ensemble's wall time is its members' sum, its particle-steps/s their mean.",
+                  "",
+                  "| case | a | phi | match | dx (m) | particles | steps | wall (s) | threads | "
+                  "p-steps/s | ended | runout | law | error | height | law | error | "
+                  "90% / 99% of mass within | flow: Lode b, mobilised phi |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in cols:
             lines.append(
-                f"| {r['case']} | {r['aspect']:g} | {r['friction_angle']:g} | {r['match']} | "
+                f"| {r['case']} | {_aspect(r)} | {r['friction_angle']:g} | {r['match']} | "
                 f"{r['particle_spacing']:g} | {r['particles']} | {r['steps']} | "
                 f"{r['wall_time_s']:.1f} | {r['threads']} | {r['particle_steps_per_s']:.2e} | "
-                f"{r['runout']:.3f}{_sd(r, 'runout')} | {r['runout_law']:.3f} | "
+                f"{_health(r)} | "
+                f"{r['runout']:.3f}{_sd(r, 'runout')} | {_law(r)} | "
                 f"{r['runout_error']:.1%} | "
                 f"{r['height']:.3f}{_sd(r, 'height')} | {r['height_law']:.3f} | "
                 f"{r['height_error']:.1%} | "
                 f"{r.get('mass_extent_90', float('nan')):.3f} / "
                 f"{r.get('mass_extent_99', float('nan')):.3f} | "
                 f"{_flow(r)} |")
-    fl = [r for r in results if r["case"] == "flume"]
+        thresholds = sorted({r["deposit_threshold"] for r in cols if "deposit_threshold" in r})
+        if thresholds:
+            lines += ["", "Deposit threshold of the runout (a fraction of the interior kernel "
+                      f"sum): {', '.join(f'{x:g}' for x in thresholds)}."]
+    fl = [r for r in done if r["case"] == "flume"]
     if fl:
-        lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | "
-                  "peak force, 50 ms (N) | time of peak (s) | raw peak (N) | peak Eq. 41 (N) | "
-                  "impulse error, sampled | impulse error, steps | wedge particles |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += ["", "| flume phi | dx (m) | particles | steps | wall (s) | p-steps/s | ended | "
+                  "peak force, 50 ms (N) | time of peak (s) | raw peak (N) | "
+                  "raw peak of Eq. 41 (N) | impulse error, sampled | impulse error, steps | "
+                  "wedge particles |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in fl:
             lines.append(
                 f"| {r['friction_angle']:g} | {r['particle_spacing']:g} | {r['particles']} | "
                 f"{r['steps']} | {r['wall_time_s']:.1f} | {r['particle_steps_per_s']:.2e} | "
+                f"{_health(dict(r, ended='end time'))} | "
                 f"{r['peak_force']:.1f} | {r['time_of_peak_s']:.3f} | "
                 f"{r['peak_force_instantaneous']:.1f} | "
                 f"{r['peak_force_eq41']:.1f} | {r['impulse_error']:.2%} | "
                 f"{r.get('impulse_error_exact', float('nan')):.1e} | {r['wedge_particles']} |")
-    reruns = [r for r in results if "rerun_with_options" in r]
+    failed = [r for r in results if "failed" in r]
+    if failed:
+        lines += ["", "Failed (stopped unstable, also with the rerun's options):"]
+        lines += [f"- {r['case']} "
+                  f"{format_options({k: v for k, v in r.items() if k not in ('case', 'failed')})}"
+                  f": {r['failed']}" for r in failed]
+    reruns = [r for r in done if "rerun_with_options" in r]
     if reruns:
         lines += ["", "Rerun with options, after stopping unstable without them:"]
         for r in reruns:
@@ -709,19 +765,19 @@ def format_options(options: Dict) -> str:
     return ", ".join(f"{k}={v}" for k, v in options.items())
 
 
-def _run_case(runner, spec: Dict, threads: Optional[int], echo) -> Dict:
+def _run_case(runner, spec: Dict, echo) -> Dict:
     """``runner(**spec)``; a run without options that stops unstable is rerun with
     :data:`RERUN_OPTIONS`, and the result says so (``rerun_with_options``: the options
     and the diagnosis of the stop). A run that had any of those options, or the
     viscosity, is not retried."""
     try:
-        return runner(threads=threads, **spec)
+        return runner(**spec)
     except InstabilityError as stop:
         if any(k in spec for k in (*RERUN_OPTIONS, "artificial_viscosity")):
             raise
         echo(f"{runner.__name__}({spec}) stopped: {stop}; rerunning it with "
              f"{format_options(RERUN_OPTIONS)}")
-        result = runner(threads=threads, **RERUN_OPTIONS, **spec)
+        result = runner(**RERUN_OPTIONS, **spec)
         result["rerun_with_options"] = dict(options=dict(RERUN_OPTIONS), reason=str(stop))
         return result
 
@@ -729,6 +785,9 @@ def _run_case(runner, spec: Dict, threads: Optional[int], echo) -> Dict:
 def _output_folder(output) -> pathlib.Path:
     """The suite's output folder, created if needed; a :class:`ParameterError` naming
     ``output`` where it cannot be, before any case runs."""
+    if not str(output).strip():
+        raise ParameterError(f"invalid parameter `output` = {str(output)!r}: must name a "
+                             "folder")
     out = pathlib.Path(output)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -748,9 +807,11 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
     ``results.json``, ``results.md`` and the plots into ``output``. With ``ensemble``
     N >= 2 each column case is an ensemble of N perturbed runs (:func:`run_ensemble`,
     its members in ``processes`` worker processes) and reports means with their one-run
-    standard deviations; the flume runs once. A single run that stops unstable is run
-    again with :data:`RERUN_OPTIONS` and marked (``rerun_with_options``, and a note
-    under the tables of ``results.md``)."""
+    standard deviations; the flume runs once. A run that stops unstable is run again
+    with :data:`RERUN_OPTIONS` and marked (``rerun_with_options``, and a note under the
+    tables of ``results.md``). A case that still stops unstable is recorded with
+    ``failed`` (the diagnosis) in place of its results, and the suite goes on; ``results.json`` and ``results.md`` are written after every case, so
+    a suite stopped part way keeps what it ran."""
     if not (isinstance(ensemble, int) and ensemble >= 1):
         raise ParameterError(f"invalid parameter `ensemble` = {ensemble!r}: must be an "
                              "integer >= 1")
@@ -762,15 +823,21 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
         spec = dict(spec)
         kind = spec.pop("kind")
         study = spec.pop("study", None)
-        if ensemble > 1 and kind != "flume":
-            result = run_ensemble(kind, ensemble, processes=processes, threads=threads,
-                                  **spec)
-        else:
-            result = _run_case(runners[kind], spec, threads, echo)
+        try:
+            if ensemble > 1 and kind != "flume":
+                result = run_ensemble(kind, ensemble, processes=processes, threads=threads,
+                                      **spec)
+            else:
+                result = _run_case(runners[kind], dict(spec, threads=threads), echo)
+        except InstabilityError as e:
+            result = dict(case=kind, **spec, failed=f"{type(e).__name__}: {e}")
         if study:
             result["study"] = study
         results.append(result)
-        if kind == "flume":
+        _write_results(out, results)
+        if "failed" in result:
+            echo(f"{kind} {format_options(spec)}: FAILED, {result['failed']}")
+        elif kind == "flume":
             echo(f"flume phi={result['friction_angle']:g} dx={result['particle_spacing']:g}: "
                  f"peak {result['peak_force']:.1f} N at {result['time_of_peak_s']:.3f} s, "
                  f"impulse error {result['impulse_error']:.2%}, {result['wall_time_s']:.1f} s")
@@ -782,9 +849,12 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
                  f"(law {result['runout_law']:.3f}, {result['runout_error']:.1%}), height "
                  f"{result['height']:.3f} (law {result['height_law']:.3f}, "
                  f"{result['height_error']:.1%}), {result['wall_time_s']:.1f} s")
-    (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
-    (out / "results.md").write_text(_markdown(results))
-    for name in _plots(results, out):
+    for name in _plots([r for r in results if "failed" not in r], out):
         echo(f"wrote {out / name}")
     echo(f"wrote {out / 'results.json'} and {out / 'results.md'}")
     return results
+
+
+def _write_results(out: pathlib.Path, results: List[Dict]) -> None:
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
+    (out / "results.md").write_text(_markdown(results))
