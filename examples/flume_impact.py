@@ -40,8 +40,9 @@ def main(argv=None):
     print(f"peak force (50 ms) = {r['peak_force']:.1f} N at t = {r['time_of_peak_s']:.3f} s; "
           f"raw peak {r['peak_force_instantaneous']:.1f} N; Eq. 41 peak "
           f"{r['peak_force_eq41']:.1f} N")
-    print(f"impulse balance error {r['impulse_error']:.2%}; {r['wedge_particles']} particles "
-          f"at rest against the wall")
+    print(f"impulse balance error {r['impulse_error']:.2%}; static wedge: "
+          f"{r['wedge_particles_at_peak']} particles at rest against the wall at the peak, "
+          f"{r['wedge_particles']} at the end")
     if "rerun_with_options" in r:
         rerun = r["rerun_with_options"]
         print(f"run with {validation.format_options(rerun['options'])}: without them the "

@@ -78,6 +78,8 @@ def test_flume_example(tmp_path, capsys):
     out = capsys.readouterr().out
     assert re.search(r"peak force \(50 ms\) = [0-9.]+ N", out)
     assert f"{r['impulse_error']:.2%}" in out
+    assert (f"{r['wedge_particles_at_peak']} particles at rest against the wall at the peak, "
+            f"{r['wedge_particles']} at the end") in out
     assert (tmp_path / "flume" / "flume_force.png").exists()
 
 

@@ -274,6 +274,41 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
     assert "| column_2d | 1 | 37 |" in (tmp_path / "results.md").read_text()
     for name in ("runout_height_2d.png", "flume_force.png", "flume_snapshots.png"):
         assert (tmp_path / name).stat().st_size > 5000
+    flume = data[1]
+    assert len(flume["wedge_particles_series"]) == len(flume["time"])
+    assert flume["wedge_particles"] == flume["wedge_particles_series"][-1]
+    criteria = json.loads((tmp_path / "criteria.json").read_text())
+    assert [c["criterion"] for c in criteria] == ["static wedge grows after the peak",
+                                                  "impulse balance (sampled)"]
+    assert "What cases.md §3 says must hold" in (tmp_path / "results.md").read_text()
+
+
+def test_flume_criteria_are_those_of_cases_md():
+    """The spread of the peak across friction angles at one spacing, its change with four
+    times the particles at one angle, and per run the wedge's growth and the impulse
+    balance, each against its target."""
+    def run(phi, dx, peak, at_peak=10, end=30, impulse=0.01):
+        return dict(case="flume", friction_angle=phi, particle_spacing=dx, slope=45.0,
+                    peak_force=peak, wedge_particles_at_peak=at_peak, wedge_particles=end,
+                    impulse_error=impulse)
+
+    results = [run(33.0, 0.01, 390.0), run(35.0, 0.01, 400.0), run(44.0, 0.01, 430.0),
+               run(35.0, 0.02, 390.0, end=5), run(35.0, 0.005, 350.0, impulse=0.07),
+               dict(case="flume", friction_angle=35.0, particle_spacing=0.04, failed="x")]
+    rows = validation.flume_criteria(results)
+    spread = [r for r in rows if r["criterion"] == "peak force across friction angles"]
+    assert len(spread) == 1
+    assert spread[0]["value"] == pytest.approx(40.0 / 430.0)
+    assert spread[0]["holds"]
+    change = {r["runs"]: r for r in rows if r["criterion"].startswith("peak force with")}
+    assert change["phi = 35, dx = 0.02 -> 0.01 m"]["value"] == pytest.approx(10.0 / 390.0)
+    assert change["phi = 35, dx = 0.02 -> 0.01 m"]["holds"]
+    assert change["phi = 35, dx = 0.01 -> 0.005 m"]["value"] == pytest.approx(50.0 / 400.0)
+    assert not change["phi = 35, dx = 0.01 -> 0.005 m"]["holds"]
+    wedge = {r["runs"]: r["holds"] for r in rows if r["criterion"].startswith("static")}
+    assert wedge["phi = 35, dx = 0.02 m"] is False and wedge["phi = 33, dx = 0.01 m"] is True
+    impulse = {r["runs"]: r["holds"] for r in rows if r["criterion"].startswith("impulse")}
+    assert impulse["phi = 35, dx = 0.005 m"] is False and len(impulse) == 5
 
 
 def test_time_step_ensemble_compares_the_means_of_two_time_steps():

@@ -31,6 +31,8 @@ __all__ = [
     "run_column_2d",
     "run_column_3d",
     "run_flume",
+    "flume_criteria",
+    "FLUME_TARGETS",
     "run_ensemble",
     "time_step_ensemble",
     "run_suite",
@@ -369,7 +371,7 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     mass = float(sim.masses.sum())
     gravity = np.array(sim.gravity)
     p0 = np.array(sim.momentum())
-    times, eq41, contact, total_force, momentum = [], [], [], [], []
+    times, eq41, contact, total_force, momentum, wedges = [], [], [], [], [], []
     shots = {}
     wanted = sorted(snapshots)
     start = time.perf_counter()
@@ -381,6 +383,7 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
         contact.append(float(-forces[sc["impact_group"]][0] * width))
         total_force.append(forces.sum(axis=0) + mass * gravity)
         momentum.append(np.array(sim.momentum()))
+        wedges.append(_wedge(sim))
         while wanted and sim.time >= wanted[0] - 0.5 * sim.dt:
             shots[f"{wanted.pop(0):g}"] = dict(positions=sim.positions.tolist(),
                                                speed=np.linalg.norm(sim.velocities, axis=1).tolist())
@@ -397,11 +400,6 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     window = min(max(1, int(round(peak_window / sample_interval))), len(contact_arr))
     smooth = np.convolve(contact_arr, np.ones(window) / window, mode="valid")
     k = int(np.argmax(smooth)) + (window - 1) // 2
-    # A static wedge: sand at rest against the impact wall at the end.
-    pos = sim.positions
-    speed = np.linalg.norm(sim.velocities, axis=1)
-    near = pos[:, 0] > sc["flume_length"] - 0.1
-    wedge = int(np.sum(near & (speed < 0.05)))
     return dict(case="flume", friction_angle=friction_angle, match=sc["match"],
                 particle_spacing=particle_spacing, slope=sc["slope"], duration_s=duration,
                 time=times, force_eq41=eq41, force_contact=contact,
@@ -411,8 +409,77 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
                 peak_force_eq41=float(np.max(eq41)),
                 impulse_error=float(np.abs(impulse - dp).max() / scale),
                 impulse_error_exact=float(np.abs(exact - dp).max() / scale),
-                wedge_particles=wedge, snapshots=shots,
+                wedge_particles=wedges[-1], wedge_particles_at_peak=wedges[k],
+                wedge_particles_series=wedges, snapshots=shots,
                 diagnostics=sim.diagnostics(), **_cost(sim, wall))
+
+
+def _wedge(sim) -> int:
+    """The static wedge of a flume scene: sediment particles within 0.1 m of the impact
+    wall (along the flume) slower than 0.05 m/s."""
+    near = sim.positions[:, 0] > sim.scene["flume_length"] - 0.1
+    slow = np.linalg.norm(sim.velocities, axis=1) < 0.05
+    return int(np.sum(near & slow))
+
+
+#: The targets of cases.md §3 that :func:`flume_criteria` checks: the spread of the
+#: peak force across friction angles (the seed's "changes little", taken as under 10%),
+#: its change with four times the particles (under 5%, seed Fig. 15), and the sampled
+#: impulse balance (under 5%).
+FLUME_TARGETS = dict(friction_spread=0.10, resolution_change=0.05, impulse_error=0.05)
+
+
+def flume_criteria(results: List[Dict]) -> List[Dict]:
+    """What cases.md §3 says must hold, over the flume runs of ``results`` (failed runs
+    left out): for each spacing and slope with two or more friction angles, the spread
+    of the peak force ``(max - min) / max``; for each friction angle and slope at two
+    spacings a factor 2 apart (four times the particles), the peak's relative change;
+    for each run, whether the static wedge grows after the peak (more particles at rest
+    against the wall at the end than at the time of the peak) and the impulse balance.
+    Each row: ``criterion``, ``runs`` (in words), ``value``, ``target`` (in words) and
+    ``holds``."""
+    fl = [r for r in results if r.get("case") == "flume" and "failed" not in r]
+    rows = []
+    groups: Dict = {}
+    for r in fl:
+        groups.setdefault((r["particle_spacing"], r["slope"]), []).append(r)
+    for (dx, slope), runs in sorted(groups.items()):
+        phis = sorted({r["friction_angle"] for r in runs})
+        if len(phis) >= 2:
+            peaks = [r["peak_force"] for r in runs]
+            spread = (max(peaks) - min(peaks)) / max(peaks)
+            limit = FLUME_TARGETS["friction_spread"]
+            rows.append(dict(criterion="peak force across friction angles",
+                             runs=f"dx = {dx:g} m, slope {slope:g}°, phi = "
+                                  f"{', '.join(f'{p:g}' for p in phis)}",
+                             value=spread, target=f"spread under {limit:.0%}",
+                             holds=bool(spread < limit)))
+    for coarse in fl:
+        for fine in fl:
+            if (fine["friction_angle"] == coarse["friction_angle"]
+                    and fine["slope"] == coarse["slope"]
+                    and math.isclose(2 * fine["particle_spacing"], coarse["particle_spacing"])):
+                change = abs(fine["peak_force"] / coarse["peak_force"] - 1.0)
+                limit = FLUME_TARGETS["resolution_change"]
+                rows.append(dict(criterion="peak force with four times the particles",
+                                 runs=f"phi = {coarse['friction_angle']:g}, dx = "
+                                      f"{coarse['particle_spacing']:g} -> "
+                                      f"{fine['particle_spacing']:g} m",
+                                 value=change, target=f"change under {limit:.0%}",
+                                 holds=bool(change < limit)))
+    for r in fl:
+        what = f"phi = {r['friction_angle']:g}, dx = {r['particle_spacing']:g} m"
+        at_peak, end = r.get("wedge_particles_at_peak"), r["wedge_particles"]
+        if at_peak is not None:
+            rows.append(dict(criterion="static wedge grows after the peak", runs=what,
+                             value=float(end),
+                             target=f"more than the {at_peak} particles at rest at the peak",
+                             holds=bool(end > at_peak)))
+        limit = FLUME_TARGETS["impulse_error"]
+        rows.append(dict(criterion="impulse balance (sampled)", runs=what,
+                         value=r["impulse_error"], target=f"under {limit:.0%}",
+                         holds=bool(r["impulse_error"] < limit)))
+    return rows
 
 
 def _flow(r: Dict) -> str:
@@ -499,6 +566,15 @@ def _markdown(results: List[Dict]) -> str:
                 f"{r['peak_force_instantaneous']:.1f} | "
                 f"{r['peak_force_eq41']:.1f} | {r['impulse_error']:.2%} | "
                 f"{r.get('impulse_error_exact', float('nan')):.1e} | {r['wedge_particles']} |")
+    criteria = flume_criteria(results)
+    if criteria:
+        lines += ["", "What cases.md §3 says must hold (`validation.flume_criteria`):", "",
+                  "| criterion | runs | value | target | holds |", "|---|---|---|---|---|"]
+        for c in criteria:
+            value = (f"{c['value']:.0f} particles" if c["criterion"].startswith("static")
+                     else f"{c['value']:.1%}")
+            lines.append(f"| {c['criterion']} | {c['runs']} | {value} | {c['target']} | "
+                         f"{'yes' if c['holds'] else 'no'} |")
     failed = [r for r in results if "failed" in r]
     if failed:
         lines += ["", "Failed (stopped unstable, also with the rerun's options):"]
@@ -858,3 +934,6 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
 def _write_results(out: pathlib.Path, results: List[Dict]) -> None:
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
     (out / "results.md").write_text(_markdown(results))
+    criteria = flume_criteria(results)
+    if criteria:
+        (out / "criteria.json").write_text(json.dumps(criteria, indent=1))
