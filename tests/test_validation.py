@@ -280,7 +280,7 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
     criteria = json.loads((tmp_path / "criteria.json").read_text())
     assert [c["criterion"] for c in criteria] == ["static wedge grows after the peak",
                                                   "impulse balance (sampled)"]
-    assert "What cases.md §3 says must hold" in (tmp_path / "results.md").read_text()
+    assert "What cases.md says must hold" in (tmp_path / "results.md").read_text()
 
 
 def test_flume_criteria_are_those_of_cases_md():
@@ -542,3 +542,30 @@ def test_mohr_coulomb_plane_strain_flow_mobilises_phi_at_the_elastic_out_of_plan
     assert r["flow_samples"] >= 5
     assert r["flow_lode_parameter"] == pytest.approx((1 - 2 * nu + s) / (2 * s), abs=0.005)
     assert r["flow_mobilised_friction"] == pytest.approx(37.0, abs=0.05)
+
+
+def test_column_criteria_are_those_of_cases_md():
+    """The median errors over the aspects in each of the seed's ranges against the seed's
+    own, and the deposit's change between the two finest of three spacings."""
+    def run(a, dx=0.02, runout_error=0.01, height_error=0.05, runout=3.0, case="column_2d"):
+        return dict(case=case, aspect=a, aspect_built=a, friction_angle=37.0,
+                    match="plane_strain", particle_spacing=dx, runout_error=runout_error,
+                    height_error=height_error, runout=runout, height=1.2,
+                    mass_extent_90=2.5)
+
+    results = [run(0.5, height_error=0.10), run(1.0, height_error=0.07),
+               run(2.0, runout_error=0.0), run(4.0, runout_error=0.03), run(8.0),
+               run(8.0, dx=0.01, runout=3.3), run(8.0, dx=0.005, runout=3.366),
+               dict(case="column_2d", failed="x")]
+    rows = {(r["criterion"], r["runs"].split(",")[-1].strip()): r
+            for r in validation.column_criteria(results)}
+    runout = rows[("median runout error, column_2d", "a >= 0 (5 runs)")]
+    assert runout["value"] == pytest.approx(0.01) and runout["holds"]
+    linear = rows[("median height error, column_2d", "a 0 to 1.15 (2 runs)")]
+    assert linear["value"] == pytest.approx(0.085) and not linear["holds"]
+    nonlinear = rows[("median height error, column_2d", "a >= 1.15 (3 runs)")]
+    assert nonlinear["value"] == pytest.approx(0.05) and nonlinear["holds"]
+    moved = [r for r in validation.column_criteria(results) if r["criterion"].startswith("runout between")]
+    assert len(moved) == 1 and moved[0]["holds"] is None
+    assert moved[0]["value"] == pytest.approx(0.02)
+    assert "dx = 0.01 -> 0.005 m" in moved[0]["runs"]

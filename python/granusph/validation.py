@@ -32,6 +32,8 @@ __all__ = [
     "run_column_3d",
     "run_flume",
     "flume_criteria",
+    "column_criteria",
+    "SEED_ERRORS",
     "FLUME_TARGETS",
     "run_ensemble",
     "time_step_ensemble",
@@ -482,6 +484,73 @@ def flume_criteria(results: List[Dict]) -> List[Dict]:
     return rows
 
 
+#: The seed's own errors against Lube's laws, the bar cases.md sets for the columns:
+#: (case, measure, range of a as (lowest, highest), friction angle or None for any) ->
+#: median relative error. 2D (§1): the runout's median 1.45% (phi = 37 deg), the height
+#: about 8% where it is linear (a <= 1.15) and under 7% above. 3D (§2): the runout
+#: under 1.3% where it is nonlinear (a >= 1.7) and 10.5% where it is linear, the height
+#: 13% where it is linear (a <= 1) and a median of 5.25% for 2 <= a <= 4.
+SEED_ERRORS = {
+    ("column_2d", "runout", (0.0, math.inf), 37.0): 0.0145,
+    ("column_2d", "height", (0.0, 1.15), None): 0.08,
+    ("column_2d", "height", (1.15, math.inf), None): 0.07,
+    ("column_3d", "runout", (1.7, math.inf), None): 0.013,
+    ("column_3d", "runout", (0.0, 1.7), None): 0.105,
+    ("column_3d", "height", (0.0, 1.0), None): 0.13,
+    ("column_3d", "height", (2.0, 4.0), None): 0.0525,
+}
+
+
+def column_criteria(results: List[Dict]) -> List[Dict]:
+    """What cases.md §1 and §2 set for the columns, over the column runs of ``results``
+    (failed runs left out), at each friction angle, match and spacing: the median
+    runout and height errors over the aspects in each range of :data:`SEED_ERRORS`
+    (two aspects or more), against the seed's; and for each column run at three
+    spacings or more, how far the deposit moves between the two finest (the runout, the
+    height and the distance within which 90% of the mass lies), which cases.md asks to
+    be "nearly the same" without a number (``holds`` None). Rows as
+    :func:`flume_criteria`'s."""
+    cols = [r for r in results if r.get("case") in ("column_2d", "column_3d")
+            and "failed" not in r]
+    rows = []
+    groups: Dict = {}
+    for r in cols:
+        key = (r["case"], r["friction_angle"], r["match"], r["particle_spacing"])
+        groups.setdefault(key, []).append(r)
+    for (case, phi, match, dx), runs in sorted(groups.items()):
+        for (kind, measure_, (lo, hi), angle), bar in SEED_ERRORS.items():
+            if kind != case or (angle is not None and angle != phi):
+                continue
+            inside = [r for r in runs if lo <= r["aspect_built"] <= hi]
+            if len({r["aspect_built"] for r in inside}) < 2:
+                continue
+            median = float(np.median([r[f"{measure_}_error"] for r in inside]))
+            span = f"a {lo:g} to {hi:g}" if math.isfinite(hi) else f"a >= {lo:g}"
+            rows.append(dict(criterion=f"median {measure_} error, {case}",
+                             runs=f"phi = {phi:g}, {match}, dx = {dx:g} m, {span} "
+                                  f"({len(inside)} runs)",
+                             value=median, target=f"the seed's {bar:.2%} or less",
+                             holds=bool(median <= bar)))
+    studies: Dict = {}
+    for r in cols:
+        key = (r["case"], r["friction_angle"], r["match"], r["aspect_built"])
+        studies.setdefault(key, {})[r["particle_spacing"]] = r
+    for (case, phi, match, a), by_dx in sorted(studies.items()):
+        if len(by_dx) < 3:
+            continue
+        finest_dx, finer_dx = sorted(by_dx)[:2]
+        finer, finest = by_dx[finer_dx], by_dx[finest_dx]
+        for field in ("runout", "height", "mass_extent_90"):
+            change = abs(finest[field] / finer[field] - 1.0)
+            rows.append(dict(criterion=f"{field} between the two finest spacings, {case}",
+                             runs=f"a = {a:g}, phi = {phi:g}, {match}, dx = "
+                                  f"{finer['particle_spacing']:g} -> "
+                                  f"{finest['particle_spacing']:g} m",
+                             value=change, target="nearly the same (no number given)",
+                             holds=None))
+    return rows
+
+
 def _flow(r: Dict) -> str:
     """The flow's Lode parameter and mobilised friction for the table ("-" if none)."""
     b, phi = r.get("flow_lode_parameter"), r.get("flow_mobilised_friction")
@@ -566,15 +635,17 @@ def _markdown(results: List[Dict]) -> str:
                 f"{r['peak_force_instantaneous']:.1f} | "
                 f"{r['peak_force_eq41']:.1f} | {r['impulse_error']:.2%} | "
                 f"{r.get('impulse_error_exact', float('nan')):.1e} | {r['wedge_particles']} |")
-    criteria = flume_criteria(results)
+    criteria = column_criteria(results) + flume_criteria(results)
     if criteria:
-        lines += ["", "What cases.md §3 says must hold (`validation.flume_criteria`):", "",
+        lines += ["", "What cases.md says must hold (`validation.column_criteria`, "
+                  "`validation.flume_criteria`):", "",
                   "| criterion | runs | value | target | holds |", "|---|---|---|---|---|"]
         for c in criteria:
             value = (f"{c['value']:.0f} particles" if c["criterion"].startswith("static")
                      else f"{c['value']:.1%}")
+            holds = "—" if c["holds"] is None else ("yes" if c["holds"] else "no")
             lines.append(f"| {c['criterion']} | {c['runs']} | {value} | {c['target']} | "
-                         f"{'yes' if c['holds'] else 'no'} |")
+                         f"{holds} |")
     failed = [r for r in results if "failed" in r]
     if failed:
         lines += ["", "Failed (stopped unstable, also with the rerun's options):"]
@@ -934,6 +1005,6 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
 def _write_results(out: pathlib.Path, results: List[Dict]) -> None:
     (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
     (out / "results.md").write_text(_markdown(results))
-    criteria = flume_criteria(results)
+    criteria = column_criteria(results) + flume_criteria(results)
     if criteria:
         (out / "criteria.json").write_text(json.dumps(criteria, indent=1))
