@@ -9,18 +9,18 @@ from granusph import DeformationError, InputError, ParameterError
 GOOD = dict(density=2016.0, youngs_modulus=20.16e6, poisson_ratio=0.3, friction_angle=37.0)
 
 BAD = [
-    ("density", 0.0, "> 0"),
-    ("density", -5.0, "> 0"),
-    ("density", float("nan"), "> 0"),
-    ("youngs_modulus", 0.0, "> 0"),
-    ("youngs_modulus", float("inf"), "> 0"),
+    ("density", 0.0, "in [1, 1e5]"),
+    ("density", -5.0, "in [1, 1e5]"),
+    ("density", float("nan"), "in [1, 1e5]"),
+    ("youngs_modulus", 0.0, "in [1, 1e13]"),
+    ("youngs_modulus", float("inf"), "in [1, 1e13]"),
     ("poisson_ratio", 0.5, "(-1, 0.5)"),
     ("poisson_ratio", -1.0, "(-1, 0.5)"),
     ("friction_angle", 90.0, "[0, 90)"),
     ("friction_angle", -1.0, "[0, 90)"),
     ("dilation_angle", 38.0, "[0, friction_angle]"),
     ("dilation_angle", -2.0, "[0, friction_angle]"),
-    ("cohesion", -1.0, ">= 0"),
+    ("cohesion", -1.0, "in [0, 1e10]"),
 ]
 
 

@@ -719,16 +719,20 @@ def test_gravity_beyond_a_million_metres_per_second_squared_is_refused():
     granusph.Simulation(2, particle_spacing=0.1, gravity=(0.0, -1e3))
 
 
-def test_a_time_step_that_is_not_a_positive_number_is_refused_before_stepping():
-    """A density far below any material's makes the wave speed infinite and the CFL step
-    zero: the run is refused, where it had stepped with the time frozen."""
-    sim = granusph.Simulation(2, particle_spacing=0.1)
-    sim.add_sediment(scenes.block([0.0, 0.0], [0.3, 0.3], 0.1),
-                     granusph.DruckerPrager(**dict(SAND, density=1e-320)),
-                     initial_stress="none")
-    with pytest.raises(InputError, match="time step"):
-        sim.step(3)
-    assert sim.step_count == 0 and sim.time == 0.0
+@pytest.mark.parametrize("name,value", [
+    ("density", 1e-320), ("density", 0.5), ("density", 2e5),
+    ("youngs_modulus", 1e300), ("youngs_modulus", 0.1),
+    ("cohesion", 1e308), ("cohesion", 2e10),
+])
+def test_material_parameters_far_outside_any_granular_material_are_refused(name, value):
+    """A density of 1e-320 kg/m^3 had made the wave speed infinite and the time step zero
+    (the run stepped with the time frozen), a cohesion of 1e308 Pa an infinite cone."""
+    with pytest.raises(ParameterError, match=f"`{name}`") as info:
+        granusph.DruckerPrager(**dict(SAND, **{name: value}))
+    assert info.value.parameter == name
+    for edge in (dict(density=1.0), dict(density=1e5), dict(youngs_modulus=1.0),
+                 dict(youngs_modulus=1e13), dict(cohesion=1e10)):
+        granusph.DruckerPrager(**dict(SAND, **edge))
 
 
 def test_positions_in_millimetres_against_a_spacing_in_metres_are_refused_before_the_build():

@@ -411,6 +411,36 @@ def test_safe_time_step_limit_is_half_the_stable_one(case, options):
     assert info.value.step < 400 and "deformation gradient" in str(info.value)
 
 
+@pytest.mark.parametrize("case", ["column", "flume"])
+@pytest.mark.parametrize("viscosity", [1.0, 4.0])
+def test_the_safe_time_step_falls_with_the_artificial_viscosity(case, viscosity):
+    """The viscosity lowers the stable time step: 400 steps from the start at dx = 0.02 m
+    stay stable up to CFL numbers (bisected to 0.02) of 1.36 (column) and 1.41 (flume)
+    without it, 1.06 and 1.08 at alpha = 1, 0.34 and 0.33 at 4, 0.17 and 0.16 at 8
+    (docs/stability.md). The safe limit MAX_SAFE_CFL / sqrt(1 + alpha^2) is refused
+    above, runs at twice itself and blows up at three times itself."""
+    safe = granusph.MAX_SAFE_CFL / np.sqrt(1.0 + viscosity**2)
+    cv = np.sqrt(20.16e6 / 2016.0) if case == "column" else np.sqrt(21.6e6 / 1379.0)
+
+    def build(alpha, **kw):
+        dt = alpha * 1.5 * DX / cv
+        options = dict(artificial_viscosity=(viscosity, 0.0), dt=dt, **kw)
+        if case == "column":
+            return scenes.column_collapse(aspect=2.0, particle_spacing=DX, half=True,
+                                          **options)
+        return scenes.flume_impact(particle_spacing=DX, **options)
+
+    with pytest.raises(granusph.TimeStepError, match="viscosity's a =") as info:
+        build(1.01 * safe).step()
+    assert info.value.cfl == pytest.approx(safe, rel=1e-12)
+    build(0.99 * safe).step()
+    stable = build(2.0 * safe, allow_large_dt=True)
+    stable.step(400)
+    assert np.all(np.isfinite(stable.positions))
+    with pytest.raises(granusph.InstabilityError):
+        build(3.0 * safe, allow_large_dt=True).step(400)
+
+
 def test_the_stable_time_step_follows_the_pressure_wave_speed():
     """The stable limit is set by the pressure-wave speed ``c_p``, not by the rule's
     ``c_v = sqrt(E / rho_0)``: in the CFL number of ``c_p`` the a = 2 column is stable at

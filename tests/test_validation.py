@@ -294,7 +294,8 @@ def test_flume_criteria_are_those_of_cases_md():
 
     results = [run(33.0, 0.01, 390.0), run(35.0, 0.01, 400.0), run(44.0, 0.01, 430.0),
                run(35.0, 0.02, 390.0, end=5), run(35.0, 0.005, 350.0, impulse=0.07),
-               dict(case="flume", friction_angle=35.0, particle_spacing=0.04, failed="x")]
+               dict(case="flume", friction_angle=35.0, particle_spacing=0.04, failed="x"),
+               run(33.0, 0.02, 0.0, at_peak=0, end=0)]
     rows = validation.flume_criteria(results)
     spread = [r for r in rows if r["criterion"] == "peak force across friction angles"]
     assert len(spread) == 1
@@ -308,7 +309,9 @@ def test_flume_criteria_are_those_of_cases_md():
     wedge = {r["runs"]: r["holds"] for r in rows if r["criterion"].startswith("static")}
     assert wedge["phi = 35, dx = 0.02 m"] is False and wedge["phi = 33, dx = 0.01 m"] is True
     impulse = {r["runs"]: r["holds"] for r in rows if r["criterion"].startswith("impulse")}
-    assert impulse["phi = 35, dx = 0.005 m"] is False and len(impulse) == 5
+    assert impulse["phi = 35, dx = 0.005 m"] is False and len(impulse) == 6
+    # The run that never reached the wall (peak 0) joins no peak-force criterion.
+    assert not any("dx = 0.02 m, slope" in r["runs"] for r in rows)
 
 
 def test_time_step_ensemble_compares_the_means_of_two_time_steps():

@@ -43,9 +43,9 @@ class DruckerPrager(_core.DruckerPrager):
     Parameters (keyword-only, SI units, angles in degrees)
     ----------
     density : float
-        Reference density ``rho_0`` (kg/m^3), > 0.
+        Reference density ``rho_0`` (kg/m^3), in [1, 1e5].
     youngs_modulus : float
-        Young's modulus ``E`` (Pa), > 0.
+        Young's modulus ``E`` (Pa), in [1, 1e13].
     poisson_ratio : float
         Poisson's ratio ``nu``, in (-1, 0.5).
     friction_angle : float
@@ -53,7 +53,7 @@ class DruckerPrager(_core.DruckerPrager):
     dilation_angle : float, default 0
         Dilation angle ``psi`` (degrees), in [0, friction_angle].
     cohesion : float, default 0
-        Cohesion ``c`` (Pa), >= 0.
+        Cohesion ``c`` (Pa), in [0, 1e10].
     match : str or None, default None
         How the cone is matched to Mohr–Coulomb: ``"compression_cone"``,
         ``"extension_cone"``, ``"plane_strain"`` (associative, the seed's 2D choice) or

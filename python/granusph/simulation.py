@@ -46,8 +46,9 @@ class Simulation(_core.Simulation):
         (``MAX_SAFE_CFL = 0.6``, half the largest stable value measured, at Poisson's
         ratio 0.3), lowered for a material whose pressure waves are faster against
         ``c_v`` than at 0.3 (a ratio above 0.3, or below -3/7) by that ratio of
-        speeds (0.168 h / c_v at 0.49; docs/stability.md); otherwise the first step
-        raises :class:`TimeStepError`.
+        speeds (0.168 h / c_v at 0.49), and by ``1 / sqrt(1 + alpha^2)`` for the
+        artificial viscosity's ``alpha`` (0.42 h / c_v at ``alpha = 1``;
+        docs/stability.md); otherwise the first step raises :class:`TimeStepError`.
     gradient_correction : bool, default False
         First-order kernel-gradient correction in the deformation gradient.
     skin : float, default 0.1

@@ -438,12 +438,16 @@ def flume_criteria(results: List[Dict]) -> List[Dict]:
     spacings a factor 2 apart (four times the particles), the peak's relative change;
     for each run, whether the static wedge grows after the peak (more particles at rest
     against the wall at the end than at the time of the peak) and the impulse balance.
+    The peak-force criteria leave out runs too short for the sand to reach the wall
+    (a peak of 0).
     Each row: ``criterion``, ``runs`` (in words), ``value``, ``target`` (in words) and
     ``holds``."""
     fl = [r for r in results if r.get("case") == "flume" and "failed" not in r]
+    # The peak-force criteria take the runs whose sand reached the wall.
+    hit = [r for r in fl if r["peak_force"] > 0.0]
     rows = []
     groups: Dict = {}
-    for r in fl:
+    for r in hit:
         groups.setdefault((r["particle_spacing"], r["slope"]), []).append(r)
     for (dx, slope), runs in sorted(groups.items()):
         phis = sorted({r["friction_angle"] for r in runs})
@@ -456,8 +460,8 @@ def flume_criteria(results: List[Dict]) -> List[Dict]:
                                   f"{', '.join(f'{p:g}' for p in phis)}",
                              value=spread, target=f"spread under {limit:.0%}",
                              holds=bool(spread < limit)))
-    for coarse in fl:
-        for fine in fl:
+    for coarse in hit:
+        for fine in hit:
             if (fine["friction_angle"] == coarse["friction_angle"]
                     and fine["slope"] == coarse["slope"]
                     and math.isclose(2 * fine["particle_spacing"], coarse["particle_spacing"])):

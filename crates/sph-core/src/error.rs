@@ -22,7 +22,7 @@ pub enum SphError {
     #[error("invalid input: {0}")]
     InvalidInput(String),
     /// The time step asked for is larger than the stable limit.
-    #[error("time step dt = {requested:.6e} s (from `{parameter}`) exceeds the safe limit {limit:.6e} s (CFL alpha = {alpha:.4e}){note}; pass a smaller dt or cfl, or allow_large_dt=True")]
+    #[error("time step dt = {requested:.6e} s (from `{parameter}`) exceeds the safe limit {limit:.6e} s (CFL alpha = {}){note}; pass a smaller dt or cfl, or allow_large_dt=True", four_digits(*.alpha))]
     TimeStepTooLarge {
         /// The parameter that set the time step: `dt`, or `cfl` where no `dt` was given.
         parameter: &'static str,
@@ -34,7 +34,7 @@ pub enum SphError {
         alpha: f64,
         /// Why the limit is below `MAX_SAFE_CFL`, as a clause starting with "; " (may be
         /// empty).
-        note: &'static str,
+        note: String,
     },
     /// A non-finite value appeared during a step: the run is stopped with a diagnosis.
     #[error("simulation went unstable at step {step}, particle {particle}: {quantity}{detail}")]
@@ -65,5 +65,14 @@ pub(crate) fn check(name: &'static str, value: f64, ok: bool, allowed: &'static 
             value,
             allowed,
         })
+    }
+}
+
+/// `x` with four decimals, or in exponent form where those would show no digit.
+fn four_digits(x: f64) -> String {
+    if x != 0.0 && x.abs() < 1e-3 {
+        format!("{x:.4e}")
+    } else {
+        format!("{x:.4}")
     }
 }

@@ -173,12 +173,20 @@ impl DruckerPrager {
     /// Validates the parameters and derives `K`, `mu`, `alpha_phi`, `alpha_psi`, `kappa`.
     pub fn new(params: MaterialParams) -> Result<Self> {
         let p = params;
-        check("density", p.density, p.density > 0.0, "> 0 (kg/m^3)")?;
+        // Ranges far wider than any granular material's (sand: 1,300 to 2,700 kg/m^3,
+        // 1 to 100 MPa), within which the wave speed and the time step stay far inside
+        // the floating-point range.
+        check(
+            "density",
+            p.density,
+            (1.0..=1e5).contains(&p.density),
+            "in [1, 1e5] (kg/m^3)",
+        )?;
         check(
             "youngs_modulus",
             p.youngs_modulus,
-            p.youngs_modulus > 0.0,
-            "> 0 (Pa)",
+            (1.0..=1e13).contains(&p.youngs_modulus),
+            "in [1, 1e13] (Pa)",
         )?;
         check(
             "poisson_ratio",
@@ -198,7 +206,12 @@ impl DruckerPrager {
             p.dilation_angle >= 0.0 && p.dilation_angle <= p.friction_angle,
             "in [0, friction_angle] degrees",
         )?;
-        check("cohesion", p.cohesion, p.cohesion >= 0.0, ">= 0 (Pa)")?;
+        check(
+            "cohesion",
+            p.cohesion,
+            (0.0..=1e10).contains(&p.cohesion),
+            "in [0, 1e10] (Pa)",
+        )?;
         let (alpha_phi, kappa) = p
             .dp_match
             .coefficients(radians(p.friction_angle), p.cohesion);

@@ -83,6 +83,19 @@ pub const MAX_START_PACKING: Real = 1.25;
 /// lists are built, against positions in other units than the spacing.
 pub const MAX_START_CELL_COUNT: usize = 4;
 
+/// The factor `1 / sqrt(1 + alpha^2)` by which the artificial viscosity's `alpha` lowers
+/// the safe time step. The viscosity lowers the stable one: the a = 2 half column and the
+/// 45-degree flume at dx = 0.02 m, 400 steps from the start, stay stable up to CFL
+/// numbers of 1.36 and 1.41 without it, 1.22 at `alpha = 0.5`, 1.06 at 1, 0.67 at 2,
+/// 0.33 at 4 and 0.16 at 8 (the lower of the two cases; about `1.3 / alpha` for a strong
+/// viscosity), and the factor keeps [`MAX_SAFE_CFL`] times it within half of those
+/// (docs/stability.md). The quadratic `beta` term grows with the flow's velocity
+/// differences and is not in the factor (at `alpha = 1`, `beta = 2` did not move the
+/// limit from the start).
+pub fn viscous_time_step_factor(alpha: Real) -> Real {
+    1.0 / (1.0 + alpha * alpha).sqrt()
+}
+
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
 
@@ -686,7 +699,8 @@ impl<const D: usize> Simulation<D> {
     /// lowered by `(c_p/c_v)(0.3) / (c_p/c_v)(nu)` for each material whose pressure
     /// waves travel faster against the rule's `c_v = sqrt(E / rho_0)` than at 0.3 (a
     /// ratio above 0.3, or below -3/7): 12.9 times `c_v` at `nu = 0.499`,
-    /// against 1.16 at 0.3.
+    /// against 1.16 at 0.3; and by `1 / sqrt(1 + alpha^2)` for the artificial
+    /// viscosity's `alpha` ([`viscous_time_step_factor`]).
     pub fn time_step(&self) -> Result<Real> {
         let cv = self.max_wave_speed();
         if cv == 0.0 {
@@ -696,13 +710,6 @@ impl<const D: usize> Simulation<D> {
         }
         let h = self.config.smoothing_length;
         let dt = self.config.dt.unwrap_or(self.config.cfl * h / cv);
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(SphError::InvalidInput(format!(
-                "the time step {dt:e} s is not a positive, finite number (smoothing length \
-                 {h:e} m, largest elastic wave speed sqrt(E / rho_0) = {cv:e} m/s): a \
-                 material's density or Young's modulus is out of any physical range"
-            )));
-        }
         let reference = DruckerPrager::pressure_wave_ratio_at(SAFE_CFL_POISSON_RATIO);
         let limit = self
             .materials
@@ -710,7 +717,8 @@ impl<const D: usize> Simulation<D> {
             .map(|m| {
                 MAX_SAFE_CFL * (reference / m.pressure_wave_ratio()).min(1.0) * h / m.wave_speed()
             })
-            .fold(Real::INFINITY, Real::min);
+            .fold(Real::INFINITY, Real::min)
+            * viscous_time_step_factor(self.config.artificial_viscosity.0);
         if dt <= limit * (1.0 + 1e-12) || self.config.allow_large_dt {
             Ok(dt)
         } else {
@@ -724,12 +732,30 @@ impl<const D: usize> Simulation<D> {
                 requested: dt,
                 limit,
                 alpha,
-                note: if alpha < MAX_SAFE_CFL * (1.0 - 1e-12) {
-                    "; the limit is lowered below 0.6 for a material whose pressure waves \
-                     travel faster, against sqrt(E / rho_0), than at a Poisson's ratio of 0.3 \
-                     (a ratio above 0.3, or below -3/7)"
-                } else {
-                    ""
+                note: {
+                    let viscosity = self.config.artificial_viscosity.0;
+                    let faster =
+                        alpha < MAX_SAFE_CFL * viscous_time_step_factor(viscosity) * (1.0 - 1e-12);
+                    let mut why = Vec::new();
+                    if viscosity > 0.0 {
+                        why.push(format!(
+                            "by 1 / sqrt(1 + a^2) for the artificial viscosity's a = \
+                             {viscosity}"
+                        ));
+                    }
+                    if faster {
+                        why.push(
+                            "for a material whose pressure waves travel faster, against \
+                             sqrt(E / rho_0), than at a Poisson's ratio of 0.3 (a ratio above \
+                             0.3, or below -3/7)"
+                                .to_string(),
+                        );
+                    }
+                    if why.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; the limit is lowered below 0.6 {}", why.join(", and "))
+                    }
                 },
             })
         }
