@@ -572,3 +572,14 @@ def test_column_criteria_are_those_of_cases_md():
     assert len(moved) == 1 and moved[0]["holds"] is None
     assert moved[0]["value"] == pytest.approx(0.02)
     assert "dx = 0.01 -> 0.005 m" in moved[0]["runs"]
+
+
+def test_the_package_exports_the_validation_suite():
+    """`granusph.validation` is reachable from the package, and every name of the
+    package's and the suite's `__all__` resolves."""
+    assert granusph.validation is validation
+    for module in (granusph, validation):
+        missing = [name for name in module.__all__ if not hasattr(module, name)]
+        assert not missing, (module.__name__, missing)
+    assert {"RERUN_OPTIONS", "quick_cases", "full_cases", "column_criteria",
+            "flume_criteria"} <= set(validation.__all__)

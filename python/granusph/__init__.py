@@ -5,7 +5,7 @@ Hencky–Drucker–Prager elastoplasticity, after Fávero Neto & Borja (2018). S
 throughout, angles in degrees, stress tension-positive unless a name says otherwise.
 """
 
-from . import errors, measure, scenes
+from . import errors, measure, scenes, validation
 from ._core import MAX_SAFE_CFL, __version__
 from .element_tests import StressPath, plot_stress_path, simple_shear, triaxial_compression
 from .errors import (
@@ -26,6 +26,7 @@ __all__ = [
     "errors",
     "measure",
     "scenes",
+    "validation",
     "Simulation",
     "DruckerPrager",
     "DP_MATCHES",

@@ -34,11 +34,13 @@ class Simulation(_core.Simulation):
         Initial particle spacing ``dx`` (m), in [1e-6, 1e4]; sediment mass is
         ``rho_0 dx^dim``, wall particles have volume ``dx^dim``.
     smoothing_length : float, optional
-        Smoothing length ``h`` (m), default ``1.5 dx``; the kernel support is ``2h``.
+        Smoothing length ``h`` (m), default ``1.5 dx``, in [0.5, 5] dx; the kernel
+        support is ``2h``.
     gravity : sequence of float, optional
         Gravity (m/s^2), default ``-9.81`` along the last axis; of length at most 1e6.
     cfl : float, default 0.2
-        CFL number ``alpha`` of ``dt = alpha h / c_v``, ``c_v = sqrt(E / rho_0)``.
+        CFL number ``alpha`` of ``dt = alpha h / c_v``, ``c_v = sqrt(E / rho_0)``, in
+        (0, 3]; above the safe limit (below) only with ``allow_large_dt``.
     dt : float, optional
         A fixed time step (s) instead of the CFL rule.
     allow_large_dt : bool, default False
@@ -52,7 +54,7 @@ class Simulation(_core.Simulation):
     gradient_correction : bool, default False
         First-order kernel-gradient correction in the deformation gradient.
     skin : float, default 0.1
-        Verlet-list skin as a fraction of the kernel support.
+        Verlet-list skin as a fraction of the kernel support, in [0, 1].
     reorder : bool, default True
         Store the particles in the order of the neighbour grid's cells, renewed at each
         neighbour rebuild, so that neighbours lie close in memory (faster once particles
@@ -61,7 +63,8 @@ class Simulation(_core.Simulation):
         the two settings agree to round-off, not bitwise.
     domain : (lower, upper), optional
         Box (m) outside which sediment counts as escaped, two corners of finite
-        coordinates; default the scene's bounding box grown by its size on every side.
+        coordinates; default the scene's bounding box grown on every side by its
+        largest extent, and by at least four support radii (``8 h``).
     symmetry_planes : sequence of (axis, position), optional
         Mirror planes ``x[axis] = position`` (m): the scene is the half (quarter) of a
         symmetric one on one side of them; a particle that crosses a plane is replaced
@@ -73,7 +76,8 @@ class Simulation(_core.Simulation):
         Monaghan artificial viscosity ``Pi_ij = (-alpha c mu + beta mu^2) / rho`` for
         approaching pairs, ``mu = h v_ij.x_ij / (r_ij^2 + 0.01 h^2)``, ``rho`` the
         pair's mean density (the particle's own against a wall), ``c = sqrt(E /
-        rho_0)``; off by default (the seed used none).
+        rho_0)`` (the largest of the scene's materials); off by default (the seed used
+        none). ``alpha`` also lowers the safe time step (see ``allow_large_dt``).
     gravity_ramp : float, default 0
         Seconds over which gravity ramps up from zero (equilibration); 0: none. Meant
         for sediment added with ``initial_stress="none"``: a geostatic start already

@@ -4,7 +4,8 @@ Each runner builds a scene, runs it, measures it against the experiment's law an
 returns a plain dict (JSON-ready): parameters, Drucker–Prager match, particles, steps,
 wall time, threads, particle-steps/s, the measured values, the law's values and the
 relative errors. :func:`run_suite` runs a set of cases and writes ``results.json``, a
-Markdown table ``results.md`` and the plots into an output folder.
+Markdown table ``results.md``, ``criteria.json`` (what cases.md says the cases must show:
+:func:`column_criteria`, :func:`flume_criteria`) and the plots into an output folder.
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ __all__ = [
     "run_suite",
     "ENSEMBLE_NOISE",
     "ENSEMBLE_FIELDS",
+    "RERUN_OPTIONS",
+    "quick_cases",
+    "full_cases",
 ]
 
 G = 9.81
@@ -955,7 +959,9 @@ def _output_folder(output) -> pathlib.Path:
 def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
               ensemble: int = 1, processes: int = 1, echo=print) -> List[Dict]:
     """Runs ``cases`` (dicts with ``kind`` and the runner's keywords) and writes
-    ``results.json``, ``results.md`` and the plots into ``output``. With ``ensemble``
+    ``results.json``, ``results.md``, ``criteria.json`` (:func:`column_criteria` and
+    :func:`flume_criteria` over the runs, where there is anything to check) and the
+    plots into ``output``. With ``ensemble``
     N >= 2 each column case is an ensemble of N perturbed runs (:func:`run_ensemble`,
     its members in ``processes`` worker processes) and reports means with their one-run
     standard deviations; the flume runs once. A run that stops unstable is run again

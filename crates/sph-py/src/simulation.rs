@@ -501,8 +501,10 @@ impl PySimulation {
         });
         Ok(write_tensors(py, &f))
     }
-    /// Health counters: apex returns (last step, total), plastic particles, escaped
-    /// particles, particles inside walls, neighbour builds, geostatic returns.
+    /// Health counters, a dict: `step`, `time` (s), `apex_returns` (last step) and
+    /// `apex_returns_total`, `plastic_particles`, `escaped`, `inside_walls`,
+    /// `neighbor_builds`, `geostatic_returned`, `plane_reflections` and
+    /// `kinetic_energy` (J; J/m in plane strain).
     fn diagnostics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = with_sim!(&self.inner, s => s.diagnostics().clone());
         let out = PyDict::new(py);

@@ -1,5 +1,4 @@
-//! Measures of the state: energies, momentum, stresses, kernel sums and the wall
-//! forces' history.
+//! Measures of the state: energies, momentum, stresses and kernel sums.
 
 use super::*;
 

@@ -143,7 +143,8 @@ pub struct Config<const D: usize> {
     /// and output stays in insertion order.
     pub reorder: bool,
     /// The domain box; particles outside it are counted as escaped. `None`: the bounding
-    /// box of the scene grown by its size on every side.
+    /// box of the scene grown on every side by its largest extent, and by at least four
+    /// support radii.
     pub domain: Option<(VecD<D>, VecD<D>)>,
     /// Mirror symmetry planes: the scene is one half (quarter) of a symmetric one, the
     /// rest represented by images. At most two per axis; two normal to one axis bound a
@@ -991,7 +992,7 @@ impl<const D: usize> Simulation<D> {
         Ok(())
     }
 
-    /// The time step in use (s); 0 before the first step.
+    /// The time step in use (s); 0 until [`Self::prepare`] or the first step.
     pub fn dt(&self) -> Real {
         self.dt
     }
