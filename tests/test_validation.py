@@ -562,7 +562,7 @@ def test_column_criteria_are_those_of_cases_md():
                dict(case="column_2d", failed="x")]
     rows = {(r["criterion"], r["runs"].split(",")[-1].strip()): r
             for r in validation.column_criteria(results)}
-    runout = rows[("median runout error, column_2d", "a >= 0 (5 runs)")]
+    runout = rows[("median runout error, column_2d", "every a (5 runs)")]
     assert runout["value"] == pytest.approx(0.01) and runout["holds"]
     linear = rows[("median height error, column_2d", "a 0 to 1.15 (2 runs)")]
     assert linear["value"] == pytest.approx(0.085) and not linear["holds"]

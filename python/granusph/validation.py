@@ -483,7 +483,7 @@ def flume_criteria(results: List[Dict]) -> List[Dict]:
         if at_peak is not None:
             rows.append(dict(criterion="static wedge grows after the peak", runs=what,
                              value=float(end),
-                             target=f"more than the {at_peak} particles at rest at the peak",
+                             target=f"more than at the peak ({at_peak})",
                              holds=bool(end > at_peak)))
         limit = FLUME_TARGETS["impulse_error"]
         rows.append(dict(criterion="impulse balance (sampled)", runs=what,
@@ -533,7 +533,8 @@ def column_criteria(results: List[Dict]) -> List[Dict]:
             if len({r["aspect_built"] for r in inside}) < 2:
                 continue
             median = float(np.median([r[f"{measure_}_error"] for r in inside]))
-            span = f"a {lo:g} to {hi:g}" if math.isfinite(hi) else f"a >= {lo:g}"
+            span = ("every a" if lo == 0.0 and not math.isfinite(hi) else
+                    f"a >= {lo:g}" if not math.isfinite(hi) else f"a {lo:g} to {hi:g}")
             rows.append(dict(criterion=f"median {measure_} error, {case}",
                              runs=f"phi = {phi:g}, {match}, dx = {dx:g} m, {span} "
                                   f"({len(inside)} runs)",
