@@ -494,14 +494,14 @@ def flume_criteria(results: List[Dict]) -> List[Dict]:
 
 #: The seed's own errors against Lube's laws, the bar cases.md sets for the columns:
 #: (case, measure, range of a as (lowest, highest), friction angle or None for any) ->
-#: median relative error. 2D (§1): the runout's median 1.45% (phi = 37 deg), the height
-#: about 8% where it is linear (a <= 1.15) and under 7% above. 3D (§2): the runout
+#: median relative error. 2D (§1, the seed's fit at phi = 37 deg): the runout's median
+#: 1.45%, the height about 8% where it is linear (a <= 1.15) and under 7% above. 3D (§2): the runout
 #: under 1.3% where it is nonlinear (a >= 1.7) and 10.5% where it is linear, the height
 #: 13% where it is linear (a <= 1) and a median of 5.25% for 2 <= a <= 4.
 SEED_ERRORS = {
     ("column_2d", "runout", (0.0, math.inf), 37.0): 0.0145,
-    ("column_2d", "height", (0.0, 1.15), None): 0.08,
-    ("column_2d", "height", (1.15, math.inf), None): 0.07,
+    ("column_2d", "height", (0.0, 1.15), 37.0): 0.08,
+    ("column_2d", "height", (1.15, math.inf), 37.0): 0.07,
     ("column_3d", "runout", (1.7, math.inf), None): 0.013,
     ("column_3d", "runout", (0.0, 1.7), None): 0.105,
     ("column_3d", "height", (0.0, 1.0), None): 0.13,
