@@ -52,11 +52,6 @@ def main(argv=None):
                         help="end time (s); default 3.5 sqrt(h0/g) + 0.5 s")
     parser.add_argument("--output", default="examples/output", help="folder for the PNG")
     args = parser.parse_args(argv)
-    out = pathlib.Path(args.output)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        parser.error(f"argument --output: cannot create the folder {str(out)!r} ({e.strerror})")
 
     # The seed's d0 (cases.md §1): 0.2 m, 0.4 m for a = 0.5.
     try:
@@ -65,6 +60,12 @@ def main(argv=None):
                                      particle_spacing=args.dx, threads=args.threads)
     except granusph.ParameterError as e:
         parser.error(str(e))
+    # The folder before the run, so that a bad one is refused before any step.
+    out = pathlib.Path(args.output)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        parser.error(f"argument --output: cannot create the folder {str(out)!r} ({e.strerror})")
     d0, h0, aspect = sim.scene["d0"], sim.scene["h0"], sim.scene["aspect"]
     initial = sim.positions
     until = args.until if args.until is not None else 3.5 * np.sqrt(h0 / 9.81) + 0.5

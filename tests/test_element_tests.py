@@ -152,3 +152,6 @@ def test_element_tests_hold_stresses_far_below_the_stiffness(youngs_modulus, con
     np.testing.assert_allclose(path.stress[:, 1, 1], -confining, rtol=1e-6)
     shear = granusph.simple_shear(mat, normal_stress=3 * confining, shear_strain=0.01)
     np.testing.assert_allclose(shear.stress[:, 1, 1], -3 * confining, rtol=1e-6)
+    # The sample reaches the surface: a shear strain of 0.01 is far past yield at a
+    # stress 1e-6 of the stiffness.
+    assert path.plastic[-1] and shear.plastic[-1]

@@ -7,6 +7,7 @@ import re
 import matplotlib
 import pytest
 
+import granusph
 from granusph import validation
 
 matplotlib.use("Agg")
@@ -94,19 +95,31 @@ def test_time_step_ensemble_example(capsys):
     assert "2 members a time step" in out
 
 
-@pytest.mark.parametrize("name,args", [
-    ("column_collapse_2d", ["--dx", "-0.05"]),
-    ("column_collapse_2d", ["--output", __file__]),
-    ("material_point", ["--output", __file__]),
-    ("material_point", ["--increments", "0"]),
-    ("axisymmetric_collapse_3d", ["--dx", "0"]),
-    ("flume_impact", ["--duration", "0.01", "--dx", "0.04"]),
-    ("time_step_ensemble", ["--members", "1"]),
+@pytest.mark.parametrize("name,args,named", [
+    ("column_collapse_2d", ["--dx", "-0.05"], "`particle_spacing`"),
+    ("column_collapse_2d", ["--output", __file__], "--output"),
+    ("material_point", ["--output", __file__], "--output"),
+    ("material_point", ["--increments", "0"], "--increments"),
+    ("axisymmetric_collapse_3d", ["--dx", "0"], "`particle_spacing`"),
+    ("flume_impact", ["--duration", "0.01", "--dx", "0.04"], "`duration`"),
+    ("time_step_ensemble", ["--members", "1"], "`members`"),
 ])
-def test_examples_refuse_bad_arguments_as_usage_errors(name, args, capsys):
+def test_examples_refuse_bad_arguments_as_usage_errors(name, args, named, tmp_path, capsys,
+                                                      monkeypatch):
     """A bad argument is a usage error (exit status 2, the parameter named) before any
-    run, not a traceback after it."""
+    run, not a traceback after it: the simulation is never stepped."""
+    def no_step(*_args, **_kw):
+        raise AssertionError("stepped before refusing its arguments")
+
+    monkeypatch.setattr(granusph.Simulation, "step", no_step)
+    monkeypatch.setattr(granusph.Simulation, "run", no_step)
+    monkeypatch.setattr(granusph.element_tests, "_solve_stretch", no_step)
+    if "--output" not in args:
+        args = args + (["--output", str(tmp_path)]
+                       if name in ("column_collapse_2d", "material_point", "flume_impact")
+                       else [])
     with pytest.raises(SystemExit) as info:
         load(name).main(args)
     assert info.value.code == 2
-    assert "error:" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "error:" in err and named in err, err

@@ -256,12 +256,17 @@ def test_element_test_increments_are_a_whole_number(increments):
 
 
 def test_element_test_driver_failure_is_a_granusph_error():
-    # A shear strain of 10 (the largest accepted) in one increment: Newton on the free
-    # stretch cannot follow it.
-    with pytest.raises(ConvergenceError) as info:
-        granusph.simple_shear(granusph.DruckerPrager(**SAND), normal_stress=1e4,
-                              shear_strain=10.0, increments=1)
-    assert isinstance(info.value, RuntimeError) and isinstance(info.value, granusph.GranusphError)
+    """Where Newton on the free stretch cannot hold the prescribed stress (a residual that
+    does not depend on the stretch: a zero slope, or one that never falls within the
+    tolerance), the drivers' solve raises ConvergenceError, a granusph error and a
+    RuntimeError, which triaxial_compression and simple_shear pass on."""
+    from granusph import element_tests
+
+    for residual in (lambda x: 1.0, lambda x: 1.0 + 1e-3 * np.sin(1e3 * x)):
+        with pytest.raises(ConvergenceError, match="did not converge") as info:
+            element_tests._solve_stretch(residual, 1.0, 1.0)
+        assert isinstance(info.value, RuntimeError)
+        assert isinstance(info.value, granusph.GranusphError)
 
 
 # ---- Command line --------------------------------------------------------------------
@@ -601,6 +606,8 @@ def test_arrays_of_anything_but_real_numbers_are_refused(bad):
         material.yield_function(np.ones((3, 3), dtype=bool))
     # Integers are real numbers: a lattice of whole metres is accepted.
     sim.add_sediment(np.array([[0, 0], [1, 0]]), material, initial_stress="none")
+    assert sim.n_sediment == 2 and sim.positions.dtype == np.float64
+    assert np.array_equal(sim.positions, [[0.0, 0.0], [1.0, 0.0]])
 
 
 def test_wall_motion_arrays_must_hold_real_numbers():
@@ -678,14 +685,19 @@ def test_element_test_strains_are_bounded_and_the_bounds_run():
     at the bounds, in one increment, the drivers still reach the cone (q/p = alpha_phi:
     6 sin(phi) / (3 - sin(phi)) with the compression cone)."""
     material = granusph.DruckerPrager(**SAND, match="compression_cone")
-    with pytest.raises(ParameterError, match="`axial_strain`.*at most 3"):
-        granusph.triaxial_compression(material, confining_pressure=1e5, axial_strain=1e300)
-    with pytest.raises(ParameterError, match="`shear_strain`.*at most 10"):
-        granusph.simple_shear(material, normal_stress=1e5, shear_strain=1e10)
+    for axial in (3.0000001, 1e300):
+        with pytest.raises(ParameterError, match="`axial_strain`.*at most 3 "):
+            granusph.triaxial_compression(material, confining_pressure=1e5, axial_strain=axial)
+    for shear in (10.000001, 1e10):
+        with pytest.raises(ParameterError, match="`shear_strain`.*at most 10 "):
+            granusph.simple_shear(material, normal_stress=1e5, shear_strain=shear)
     s = np.sin(np.radians(SAND["friction_angle"]))
     path = granusph.triaxial_compression(material, confining_pressure=1e5, axial_strain=3.0,
                                          increments=1)
     assert path.stress_ratio[-1] == pytest.approx(6 * s / (3 - s), rel=1e-9)
+    sheared = granusph.simple_shear(material, normal_stress=1e5, shear_strain=10.0,
+                                    increments=1)
+    assert sheared.plastic[-1]
 
 
 def test_a_stress_given_to_the_material_is_named_tau():
@@ -745,9 +757,19 @@ def test_positions_in_millimetres_against_a_spacing_in_metres_are_refused_before
     with pytest.raises(InputError, match="sediment particle 0 shares a cell .* with 399 others"
                                          ".*millimetres"):
         sim.step()
+    assert sim.step_count == 0
     walls = granusph.Simulation(2, particle_spacing=0.02)
     walls.add_wall(scenes.floor(-1.0, 1.0, 0.02, layers=3) * 1e-3)
     walls.add_sediment(scenes.block([0.0, 0.0], [0.2, 0.2], 0.02),
                        granusph.DruckerPrager(**SAND))
-    with pytest.raises(InputError, match="wall particle"):
+    with pytest.raises(InputError, match="wall particle 0 shares a cell"):
         walls.step()
+    # The threshold, 4^2 = 16 a cell: a lattice of dx/4 puts 16 in each cell and is left
+    # to the kernel-sum check after the build; one of dx/5 puts 25 and is refused before.
+    for division, message in ((4, "kernel sum"), (5, "shares a cell")):
+        dense = granusph.Simulation(2, particle_spacing=0.02)
+        dense.add_wall(scenes.floor(-1.0, 1.0, 0.02, layers=3))
+        dense.add_sediment(scenes.block([0.0, 0.0], [0.2, 0.2], 0.02 / division),
+                           granusph.DruckerPrager(**SAND))
+        with pytest.raises(InputError, match=message):
+            dense.step()

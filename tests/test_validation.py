@@ -255,7 +255,7 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
     """`granusph validate` writes the JSON, the Markdown table and the plots."""
     monkeypatch.setattr(validation, "quick_cases", lambda: [
         dict(kind="column_2d", aspect=1.0, particle_spacing=0.04, until=0.3),
-        dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=0.2,
+        dict(kind="flume", friction_angle=35.0, particle_spacing=0.04, duration=1.2,
              snapshots=(0.1,)),
     ])
     from granusph import cli
@@ -277,9 +277,14 @@ def test_validate_command_writes_results(tmp_path, monkeypatch):
     flume = data[1]
     assert len(flume["wedge_particles_series"]) == len(flume["time"])
     assert flume["wedge_particles"] == flume["wedge_particles_series"][-1]
+    peak = flume["time"].index(flume["time_of_peak_s"])
+    assert flume["wedge_particles_at_peak"] == flume["wedge_particles_series"][peak]
     criteria = json.loads((tmp_path / "criteria.json").read_text())
     assert [c["criterion"] for c in criteria] == ["static wedge grows after the peak",
                                                   "impulse balance (sampled)"]
+    assert criteria[0]["value"] == flume["wedge_particles"]
+    assert criteria[0]["holds"] == (flume["wedge_particles"] > flume["wedge_particles_at_peak"])
+    assert criteria[1]["value"] == flume["impulse_error"]
     assert "What cases.md says must hold" in (tmp_path / "results.md").read_text()
 
 
@@ -302,6 +307,7 @@ def test_flume_criteria_are_those_of_cases_md():
     assert spread[0]["value"] == pytest.approx(40.0 / 430.0)
     assert spread[0]["holds"]
     change = {r["runs"]: r for r in rows if r["criterion"].startswith("peak force with")}
+    assert len(change) == 2
     assert change["phi = 35, dx = 0.02 -> 0.01 m"]["value"] == pytest.approx(10.0 / 390.0)
     assert change["phi = 35, dx = 0.02 -> 0.01 m"]["holds"]
     assert change["phi = 35, dx = 0.01 -> 0.005 m"]["value"] == pytest.approx(50.0 / 400.0)
@@ -310,8 +316,13 @@ def test_flume_criteria_are_those_of_cases_md():
     assert wedge["phi = 35, dx = 0.02 m"] is False and wedge["phi = 33, dx = 0.01 m"] is True
     impulse = {r["runs"]: r["holds"] for r in rows if r["criterion"].startswith("impulse")}
     assert impulse["phi = 35, dx = 0.005 m"] is False and len(impulse) == 6
-    # The run that never reached the wall (peak 0) joins no peak-force criterion.
+    # The run that never reached the wall (peak 0) joins no peak-force or wedge criterion.
     assert not any("dx = 0.02 m, slope" in r["runs"] for r in rows)
+    assert "phi = 33, dx = 0.02 m" not in wedge
+    # The targets are strict: a spread of exactly 10% and a change of exactly 5% fail.
+    edge = validation.flume_criteria([run(33.0, 0.02, 90.0), run(35.0, 0.02, 100.0),
+                                      run(35.0, 0.01, 105.0)])
+    assert [r["holds"] for r in edge if r["criterion"].startswith("peak")] == [False, False]
 
 
 def test_time_step_ensemble_compares_the_means_of_two_time_steps():
@@ -480,8 +491,10 @@ def test_an_ensemble_member_that_stops_unstable_is_rerun_and_the_ensemble_marked
     """Ensemble members go through the suite's rerun: the member that stops unstable is run
     again with RERUN_OPTIONS, and the pooled result names it."""
     real = validation.run_column_2d
+    calls = []
 
     def second_unstable(*args, **kw):
+        calls.append((kw["seed"], {k: kw[k] for k in validation.RERUN_OPTIONS if k in kw}))
         if kw.get("seed") == 2 and "wall_contact" not in kw:
             raise granusph.InstabilityError("simulation went unstable at step 5, particle 1")
         return real(*args, **kw)
@@ -491,6 +504,7 @@ def test_an_ensemble_member_that_stops_unstable_is_rerun_and_the_ensemble_marked
     rerun = r["rerun_with_options"]
     assert rerun["options"] == validation.RERUN_OPTIONS
     assert "[2]" in rerun["reason"] and "step 5, particle 1" in rerun["reason"]
+    assert calls == [(1, {}), (2, {}), (2, validation.RERUN_OPTIONS)]
 
 
 def test_an_ensemble_is_scored_at_the_aspect_it_built():
@@ -564,10 +578,21 @@ def test_column_criteria_are_those_of_cases_md():
             for r in validation.column_criteria(results)}
     runout = rows[("median runout error, column_2d", "every a (5 runs)")]
     assert runout["value"] == pytest.approx(0.01) and runout["holds"]
-    linear = rows[("median height error, column_2d", "a 0 to 1.15 (2 runs)")]
+    linear = rows[("median height error, column_2d", "a <= 1.15 (2 runs)")]
     assert linear["value"] == pytest.approx(0.085) and not linear["holds"]
-    nonlinear = rows[("median height error, column_2d", "a >= 1.15 (3 runs)")]
+    nonlinear = rows[("median height error, column_2d", "a > 1.15 (3 runs)")]
     assert nonlinear["value"] == pytest.approx(0.05) and nonlinear["holds"]
+    # a = 1.15 belongs to the linear height range only; no runout bar at phi = 30; 3D.
+    edge = validation.column_criteria([run(1.15), run(0.5), run(2.0)])
+    heights = {r["runs"].split(",")[-1].strip(): r["value"] for r in edge
+               if r["criterion"] == "median height error, column_2d"}
+    assert heights == {"a <= 1.15 (2 runs)": pytest.approx(0.05)}
+    assert not [r for r in validation.column_criteria([dict(run(a), friction_angle=30.0)
+                                                       for a in (1.0, 2.0, 4.0)])]
+    three = validation.column_criteria([run(a, case="column_3d", runout_error=0.013)
+                                        for a in (2.0, 4.0)])
+    assert [(r["criterion"], r["holds"]) for r in three] == [
+        ("median runout error, column_3d", True), ("median height error, column_3d", True)]
     moved = [r for r in validation.column_criteria(results) if r["criterion"].startswith("runout between")]
     assert len(moved) == 1 and moved[0]["holds"] is None
     assert moved[0]["value"] == pytest.approx(0.02)

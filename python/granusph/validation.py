@@ -442,8 +442,8 @@ def flume_criteria(results: List[Dict]) -> List[Dict]:
     spacings a factor 2 apart (four times the particles), the peak's relative change;
     for each run, whether the static wedge grows after the peak (more particles at rest
     against the wall at the end than at the time of the peak) and the impulse balance.
-    The peak-force criteria leave out runs too short for the sand to reach the wall
-    (a peak of 0).
+    The peak-force and wedge criteria leave out runs too short for the sand to reach the
+    wall (a peak of 0).
     Each row: ``criterion``, ``runs`` (in words), ``value``, ``target`` (in words) and
     ``holds``."""
     fl = [r for r in results if r.get("case") == "flume" and "failed" not in r]
@@ -480,7 +480,7 @@ def flume_criteria(results: List[Dict]) -> List[Dict]:
     for r in fl:
         what = f"phi = {r['friction_angle']:g}, dx = {r['particle_spacing']:g} m"
         at_peak, end = r.get("wedge_particles_at_peak"), r["wedge_particles"]
-        if at_peak is not None:
+        if at_peak is not None and r["peak_force"] > 0.0:
             rows.append(dict(criterion="static wedge grows after the peak", runs=what,
                              value=float(end),
                              target=f"more than at the peak ({at_peak})",
@@ -493,19 +493,20 @@ def flume_criteria(results: List[Dict]) -> List[Dict]:
 
 
 #: The seed's own errors against Lube's laws, the bar cases.md sets for the columns:
-#: (case, measure, range of a as (lowest, highest), friction angle or None for any) ->
-#: median relative error. 2D (§1, the seed's fit at phi = 37 deg): the runout's median
+#: (case, measure, range of a as (low, high, whether low belongs to it: a range holds
+#: low < a <= high, or low <= a <= high), friction angle or None for any) -> median
+#: relative error. 2D (§1, the seed's fit at phi = 37 deg): the runout's median
 #: 1.45%, the height about 8% where it is linear (a <= 1.15) and under 7% above. 3D (§2): the runout
 #: under 1.3% where it is nonlinear (a >= 1.7) and 10.5% where it is linear, the height
 #: 13% where it is linear (a <= 1) and a median of 5.25% for 2 <= a <= 4.
 SEED_ERRORS = {
-    ("column_2d", "runout", (0.0, math.inf), 37.0): 0.0145,
-    ("column_2d", "height", (0.0, 1.15), 37.0): 0.08,
-    ("column_2d", "height", (1.15, math.inf), 37.0): 0.07,
-    ("column_3d", "runout", (1.7, math.inf), None): 0.013,
-    ("column_3d", "runout", (0.0, 1.7), None): 0.105,
-    ("column_3d", "height", (0.0, 1.0), None): 0.13,
-    ("column_3d", "height", (2.0, 4.0), None): 0.0525,
+    ("column_2d", "runout", (0.0, math.inf, False), 37.0): 0.0145,
+    ("column_2d", "height", (0.0, 1.15, False), 37.0): 0.08,
+    ("column_2d", "height", (1.15, math.inf, False), 37.0): 0.07,
+    ("column_3d", "runout", (1.7, math.inf, False), None): 0.013,
+    ("column_3d", "runout", (0.0, 1.7, False), None): 0.105,
+    ("column_3d", "height", (0.0, 1.0, False), None): 0.13,
+    ("column_3d", "height", (2.0, 4.0, True), None): 0.0525,
 }
 
 
@@ -526,15 +527,18 @@ def column_criteria(results: List[Dict]) -> List[Dict]:
         key = (r["case"], r["friction_angle"], r["match"], r["particle_spacing"])
         groups.setdefault(key, []).append(r)
     for (case, phi, match, dx), runs in sorted(groups.items()):
-        for (kind, measure_, (lo, hi), angle), bar in SEED_ERRORS.items():
+        for (kind, measure_, (lo, hi, closed), angle), bar in SEED_ERRORS.items():
             if kind != case or (angle is not None and angle != phi):
                 continue
-            inside = [r for r in runs if lo <= r["aspect_built"] <= hi]
+            inside = [r for r in runs if (lo <= r["aspect_built"] if closed
+                                          else lo < r["aspect_built"]) and r["aspect_built"] <= hi]
             if len({r["aspect_built"] for r in inside}) < 2:
                 continue
             median = float(np.median([r[f"{measure_}_error"] for r in inside]))
+            low = f"{lo:g} <=" if closed else f"{lo:g} <"
             span = ("every a" if lo == 0.0 and not math.isfinite(hi) else
-                    f"a >= {lo:g}" if not math.isfinite(hi) else f"a {lo:g} to {hi:g}")
+                    f"a > {lo:g}" if not math.isfinite(hi) else
+                    f"a <= {hi:g}" if lo == 0.0 else f"{low} a <= {hi:g}")
             rows.append(dict(criterion=f"median {measure_} error, {case}",
                              runs=f"phi = {phi:g}, {match}, dx = {dx:g} m, {span} "
                                   f"({len(inside)} runs)",
