@@ -317,7 +317,7 @@ def main(argv=None, prog=None) -> list:
             parser.error(f"argument --case: dimension {dim} must be 2 or 3")
         if n < 1:
             parser.error(f"argument --case: {n} is not a particle count, must be >= 1")
-    if not args.case:
+    else:
         if not args.output.strip():
             parser.error("argument --output: must name a file")
         folder = os.path.dirname(os.path.abspath(args.output))

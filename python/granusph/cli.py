@@ -100,8 +100,6 @@ def main(argv=None) -> int:
             _output_folder(args.output)
         except ParameterError as e:
             parser.error(str(e))
-    if args.command == "bench" and not args.output.strip():
-        parser.error("argument --output: must name a file")
     return args.func(args)
 
 
