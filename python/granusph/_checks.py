@@ -81,20 +81,18 @@ def real(name: str, x, unit: str, *, optional: bool = False):
     raise error(name, x, f"{kind} ({unit})")
 
 
-def positive(name: str, x, unit: str) -> float:
-    """A finite real number above zero, as a float: a :class:`ParameterError` naming
-    ``name`` otherwise (a string, ``None`` or a bool included)."""
-    if not (is_finite(x) and x > 0):
-        raise error(name, x, f"a finite number > 0 ({unit})")
-    return float(x)
-
-
 def in_range(name: str, x, must: str, ok) -> float:
     """A finite real number for which ``ok(x)`` holds, as a float: a
-    :class:`ParameterError` naming ``name`` and saying what it ``must`` be otherwise."""
+    :class:`ParameterError` naming ``name`` and saying what it ``must`` be otherwise (a
+    string, ``None`` or a bool included)."""
     if not (is_finite(x) and ok(float(x))):
         raise error(name, x, must)
     return float(x)
+
+
+def positive(name: str, x, unit: str) -> float:
+    """A finite real number above zero, as a float (:func:`in_range`)."""
+    return in_range(name, x, f"a finite number > 0 ({unit})", lambda v: v > 0.0)
 
 
 def flag(name: str, x) -> bool:
