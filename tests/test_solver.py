@@ -678,3 +678,58 @@ def test_wall_forces_after_a_wall_is_added_are_those_of_the_new_scene():
     after = sim.wall_forces()
     assert np.array_equal(after[1], [0.0, 0.0])
     assert np.array_equal(after[0], before[0])
+
+
+def test_a_grain_that_leaves_the_domain_flies_alone_until_it_comes_back():
+    """A particle outside the domain box at a neighbour rebuild is left out of the lists:
+    it flies under gravity alone, exactly (semi-implicit Euler: v += g dt, x += v dt),
+    two such grains side by side do not interact, their flight renews no list, and a
+    grain that falls back into the domain is given neighbours again. (The grains that
+    overtop the flume's wall had renewed the lists every four steps as they fell.)"""
+    sim = granusph.Simulation(2, particle_spacing=DX, threads=1,
+                              domain=((-1.0, -0.2), (1.0, 0.3)))
+    # The block at rest in a box: its lists are renewed only by the grains' flight.
+    sim.add_wall(scenes.box([-0.2, 0.0], [0.2, 0.1], DX, 3))
+    sim.add_sediment(scenes.block([-0.2, 0.0], [0.2, 0.1], DX), sand())
+    # Two grains side by side above the block, one spacing apart, thrown up and out of
+    # the top of the domain; they come back down after about 0.4 s.
+    grains = np.array([[-0.01, 0.25], [0.01, 0.25]])
+    sim.add_sediment(grains, sand(), initial_stress="none")
+    v = np.zeros_like(sim.positions)
+    v[-2:] = [[0.0, 2.0], [0.0, 2.0]]
+    sim.set_velocities(v)
+    # Inside the domain (0.16 m above the block's top row, beyond the support) each grain
+    # sees the other.
+    paired = sim.kernel_sum()[-2:]
+    g, dt = np.array(sim.gravity), None
+    for _ in range(5000):  # out of the domain by 0.1 m, a rebuild taken since
+        if sim.positions[-1, 1] > 0.3 + 0.1:
+            break
+        sim.step(1)
+    sim.step(1)
+    dt = sim.dt
+    builds = sim.diagnostics()["neighbor_builds"]
+    assert sim.diagnostics()["escaped"] == 2
+    x, u = sim.positions[-2:].copy(), sim.velocities[-2:].copy()
+    lone = sim.kernel_sum()[-2:]
+    for _ in range(200):
+        sim.step(1)
+        u = u + g * dt
+        x = x + u * dt
+    np.testing.assert_allclose(sim.velocities[-2:], u, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sim.positions[-2:], x, rtol=0, atol=1e-12)
+    assert sim.diagnostics()["neighbor_builds"] == builds
+    # Escaped, the two no longer see each other, one spacing apart: each kernel sum is
+    # its own term alone, below the pair's, and stays so.
+    np.testing.assert_array_equal(sim.kernel_sum()[-2:], lone)
+    assert np.all(lone < paired)
+    # Back in the domain they are listed again: near the block, closer to its top row
+    # (y = 0.09 m) than the support, they see its particles.
+    for _ in range(20000):
+        if sim.positions[-1, 1] < 0.1 + 1.5 * DX:
+            break
+        sim.step(1)
+    assert sim.positions[-1, 1] < 0.1 + 1.5 * DX
+    assert sim.diagnostics()["escaped"] == 0
+    assert sim.diagnostics()["neighbor_builds"] > builds
+    assert np.all(sim.kernel_sum()[-2:] > paired)

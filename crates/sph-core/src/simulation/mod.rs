@@ -355,6 +355,13 @@ pub struct Simulation<const D: usize> {
     /// Scratch of the neighbour rebuild: the sediment particles near the planes, for
     /// sediment and for wall queries.
     image_scratch: (Vec<u32>, Vec<u32>),
+    /// The sediment particles outside the domain at the last neighbour rebuild (storage
+    /// slots): they have no neighbours and are no one's, so they fly under gravity alone
+    /// and their motion does not renew the lists, until one comes back into the domain.
+    escaped_slots: Vec<u32>,
+    /// Scratch of the rebuild: the sediment positions with those of escaped particles
+    /// made NaN, which no distance test passes (empty while none has escaped).
+    build_positions: Vec<VecD<D>>,
     /// Scratch of the step: each wall group's prescribed displacement over the step and
     /// its acceleration at the step's end.
     group_scratch: (Vec<VecD<D>>, Vec<VecD<D>>),
@@ -625,6 +632,8 @@ impl<const D: usize> Simulation<D> {
             threads,
             displacement: Vec::new(),
             image_scratch: Default::default(),
+            escaped_slots: Vec::new(),
+            build_positions: Vec::new(),
             group_scratch: Default::default(),
             reorder_cycles: Cycles::default(),
             volume: Vec::new(),

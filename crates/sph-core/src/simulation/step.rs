@@ -155,7 +155,9 @@ impl<const D: usize> Simulation<D> {
         self.diagnostics.apex_returns = tally.apex;
         self.diagnostics.apex_returns_total += tally.apex as u64;
         self.diagnostics.plastic_particles = tally.plastic;
-        // A particle reflected across a plane jumps to its image: test it afresh.
+        // A particle reflected across a plane jumps to its image: test it afresh. An
+        // escaped one, left out of the lists, needs them again once back in the domain.
+        let rebuild = rebuild || self.escaped_came_back();
         if rebuild
             || (crossed > 0
                 && self

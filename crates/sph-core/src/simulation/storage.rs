@@ -33,13 +33,53 @@ impl<const D: usize> Simulation<D> {
         crossed
     }
 
+    /// Marks the sediment particles outside the domain ([`Self::escaped_slots`]) and, where
+    /// there are any, fills [`Self::build_positions`] with the sediment positions, theirs
+    /// made NaN. Built from those positions, the lists leave the escaped particles out:
+    /// no distance test with a NaN passes, so they list no neighbour and no one lists
+    /// them. The default domain box lies a scene's size beyond the scene
+    /// (docs/method-notes.md), so a particle that has left it is far from everything; without
+    /// this its flight (the grains that overtop the flume's wall fall without end) renewed
+    /// the lists every few steps, and the grid clamped it into its border cells.
+    fn mark_escaped(&mut self) {
+        let (lo, hi) = self.domain;
+        let mut slots = std::mem::take(&mut self.escaped_slots);
+        slots.clear();
+        let pos = &self.sediment.position;
+        slots.extend((0..pos.len() as u32).filter(|&i| self.outside(&pos[i as usize], lo, hi)));
+        self.build_positions.clear();
+        if !slots.is_empty() {
+            self.build_positions.extend_from_slice(pos);
+            for &i in &slots {
+                self.build_positions[i as usize] = VecD::<D>::repeat(Real::NAN);
+            }
+        }
+        self.escaped_slots = slots;
+    }
+
+    /// Whether a particle that had escaped at the last rebuild is back in the domain (it
+    /// needs neighbour lists again).
+    pub(super) fn escaped_came_back(&self) -> bool {
+        let (lo, hi) = self.domain;
+        self.escaped_slots
+            .iter()
+            .any(|&i| !self.outside(&self.sediment.position[i as usize], lo, hi))
+    }
+
     pub(super) fn rebuild_neighbors(&mut self) {
         if self.config.reorder {
+            self.mark_escaped();
             self.reorder_by_cell();
         }
+        self.mark_escaped();
         let support = self.kernel.support_radius();
+        let positions = if self.escaped_slots.is_empty() {
+            &self.sediment.position
+        } else {
+            &self.build_positions
+        };
         self.neighbors.build(
-            &self.sediment.position,
+            positions,
             &self.walls.position,
             support,
             self.config.skin_fraction * support,
@@ -63,7 +103,11 @@ impl<const D: usize> Simulation<D> {
         // rebuild come back as fresh pages).
         let (for_sediment, for_walls) = &mut self.image_scratch;
         for image in &self.images {
-            let pos = &self.sediment.position;
+            let pos = if self.escaped_slots.is_empty() {
+                &self.sediment.position
+            } else {
+                &self.build_positions
+            };
             let near = |out: &mut Vec<u32>, r: Real| {
                 out.clear();
                 out.extend((0..pos.len() as u32).filter(|&j| image.near(&pos[j as usize], r)));
@@ -79,18 +123,9 @@ impl<const D: usize> Simulation<D> {
                 self.domain,
             );
         }
-        let (lo, hi) = self.domain;
-        let escaped = {
-            let this = &*self;
-            this.sediment
-                .position
-                .par_iter()
-                .filter(|x| this.outside(x, lo, hi))
-                .count()
-        };
         let d = &mut self.diagnostics;
         d.neighbor_builds = self.neighbors.builds;
-        d.escaped = escaped;
+        d.escaped = self.escaped_slots.len();
         let inside = {
             let this = &*self;
             (0..this.sediment.len())
@@ -106,9 +141,12 @@ impl<const D: usize> Simulation<D> {
     /// of a particle, and the particles of neighbouring cells, lie close in memory.
     pub(super) fn reorder_by_cell(&mut self) {
         let radius = self.kernel.support_radius() * (1.0 + self.config.skin_fraction);
-        let order = self
-            .neighbors
-            .cell_order(&self.sediment.position, radius, self.domain);
+        let positions = if self.escaped_slots.is_empty() {
+            &self.sediment.position
+        } else {
+            &self.build_positions
+        };
+        let order = self.neighbors.cell_order(positions, radius, self.domain);
         if order.iter().enumerate().all(|(k, &i)| k == i as usize) {
             return;
         }
