@@ -43,10 +43,20 @@ impl<const D: usize> Simulation<D> {
     /// the lists every few steps, and the grid clamped it into its border cells.
     fn mark_escaped(&mut self) {
         let (lo, hi) = self.domain;
+        // A parallel test first: the common case, none escaped, costs one pass.
+        let any = {
+            let this = &*self;
+            this.sediment
+                .position
+                .par_iter()
+                .any(|x| this.outside(x, lo, hi))
+        };
         let mut slots = std::mem::take(&mut self.escaped_slots);
         slots.clear();
         let pos = &self.sediment.position;
-        slots.extend((0..pos.len() as u32).filter(|&i| self.outside(&pos[i as usize], lo, hi)));
+        if any {
+            slots.extend((0..pos.len() as u32).filter(|&i| self.outside(&pos[i as usize], lo, hi)));
+        }
         self.build_positions.clear();
         if !slots.is_empty() {
             self.build_positions.extend_from_slice(pos);
