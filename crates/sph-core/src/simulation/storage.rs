@@ -77,17 +77,16 @@ impl<const D: usize> Simulation<D> {
     }
 
     pub(super) fn rebuild_neighbors(&mut self) {
-        if self.config.reorder {
-            self.mark_escaped();
-            self.reorder_by_cell();
-        }
         self.mark_escaped();
+        if self.config.reorder {
+            self.reorder_by_cell();
+            // The reordering moves the escaped particles' slots, not the particles.
+            if !self.escaped_slots.is_empty() {
+                self.mark_escaped();
+            }
+        }
         let support = self.kernel.support_radius();
-        let positions = if self.escaped_slots.is_empty() {
-            &self.sediment.position
-        } else {
-            &self.build_positions
-        };
+        let positions = list_positions(&self.sediment.position, &self.build_positions);
         self.neighbors.build(
             positions,
             &self.walls.position,
@@ -113,11 +112,7 @@ impl<const D: usize> Simulation<D> {
         // rebuild come back as fresh pages).
         let (for_sediment, for_walls) = &mut self.image_scratch;
         for image in &self.images {
-            let pos = if self.escaped_slots.is_empty() {
-                &self.sediment.position
-            } else {
-                &self.build_positions
-            };
+            let pos = list_positions(&self.sediment.position, &self.build_positions);
             let near = |out: &mut Vec<u32>, r: Real| {
                 out.clear();
                 out.extend((0..pos.len() as u32).filter(|&j| image.near(&pos[j as usize], r)));
@@ -151,11 +146,7 @@ impl<const D: usize> Simulation<D> {
     /// of a particle, and the particles of neighbouring cells, lie close in memory.
     pub(super) fn reorder_by_cell(&mut self) {
         let radius = self.kernel.support_radius() * (1.0 + self.config.skin_fraction);
-        let positions = if self.escaped_slots.is_empty() {
-            &self.sediment.position
-        } else {
-            &self.build_positions
-        };
+        let positions = list_positions(&self.sediment.position, &self.build_positions);
         let order = self.neighbors.cell_order(positions, radius, self.domain);
         if order.iter().enumerate().all(|(k, &i)| k == i as usize) {
             return;
@@ -235,5 +226,19 @@ impl Cycles {
             }
             v[cycle[cycle.len() - 1] as usize] = first;
         }
+    }
+}
+
+/// The positions the neighbour lists are built from: the sediment's, or, where some
+/// particles have escaped, `build_positions` with theirs made NaN
+/// ([`Simulation::mark_escaped`] fills it only then).
+fn list_positions<'a, const D: usize>(
+    sediment: &'a [VecD<D>],
+    build_positions: &'a [VecD<D>],
+) -> &'a [VecD<D>] {
+    if build_positions.is_empty() {
+        sediment
+    } else {
+        build_positions
     }
 }
