@@ -1,6 +1,8 @@
 """The SPH solver: walls, kinematics of the deformation gradient, equilibrium,
 conservation, determinism and input checks (the solver issue's acceptance tests)."""
 
+import threading
+import time
 import warnings
 
 import numpy as np
@@ -733,3 +735,52 @@ def test_a_grain_that_leaves_the_domain_flies_alone_until_it_comes_back():
     assert sim.diagnostics()["escaped"] == 0
     assert sim.diagnostics()["neighbor_builds"] > builds
     assert np.all(sim.kernel_sum()[-2:] > paired)
+
+
+def test_calls_from_other_threads_wait_for_a_step_in_progress():
+    """A step runs with the GIL released. Another thread's calls meanwhile wait for it:
+    a monitor reading the state sees whole steps only, and two threads stepping the
+    same simulation take turns, ending where one thread's run of all their steps ends,
+    bit for bit. (Such calls had raised PyO3's "Already mutably borrowed".)"""
+    def scene():
+        return scenes.column_collapse(particle_spacing=0.02, half=True, threads=1)
+
+    reference = scene()
+    reference.step(400)
+
+    sim, errors, seen = scene(), [], []
+    done = threading.Event()
+
+    def monitor():
+        try:
+            while not done.is_set():
+                seen.append((sim.step_count, sim.time, sim.positions))
+                time.sleep(1e-4)  # lets the steppers have the GIL between their steps
+        except Exception as e:  # noqa: BLE001 - any failure is the test's finding
+            errors.append(e)
+
+    def stepper(chunks):
+        try:
+            for _ in range(chunks):
+                sim.step(10)
+        except Exception as e:  # noqa: BLE001
+            errors.append(e)
+
+    watcher = threading.Thread(target=monitor)
+    watcher.start()
+    steppers = [threading.Thread(target=stepper, args=(20,)) for _ in range(2)]
+    for t in steppers:
+        t.start()
+    for t in steppers:
+        t.join()
+    done.set()
+    watcher.join()
+
+    assert errors == []
+    counts = [c for c, _, _ in seen]
+    assert counts == sorted(counts) and len(set(counts)) > 2
+    assert all(c % 10 == 0 for c in counts)
+    assert all(np.isfinite(x).all() for _, _, x in seen)
+    assert sim.step_count == 400
+    assert np.array_equal(sim.positions, reference.positions)
+    assert np.array_equal(sim.cauchy_stress, reference.cauchy_stress)

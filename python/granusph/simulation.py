@@ -114,11 +114,19 @@ class Simulation(_core.Simulation):
     Notes
     -----
     Arrays returned by the properties are copies in insertion order. Stresses are
-    tension-positive (Pa). ``GRANUSPH_SIMD=0`` in the environment turns off the vector
-    paths chosen at run time (AVX-512 where the processor has AVX-512F, AVX2 where it
-    has AVX2); ``GRANUSPH_SIMD=avx2`` uses at most the AVX2 ones (read once per
-    process; ``1``, ``avx512`` or unset: no cap; any other value is refused). Results
-    are the same bit for bit at every setting; the switch is for comparisons.
+    tension-positive (Pa).
+
+    A simulation may be shared between Python threads. A call made while another
+    thread's call is in progress (a step runs with the GIL released) waits for it, so a
+    monitor thread reads whole steps only. :meth:`run` is a series of such calls, one a
+    chunk, that takes the steps ``until`` asked for when it began: steps another thread
+    takes in between come on top of them.
+
+    ``GRANUSPH_SIMD=0`` in the environment turns off the vector paths chosen at run
+    time (AVX-512 where the processor has AVX-512F, AVX2 where it has AVX2);
+    ``GRANUSPH_SIMD=avx2`` uses at most the AVX2 ones (read once per process; ``1``,
+    ``avx512`` or unset: no cap; any other value is refused). Results are the same bit
+    for bit at every setting; the switch is for comparisons.
     """
 
     def __new__(cls, dim=2, *, particle_spacing, smoothing_length=None, gravity=None,

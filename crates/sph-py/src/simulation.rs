@@ -6,6 +6,7 @@ use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
 };
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sph_core::boundary::WallMotion;
@@ -14,6 +15,7 @@ use sph_core::math::{Mat3, MatD, VecD};
 use sph_core::simulation::{Config, InitialStress, Simulation};
 use sph_core::symmetry::SymmetryPlane;
 use sph_core::{Result, SphError};
+use std::sync::{Mutex, MutexGuard, TryLockError};
 
 // The 3D simulation's fixed part is a few hundred bytes larger than the 2D one's (its
 // buffers live on the heap); one lives in each Python object, so boxing would save
@@ -122,9 +124,38 @@ fn build<const D: usize>(o: Options) -> Result<Simulation<D>> {
 }
 
 /// The compiled simulation; `granusph.Simulation` adds the documented Python API.
-#[pyclass(name = "Simulation", module = "granusph._core", subclass)]
+///
+/// The state sits behind a lock, so that the object may be shared between Python
+/// threads: a step runs with the GIL released, and a call from another thread while it
+/// runs (a monitor reading `positions`, a second `step`) waits for it to finish, with
+/// the GIL released, instead of failing on a borrow.
+#[pyclass(name = "Simulation", module = "granusph._core", subclass, frozen)]
 pub struct PySimulation {
-    inner: Inner,
+    inner: Mutex<Inner>,
+    dim: usize,
+}
+
+impl PySimulation {
+    /// The state, for the length of one call: at once if no other thread holds it,
+    /// otherwise after waiting, with the GIL released, for the call that does. (Waiting
+    /// with the GIL held would deadlock: the stepping thread takes the GIL back before it
+    /// lets the state go.) A call never takes the state twice.
+    fn lock(&self, py: Python<'_>) -> PyResult<MutexGuard<'_, Inner>> {
+        loop {
+            match self.inner.try_lock() {
+                Ok(guard) => return Ok(guard),
+                Err(TryLockError::WouldBlock) => py.detach(|| drop(self.inner.lock())),
+                // Only a panic inside the engine while it held the state poisons the lock;
+                // the state may then be half updated.
+                Err(TryLockError::Poisoned(_)) => {
+                    return Err(PyRuntimeError::new_err(
+                        "an earlier call on this Simulation failed inside the engine and \
+                         left its state unusable: set the scene up again",
+                    ))
+                }
+            }
+        }
+    }
 }
 
 #[pymethods]
@@ -210,21 +241,26 @@ impl PySimulation {
                 .py()
             }
         };
-        Ok(Self { inner })
+        let dim = match inner {
+            Inner::D2(_) => 2,
+            Inner::D3(_) => 3,
+        };
+        Ok(Self {
+            inner: Mutex::new(inner),
+            dim,
+        })
     }
 
     /// Spatial dimension (2 = plane strain, 3).
     #[getter]
     fn dim(&self) -> usize {
-        match self.inner {
-            Inner::D2(_) => 2,
-            Inner::D3(_) => 3,
-        }
+        self.dim
     }
 
     #[pyo3(signature = (positions, material, initial_stress="geostatic", stress=None))]
     fn _add_sediment(
-        &mut self,
+        &self,
+        py: Python<'_>,
         positions: PyReadonlyArray2<'_, f64>,
         material: PyRef<'_, PyDruckerPrager>,
         initial_stress: &str,
@@ -242,7 +278,7 @@ impl PySimulation {
             }
         };
         let mat = material.inner;
-        with_sim!(&mut self.inner, s => {
+        with_sim!(&mut *self.lock(py)?, s => {
             let pts = read_points("positions", &positions).py()?;
             s.add_sediment(&pts, mat, initial).py()
         })
@@ -250,12 +286,13 @@ impl PySimulation {
 
     #[pyo3(signature = (positions, times=None, displacements=None))]
     fn _add_wall(
-        &mut self,
+        &self,
+        py: Python<'_>,
         positions: PyReadonlyArray2<'_, f64>,
         times: Option<PyReadonlyArray1<'_, f64>>,
         displacements: Option<PyReadonlyArray2<'_, f64>>,
     ) -> PyResult<usize> {
-        with_sim!(&mut self.inner, s => {
+        with_sim!(&mut *self.lock(py)?, s => {
             let pts = read_points("positions", &positions).py()?;
             let motion = match (&times, &displacements) {
                 (Some(t), Some(u)) => WallMotion::piecewise_linear(
@@ -275,7 +312,7 @@ impl PySimulation {
 
     /// Advance `n` steps with the GIL released.
     #[pyo3(signature = (n=1))]
-    fn _step(&mut self, py: Python<'_>, n: i64) -> PyResult<()> {
+    fn _step(&self, py: Python<'_>, n: i64) -> PyResult<()> {
         if n < 0 {
             return Err(SphError::InvalidParameter {
                 name: "n",
@@ -284,218 +321,237 @@ impl PySimulation {
             })
             .py();
         }
-        let inner = &mut self.inner;
+        let mut guard = self.lock(py)?;
+        let inner = &mut *guard;
         py.detach(move || with_sim!(inner, s => s.step(n as u64)))
             .py()
     }
 
     /// Validate the scene and compute the initial state without stepping.
-    fn prepare(&mut self, py: Python<'_>) -> PyResult<()> {
-        let inner = &mut self.inner;
+    fn prepare(&self, py: Python<'_>) -> PyResult<()> {
+        let mut guard = self.lock(py)?;
+        let inner = &mut *guard;
         py.detach(move || with_sim!(inner, s => s.prepare())).py()
     }
 
     /// Simulated time (s).
     #[getter]
-    fn time(&self) -> f64 {
-        with_sim!(&self.inner, s => s.time())
+    fn time(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.time()))
     }
     /// Number of steps taken.
     #[getter]
-    fn step_count(&self) -> u64 {
-        with_sim!(&self.inner, s => s.step_count())
+    fn step_count(&self, py: Python<'_>) -> PyResult<u64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.step_count()))
     }
     /// The time step (s): the requested one, or the CFL rule's.
     #[getter]
-    fn dt(&self) -> PyResult<f64> {
-        with_sim!(&self.inner, s => s.time_step()).py()
+    fn dt(&self, py: Python<'_>) -> PyResult<f64> {
+        with_sim!(&*self.lock(py)?, s => s.time_step()).py()
     }
     /// The CFL rule's time step alpha h / c_v (s).
     #[getter]
-    fn cfl_time_step(&self) -> Option<f64> {
-        with_sim!(&self.inner, s => s.cfl_time_step())
+    fn cfl_time_step(&self, py: Python<'_>) -> PyResult<Option<f64>> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.cfl_time_step()))
     }
     /// Worker threads of this simulation's pool.
     #[getter]
-    fn threads(&self) -> usize {
-        with_sim!(&self.inner, s => s.threads())
+    fn threads(&self, py: Python<'_>) -> PyResult<usize> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.threads()))
     }
     /// Initial particle spacing dx (m).
     #[getter]
-    fn particle_spacing(&self) -> f64 {
-        with_sim!(&self.inner, s => s.config().particle_spacing)
+    fn particle_spacing(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.config().particle_spacing))
     }
     /// Smoothing length h (m).
     #[getter]
-    fn smoothing_length(&self) -> f64 {
-        with_sim!(&self.inner, s => s.config().smoothing_length)
+    fn smoothing_length(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.config().smoothing_length))
     }
     /// Monaghan artificial viscosity (alpha, beta); (0, 0) is none.
     #[getter]
-    fn artificial_viscosity(&self) -> (f64, f64) {
-        with_sim!(&self.inner, s => s.config().artificial_viscosity)
+    fn artificial_viscosity(&self, py: Python<'_>) -> PyResult<(f64, f64)> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.config().artificial_viscosity))
     }
     /// Wall-contact stiffness kappa, a fraction of Young's modulus; 0 is none.
     #[getter]
-    fn wall_contact(&self) -> f64 {
-        with_sim!(&self.inner, s => s.config().wall_contact)
+    fn wall_contact(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.config().wall_contact))
     }
     /// The lowest density a particle may take, a fraction of rho_0; 0 is none.
     #[getter]
-    fn min_density_ratio(&self) -> f64 {
-        with_sim!(&self.inner, s => s.config().min_density_ratio)
+    fn min_density_ratio(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.config().min_density_ratio))
     }
     /// Mirror symmetry planes as (axis, position) pairs.
     #[getter]
-    fn symmetry_planes(&self) -> Vec<(usize, f64)> {
-        with_sim!(&self.inner, s => s.config().symmetry_planes.iter().map(|p| (p.axis, p.position)).collect())
+    fn symmetry_planes(&self, py: Python<'_>) -> PyResult<Vec<(usize, f64)>> {
+        Ok(
+            with_sim!(&*self.lock(py)?, s => s.config().symmetry_planes.iter().map(|p| (p.axis, p.position)).collect()),
+        )
     }
     /// Gravity (m/s^2).
     #[getter]
-    fn gravity(&self) -> Vec<f64> {
-        with_sim!(&self.inner, s => s.config().gravity.iter().copied().collect())
+    fn gravity(&self, py: Python<'_>) -> PyResult<Vec<f64>> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.config().gravity.iter().copied().collect()))
     }
     /// Number of sediment particles.
     #[getter]
-    fn n_sediment(&self) -> usize {
-        with_sim!(&self.inner, s => s.sediment.len())
+    fn n_sediment(&self, py: Python<'_>) -> PyResult<usize> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.sediment.len()))
     }
     /// Number of wall particles.
     #[getter]
-    fn n_walls(&self) -> usize {
-        with_sim!(&self.inner, s => s.walls.len())
+    fn n_walls(&self, py: Python<'_>) -> PyResult<usize> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.walls.len()))
     }
     /// Sediment positions (N, dim) (m), a copy.
     #[getter]
-    fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.in_insertion_order(&s.sediment.position)))
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(
+            with_sim!(&*self.lock(py)?, s => write_points(py, &s.in_insertion_order(&s.sediment.position))),
+        )
     }
     /// Sediment velocities (N, dim) (m/s), a copy.
     #[getter]
-    fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.in_insertion_order(&s.sediment.velocity)))
+    fn velocities<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(
+            with_sim!(&*self.lock(py)?, s => write_points(py, &s.in_insertion_order(&s.sediment.velocity))),
+        )
     }
     /// Sediment accelerations (N, dim) (m/s^2) of the last step, a copy.
     #[getter]
-    fn accelerations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.in_insertion_order(&s.sediment.acceleration)))
+    fn accelerations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(
+            with_sim!(&*self.lock(py)?, s => write_points(py, &s.in_insertion_order(&s.sediment.acceleration))),
+        )
     }
     /// Sediment densities (kg/m^3), a copy.
     #[getter]
-    fn density<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(&self.inner, s => s.in_insertion_order(&s.sediment.density).into_pyarray(py))
+    fn density<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(
+            with_sim!(&*self.lock(py)?, s => s.in_insertion_order(&s.sediment.density).into_pyarray(py)),
+        )
     }
     /// Sediment masses (kg; kg per metre of depth in 2D), a copy.
     #[getter]
-    fn masses<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(&self.inner, s => s.in_insertion_order(&s.sediment.mass).into_pyarray(py))
+    fn masses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(
+            with_sim!(&*self.lock(py)?, s => s.in_insertion_order(&s.sediment.mass).into_pyarray(py)),
+        )
     }
     /// Cauchy stress (N, 3, 3) (Pa, tension-positive), a copy.
     #[getter]
-    fn cauchy_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
-        with_sim!(&self.inner, s => write_tensors(py, &s.cauchy_stress()))
+    fn cauchy_stress<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        Ok(with_sim!(&*self.lock(py)?, s => write_tensors(py, &s.cauchy_stress())))
     }
     /// Kirchhoff stress (N, 3, 3) (Pa), a copy.
     #[getter]
-    fn kirchhoff_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
-        with_sim!(&self.inner, s => {
+    fn kirchhoff_stress<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        Ok(with_sim!(&*self.lock(py)?, s => {
             let tau: Vec<Mat3> = s
                 .in_insertion_order(&s.sediment.kirchhoff_stress)
                 .iter()
                 .map(|t| t.to_mat3())
                 .collect();
             write_tensors(py, &tau)
-        })
+        }))
     }
     /// Whether each particle's last update ended on the yield surface (cone or apex).
     #[getter]
-    fn plastic<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        with_sim!(&self.inner, s => s.in_insertion_order(&s.sediment.branch).iter().map(|b| *b != ReturnBranch::Elastic).collect::<Array1<bool>>().into_pyarray(py))
+    fn plastic<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        Ok(
+            with_sim!(&*self.lock(py)?, s => s.in_insertion_order(&s.sediment.branch).iter().map(|b| *b != ReturnBranch::Elastic).collect::<Array1<bool>>().into_pyarray(py)),
+        )
     }
     /// Whether each particle's last update went through the apex (tension cut-off).
     #[getter]
-    fn apex<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        with_sim!(&self.inner, s => s.in_insertion_order(&s.sediment.branch).iter().map(|b| *b == ReturnBranch::Apex).collect::<Array1<bool>>().into_pyarray(py))
+    fn apex<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        Ok(
+            with_sim!(&*self.lock(py)?, s => s.in_insertion_order(&s.sediment.branch).iter().map(|b| *b == ReturnBranch::Apex).collect::<Array1<bool>>().into_pyarray(py)),
+        )
     }
     /// Wall positions (M, dim) (m), a copy.
     #[getter]
-    fn wall_positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.walls.position))
+    fn wall_positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(with_sim!(&*self.lock(py)?, s => write_points(py, &s.walls.position)))
     }
     /// Wall stress (M, dim, dim): the first Piola–Kirchhoff stress extrapolated from the
     /// sediment (Pa); zero for wall particles out of contact.
     #[getter]
-    fn wall_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
-        with_sim!(&self.inner, s => write_blocks(py, &s.walls.piola_stress))
+    fn wall_stress<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        Ok(with_sim!(&*self.lock(py)?, s => write_blocks(py, &s.walls.piola_stress)))
     }
     /// Wall group (the index returned by add_wall) of each wall particle.
     #[getter]
-    fn wall_groups<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u32>> {
-        with_sim!(&self.inner, s => s.walls.group.clone().into_pyarray(py))
+    fn wall_groups<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<u32>>> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.walls.group.clone().into_pyarray(py)))
     }
 
     /// Set the sediment velocities (N, dim) (m/s).
-    fn _set_velocities(&mut self, velocities: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
-        with_sim!(&mut self.inner, s => {
+    fn _set_velocities(
+        &self,
+        py: Python<'_>,
+        velocities: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<()> {
+        with_sim!(&mut *self.lock(py)?, s => {
             let v = read_points("velocities", &velocities).py()?;
             s.set_velocities(&v).py()
         })
     }
     /// Force (dim,) that each wall group exerts on the sediment at the last step
     /// (N; N/m in 2D), shape (groups, dim).
-    fn wall_forces<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.wall_forces()))
+    fn wall_forces<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(with_sim!(&*self.lock(py)?, s => write_points(py, &s.wall_forces())))
     }
     /// Impulse (dim,) that each wall group has given the sediment over the steps taken
     /// (N s; N s/m in 2D), shape (groups, dim): the time integral of `wall_forces` as the
     /// steps applied them. With gravity's `M g t` it is the sediment's whole momentum
     /// change, to round-off, in a scene without symmetry planes.
-    fn wall_impulses<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s => write_points(py, &s.wall_impulses()))
+    fn wall_impulses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(with_sim!(&*self.lock(py)?, s => write_points(py, &s.wall_impulses())))
     }
     /// Kinetic energy of the sediment (J; J/m in 2D).
-    fn kinetic_energy(&self) -> f64 {
-        with_sim!(&self.inner, s => s.kinetic_energy())
+    fn kinetic_energy(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.kinetic_energy()))
     }
     /// Stored elastic (Hencky) energy of the sediment (J; J/m in 2D).
-    fn elastic_energy(&self) -> f64 {
-        with_sim!(&self.inner, s => s.elastic_energy())
+    fn elastic_energy(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.elastic_energy()))
     }
     /// Energy stored in the wall contact's springs (J; J/m in 2D); 0 without
     /// `wall_contact`.
-    fn contact_energy(&mut self) -> PyResult<f64> {
-        with_sim!(&mut self.inner, s => s.contact_energy()).py()
+    fn contact_energy(&self, py: Python<'_>) -> PyResult<f64> {
+        with_sim!(&mut *self.lock(py)?, s => s.contact_energy()).py()
     }
     /// Gravitational potential energy -sum m g.x of the sediment (J; J/m in 2D).
-    fn potential_energy(&self) -> f64 {
-        with_sim!(&self.inner, s => s.potential_energy())
+    fn potential_energy(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.potential_energy()))
     }
     /// Shepard average of the neighbours' mean stress p = tr(sigma)/3 at each particle,
     /// itself excluded (Pa): compare with each particle's own p to see a checkerboard.
-    fn neighbor_mean_stress<'py>(
-        &mut self,
-        py: Python<'py>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let v = with_sim!(&mut self.inner, s => s.neighbor_mean_stress()).py()?;
+    fn neighbor_mean_stress<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let v = with_sim!(&mut *self.lock(py)?, s => s.neighbor_mean_stress()).py()?;
         Ok(v.into_pyarray(py))
     }
     /// Total momentum of the sediment (kg m/s; per metre in 2D).
-    fn momentum(&self) -> Vec<f64> {
-        with_sim!(&self.inner, s => s.momentum().iter().copied().collect())
+    fn momentum(&self, py: Python<'_>) -> PyResult<Vec<f64>> {
+        Ok(with_sim!(&*self.lock(py)?, s => s.momentum().iter().copied().collect()))
     }
     /// Sediment kernel sum sum_j V_j W_ij at each particle (1 inside the mass).
-    fn kernel_sum<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let v = with_sim!(&mut self.inner, s => s.kernel_sum()).py()?;
+    fn kernel_sum<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let v = with_sim!(&mut *self.lock(py)?, s => s.kernel_sum()).py()?;
         Ok(v.into_pyarray(py))
     }
     /// Deformation gradients (N, 3, 3) that a sediment displacement field (N, dim) would
     /// produce at the current positions, walls held still (a diagnostic, not a step).
     fn deformation_gradients<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         displacements: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray3<f64>>> {
-        let f = with_sim!(&mut self.inner, s => {
+        let f = with_sim!(&mut *self.lock(py)?, s => {
             let du = read_points("displacements", &displacements).py()?;
             s.deformation_gradients(&du).py()?
         });
@@ -506,10 +562,12 @@ impl PySimulation {
     /// `neighbor_builds`, `geostatic_returned`, `plane_reflections` and
     /// `kinetic_energy` (J; J/m in plane strain).
     fn diagnostics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = with_sim!(&self.inner, s => s.diagnostics().clone());
+        let (d, step, time, kinetic) = with_sim!(&*self.lock(py)?, s => {
+            (s.diagnostics().clone(), s.step_count(), s.time(), s.kinetic_energy())
+        });
         let out = PyDict::new(py);
-        out.set_item("step", self.step_count())?;
-        out.set_item("time", self.time())?;
+        out.set_item("step", step)?;
+        out.set_item("time", time)?;
         out.set_item("apex_returns", d.apex_returns)?;
         out.set_item("apex_returns_total", d.apex_returns_total)?;
         out.set_item("plastic_particles", d.plastic_particles)?;
@@ -518,7 +576,7 @@ impl PySimulation {
         out.set_item("neighbor_builds", d.neighbor_builds)?;
         out.set_item("geostatic_returned", d.geostatic_returned)?;
         out.set_item("plane_reflections", d.plane_reflections)?;
-        out.set_item("kinetic_energy", self.kinetic_energy())?;
+        out.set_item("kinetic_energy", kinetic)?;
         Ok(out)
     }
 }
