@@ -293,7 +293,23 @@ impl DruckerPrager {
     /// Yield function `F = q + alpha_phi p - kappa` of a stress tensor (Pa); for the
     /// Mohr–Coulomb surface `F = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi)` of its
     /// ordered principal values.
+    ///
+    /// `F` is the sum of a part positively homogeneous of degree one in `tau` and a
+    /// constant (`F(0)`, `-kappa` or `-2 c cos(phi)`). A stress whose largest entry
+    /// passes 1e150 Pa is therefore evaluated as `s (F(tau / s) - F(0)) + F(0)`, `s`
+    /// that entry, so that near the floating-point range (where the squares in `q`
+    /// overflow and `q + alpha_phi p` would read `inf - inf`) `F` is its value or its
+    /// signed infinity, never NaN.
     pub fn yield_function(&self, tau: &Mat3) -> Real {
+        let s = tau.amax();
+        if s > 1e150 && s.is_finite() {
+            let f0 = self.unscaled_yield_function(&Mat3::zeros());
+            return s * (self.unscaled_yield_function(&(tau / s)) - f0) + f0;
+        }
+        self.unscaled_yield_function(tau)
+    }
+
+    fn unscaled_yield_function(&self, tau: &Mat3) -> Real {
         if let Some(mc) = &self.mohr_coulomb {
             let sym = 0.5 * (tau + tau.transpose());
             let ev = sym.symmetric_eigenvalues();
@@ -369,6 +385,40 @@ pub(crate) mod tests {
             dp_match,
         })
         .unwrap()
+    }
+
+    #[test]
+    fn yield_function_of_a_stress_near_the_floating_point_range_is_not_nan() {
+        // Unscaled, q's squares overflow from about 1e154 Pa, and a compression of 1e308
+        // read q + alpha p = inf - inf.
+        for m in [
+            DruckerPragerMatch::PlaneStrain,
+            DruckerPragerMatch::CompressionCone,
+            DruckerPragerMatch::MohrCoulomb,
+        ] {
+            let mat = sand(m, 30.0, 0.0, 1000.0);
+            let shape = Mat3::from_diagonal(&nalgebra::Vector3::new(-1.0, -0.8, -0.9));
+            // Homogeneity: at 1e200 and 1e300 F is 1e100 and 1e200 times F at 1e100
+            // (cohesion negligible at that scale), to round-off.
+            let f100 = mat.yield_function(&(shape * 1e100));
+            assert!(f100 < 0.0, "{m:?}");
+            for e in [100.0, 200.0] {
+                let f = mat.yield_function(&(shape * 10f64.powf(100.0 + e)));
+                assert!(
+                    ((f / 10f64.powf(e)) / f100 - 1.0).abs() < 1e-12,
+                    "{m:?} {e}"
+                );
+            }
+            // At the range's end: a compression reads negative (finite or -inf), a
+            // tension positive; never NaN.
+            let f = mat.yield_function(&(shape * 1e308));
+            assert!(f < 0.0, "{m:?}: {f}");
+            let f = mat.yield_function(&(-shape * 1e308));
+            assert!(f > 0.0, "{m:?}: {f}");
+            // Below the threshold nothing changes: the cohesion's constant is kept.
+            let small = mat.yield_function(&Mat3::zeros());
+            assert!((small + mat.kappa()).abs() < 1e-9 || m == DruckerPragerMatch::MohrCoulomb);
+        }
     }
 
     #[test]
