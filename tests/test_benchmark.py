@@ -11,9 +11,13 @@ from granusph import benchmark, validation
 def test_bench_writes_throughput_and_speed_against_error(tmp_path, capsys):
     out = tmp_path / "bench.json"
     benchmark.main(["--quick", "--threads", "1", "--seconds", "0.05", "--sizes", "1000",
-                    "--scaling-rounds", "1", "--output", str(out)])
+                    "--scaling-rounds", "1", "--flatness-rounds", "1", "--output", str(out)])
     data = json.loads(out.read_text())
     assert [(r["dim"], r["threads"]) for r in data["throughput"]] == [(2, 1), (3, 1)]
+    # The flatness table: one size a dimension, so each reads flat by definition.
+    assert [(r["dim"], r["threads"], len(r["rows"])) for r in data["flatness"]] == [
+        (2, 1, 1), (3, 1, 1)]
+    assert all(r["flatness"] == 1.0 for r in data["flatness"])
     # The quick scaling table: the 2D case of about 1,000 particles, one round.
     [scaling] = data["scaling"]
     assert (scaling["dim"], scaling["threads"], len(scaling["rounds"])) == (2, 2, 1)
@@ -33,6 +37,7 @@ def test_bench_writes_throughput_and_speed_against_error(tmp_path, capsys):
         assert r["wall_time_s"] > 0 and r["steps"] > 0
     printed = capsys.readouterr().out
     assert "99% mass/d0" in printed and "p-steps/s" in printed and "memory probe" in printed
+    assert "flatness" in printed
 
 
 def test_bench_times_the_3d_cases_with_stored_kernel_gradients_on_request(tmp_path):
@@ -118,3 +123,38 @@ def test_a_probe_on_one_thread_reads_about_one():
     memory = [benchmark.memory_ceiling(1, megabytes=64, seconds=0.02) for _ in range(5)]
     assert 0.5 < np.median(compute) < 2, compute
     assert 0.5 < np.median(memory) < 2, memory
+
+
+def test_flatness_case_times_the_same_early_steps_at_every_size():
+    """Each size has one value a round, from fresh scenes stepped alike; the summary is
+    the median, the best-of and the whole-machine median of those values, and the
+    flatness the largest of the sizes' values over the smallest."""
+    r = benchmark.flatness_case(2, [100, 400], threads=2, rounds=3, steps=3, warm=2,
+                                min_seconds=0.0, probe_seconds=0.01)
+    assert (r["dim"], r["threads"], r["steps"], r["warm"]) == (2, 2, 3, 2)
+    small, large = r["rows"]
+    assert small["particles"] < large["particles"]
+    for row in r["rows"]:
+        values = [k["ns_per_particle_step"] for k in row["rounds"]]
+        assert len(values) == 3 and all(v > 0 for v in values)
+        assert all(k["repeats"] == 1 and k["probe"] > 0 for k in row["rounds"])
+        assert row["ns_per_particle_step"] == pytest.approx(float(np.median(values)))
+        assert row["ns_best_of"] == min(values)
+        whole = [k["ns_per_particle_step"] for k in row["rounds"]
+                 if k["probe"] >= benchmark.WHOLE_MACHINE * 2]
+        assert row["whole_machine_rounds"] == len(whole)
+    medians = [row["ns_per_particle_step"] for row in r["rows"]]
+    assert r["flatness"] == pytest.approx(max(medians) / min(medians))
+    best = [row["ns_best_of"] for row in r["rows"]]
+    assert r["flatness_best_of"] == pytest.approx(max(best) / min(best))
+
+
+@pytest.mark.parametrize("bad", [dict(sizes=[]), dict(sizes=[0]), dict(rounds=0),
+                                 dict(steps=0), dict(warm=-1), dict(threads=0),
+                                 dict(min_seconds=-1.0), dict(probe_seconds=0.0)])
+def test_flatness_case_refuses_bad_input_by_name(bad):
+    args = dict(sizes=[100], rounds=1, steps=1)
+    args.update(bad)
+    name = next(iter(bad))
+    with pytest.raises(ValueError, match=f"`{name}`"):
+        benchmark.flatness_case(2, args.pop("sizes"), **args)

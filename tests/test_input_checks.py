@@ -293,6 +293,8 @@ def test_python_dash_m_granusph_runs_the_command_line():
     (["granusph", "validate", "--output", ""], "`output`"),
     (["granusph", "bench", "--output", ""], "--output"),
     (["granusph", "bench", "--sizes", "5000"], "granusph bench: error: argument --sizes"),
+    (["granusph", "bench", "--flatness-rounds", "-1"], "argument --flatness-rounds"),
+    (["granusph.benchmark", "--flatness-rounds", "-2"], "argument --flatness-rounds"),
     (["granusph.benchmark", "--case", "7", "100", "1"], "dimension 7"),
     (["granusph.benchmark", "--case", "2", "-5", "1"], "particle count"),
 ])

@@ -9,10 +9,14 @@ probe (:func:`memory_ceiling`): on a shared or virtual machine two threads need 
 get two cores, nor twice one thread's memory bandwidth, and the probes say, round by
 round, how much of either the machine gave.
 
+A fourth table, on request (``--flatness-rounds``), compares the sizes' costs per
+particle-step fairly (:func:`flatness_case`): the same early steps of fresh scenes at
+every size, each timing bracketed by compute probes.
+
 Run: ``granusph bench`` or ``python3 benchmarks/throughput.py [--quick]``. Prints the
-tables and writes them as JSON (``{"throughput": [...], "scaling": [...], "accuracy":
-[...]}``). Timings are medians of repeated runs; the machine's other load shows in
-them, so compare ratios measured in one run.
+tables and writes them as JSON (``{"throughput": [...], "scaling": [...], "flatness":
+[...], "accuracy": [...]}``). Timings are medians of repeated runs; the machine's other
+load shows in them, so compare ratios measured in one run.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import time
 from typing import Optional
 
 __all__ = ["measure_case", "compute_ceiling", "memory_ceiling", "scaling_case",
-           "accuracy_case", "main"]
+           "flatness_case", "accuracy_case", "main"]
 
 #: Particle spacings (m) of the speed-against-error table (d0 = 0.2 m: 5 to 40 spacings).
 ACCURACY_SPACINGS = (0.04, 0.02, 0.01, 0.005)
@@ -42,6 +46,13 @@ SCALING_CASES_QUICK = ((2, 1_000),)
 #: A scaling round counts as one on the whole machine where the probe, before and after
 #: it, read at least this fraction of the thread count (1.9x for two threads).
 WHOLE_MACHINE = 0.95
+
+#: A flatness timing: steps FLATNESS_WARM to FLATNESS_WARM + FLATNESS_STEPS of a fresh
+#: scene's collapse, the same steps at every size (:func:`flatness_case`).
+FLATNESS_WARM = 10
+FLATNESS_STEPS = 20
+#: The least wall time (s) of a flatness timing's warm-up steps.
+FLATNESS_WARM_SECONDS = 0.1
 
 _probe_sizes: dict = {}
 
@@ -189,6 +200,115 @@ def _scaling_table(cases, threads, rounds, seconds) -> list:
     return rows
 
 
+def flatness_case(dim: int, sizes, *, threads: int = 2, rounds: int = 3,
+                  steps: int = FLATNESS_STEPS, warm: int = FLATNESS_WARM,
+                  min_seconds: float = 0.05, probe_seconds: float = 0.2) -> dict:
+    """The cost per particle-step against the scene's size, measured so that sizes
+    compare. The throughput table times each case for a fixed wall time, which is
+    thousands of steps of a small scene's flow and a few steps of a large scene's
+    start; here every timing is of ``steps`` steps early in a fresh scene's collapse,
+    after ``warm`` steps and at least ``FLATNESS_WARM_SECONDS`` of them from its
+    geostatic start, repeated on fresh scenes until ``min_seconds`` (s) of steps are
+    timed or ten scenes have been (their median is the round's value), and bracketed
+    by two compute probes (:func:`compute_ceiling`). ``rounds`` rounds,
+    the sizes in reversed order every other round, so that every size has one value a
+    round. Per size: the median over all rounds; the best of them (the machine's noise
+    only ever slows a step down, and on the project's virtual machine it does so also
+    where the compute probe reads two whole cores: a fresh scene's 2D step at 10,000
+    particles reads 140 or 225 ns on two threads by the minute); and the median over
+    the rounds in which both probes read at least ``WHOLE_MACHINE * threads``. The
+    flatness is the largest of the sizes' values over the smallest, for each of the
+    three."""
+    sizes = list(sizes)
+    if not sizes or any(not isinstance(n, int) or n < 1 for n in sizes):
+        raise ValueError(f"`sizes` must be particle counts >= 1, got {sizes!r}")
+    for name, value in (("rounds", rounds), ("steps", steps), ("threads", threads)):
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"`{name}` must be an integer >= 1, got {value!r}")
+    if not isinstance(warm, int) or warm < 0:
+        raise ValueError(f"`warm` must be an integer >= 0, got {warm!r}")
+    if not 0 <= min_seconds <= 60:
+        raise ValueError(f"`min_seconds` must lie in [0, 60] s, got {min_seconds!r}")
+    if not 0 < probe_seconds <= 60:
+        raise ValueError(f"`probe_seconds` must lie in (0, 60] s, got {probe_seconds!r}")
+
+    def timing(n):
+        walls, particles, spent = [], 0, 0.0
+        while not walls or (spent < min_seconds and len(walls) < 10):
+            sim = _scene(dim, n, threads)
+            # At least FLATNESS_WARM_SECONDS of steps first: a fresh pool's first
+            # steps on two threads ran at one thread's speed on the project's machine
+            # (the 2D scene of 10,000 particles: 250-290 ns per particle-step over
+            # steps 5 to 20, 140 after, with no page faults past the fifth).
+            t0 = time.perf_counter()
+            sim.step(warm)
+            while time.perf_counter() - t0 < FLATNESS_WARM_SECONDS:
+                sim.step(max(1, warm))
+            t0 = time.perf_counter()
+            sim.step(steps)
+            wall = time.perf_counter() - t0
+            walls.append(wall)
+            spent += wall
+            particles = int(sim.n_sediment)
+        return particles, 1e9 * statistics.median(walls) / (particles * steps), len(walls)
+
+    found = {n: dict(particles=None, rounds=[]) for n in sizes}
+    for k in range(rounds):
+        for n in (sizes if k % 2 == 0 else sizes[::-1]):
+            before = compute_ceiling(threads, seconds=probe_seconds)
+            particles, ns, repeats = timing(n)
+            after = compute_ceiling(threads, seconds=probe_seconds)
+            found[n]["particles"] = particles
+            found[n]["rounds"].append(dict(ns_per_particle_step=ns, repeats=repeats,
+                                           probe=min(before, after)))
+    rows = []
+    for n in sizes:
+        got = found[n]["rounds"]
+        whole = [r["ns_per_particle_step"] for r in got
+                 if r["probe"] >= WHOLE_MACHINE * threads]
+        rows.append(dict(particles=found[n]["particles"], rounds=got,
+                         ns_per_particle_step=statistics.median(
+                             r["ns_per_particle_step"] for r in got),
+                         ns_best_of=min(r["ns_per_particle_step"] for r in got),
+                         whole_machine_rounds=len(whole),
+                         ns_whole_machine=statistics.median(whole) if whole else None))
+
+    def ratio(field):
+        values = [r[field] for r in rows]
+        return None if None in values else max(values) / min(values)
+
+    return dict(dim=dim, threads=threads, steps=steps, warm=warm, rows=rows,
+                flatness=ratio("ns_per_particle_step"), flatness_best_of=ratio("ns_best_of"),
+                flatness_whole_machine=ratio("ns_whole_machine"))
+
+
+def _flatness_table(sizes, threads, rounds) -> list:
+    print(f"\n{FLATNESS_STEPS} steps early in the collapse of fresh scenes at every size (after "
+          f"{FLATNESS_WARM} steps and at least {FLATNESS_WARM_SECONDS} s of them), {rounds} "
+          "rounds, each timing bracketed by compute probes")
+    print(f"{'dim':>3} {'threads':>7} {'particles':>10} {'ns/p-step':>10} {'best-of':>8} "
+          f"{'whole-machine rounds':>20} {'their ns/p-step':>15}")
+    out = []
+    for dim in (2, 3):
+        ns = [n for d, n in sizes if d == dim]
+        for t in threads:
+            if not ns:
+                continue
+            r = flatness_case(dim, ns, threads=t, rounds=rounds)
+            out.append(r)
+            for row in r["rows"]:
+                whole = row["ns_whole_machine"]
+                print(f"{dim:>3} {t:>7} {row['particles']:>10} "
+                      f"{row['ns_per_particle_step']:>10.1f} {row['ns_best_of']:>8.1f} "
+                      f"{row['whole_machine_rounds']:>20} "
+                      f"{'-' if whole is None else f'{whole:.1f}':>15}", flush=True)
+            flat_whole = r["flatness_whole_machine"]
+            print(f"{dim:>3} {t:>7} {'flatness':>10} {r['flatness']:>9.2f}x "
+                  f"{r['flatness_best_of']:>7.2f}x {'':>20} "
+                  f"{'-' if flat_whole is None else f'{flat_whole:.2f}x':>15}", flush=True)
+    return out
+
+
 def _scene(dim: int, particles: int, threads: int, store_kernel_gradients: bool = False):
     from . import scenes
     from .material import DruckerPrager
@@ -272,7 +392,7 @@ def _accuracy_table(spacings, threads) -> list:
 
 def _sizes(quick: bool):
     two = [1_000, 10_000] if quick else [1_000, 10_000, 100_000, 1_000_000]
-    three = [1_000, 10_000] if quick else [1_000, 10_000, 100_000]
+    three = [1_000, 10_000] if quick else [1_000, 10_000, 100_000, 500_000]
     return [(2, n) for n in two] + [(3, n) for n in three]
 
 
@@ -290,6 +410,10 @@ def main(argv=None, prog=None) -> list:
                         help="rounds of the scaling table (two threads against one, each "
                         "round bracketed by the compute and memory probes; default 5, 0 "
                         "skips it)")
+    parser.add_argument("--flatness-rounds", type=int, default=0, metavar="R",
+                        help="rounds of the flatness table (the cost per particle-step "
+                        "against size over the same early steps of fresh scenes, each "
+                        "timing bracketed by compute probes; default 0, which skips it)")
     parser.add_argument("--store-kernel-gradients", action="store_true",
                         help="3D cases with Simulation(store_kernel_gradients=True): about "
                         "1.1 KiB a particle more, for a faster step (2D always stores them)")
@@ -298,6 +422,8 @@ def main(argv=None, prog=None) -> list:
     args = parser.parse_args(argv)
     if args.scaling_rounds < 0:
         parser.error(f"argument --scaling-rounds: {args.scaling_rounds} must be >= 0")
+    if args.flatness_rounds < 0:
+        parser.error(f"argument --flatness-rounds: {args.flatness_rounds} must be >= 0")
     if not args.threads:
         parser.error("argument --threads: give at least one thread count")
     bad = [t for t in args.threads + ([args.case[2]] if args.case else []) if not 1 <= t <= 1024]
@@ -368,12 +494,16 @@ def main(argv=None, prog=None) -> list:
             sizes = sorted({n for _, n in candidates})
             print(f"\nno scaling table: its sizes ({', '.join(map(str, sizes))} particles) "
                   "are not among --sizes")
+    flatness = []
+    if args.flatness_rounds > 0:
+        flatness = _flatness_table(sizes, args.threads, args.flatness_rounds)
     accuracy = []
     if not args.no_accuracy:
         spacings = ACCURACY_SPACINGS_QUICK if args.quick else ACCURACY_SPACINGS
         accuracy = _accuracy_table(spacings, max(args.threads, default=None))
     with open(args.output, "w") as f:
-        json.dump(dict(throughput=rows, scaling=scaling, accuracy=accuracy), f, indent=1)
+        json.dump(dict(throughput=rows, scaling=scaling, flatness=flatness, accuracy=accuracy),
+                  f, indent=1)
     print(f"wrote {args.output}")
     return rows
 

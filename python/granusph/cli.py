@@ -28,6 +28,7 @@ def _bench(args) -> int:
     from . import benchmark
 
     benchmark.main(["--output", args.output, "--scaling-rounds", str(args.scaling_rounds),
+                    "--flatness-rounds", str(args.flatness_rounds),
                     "--seconds", str(args.seconds)]
                    + (["--sizes", *map(str, args.sizes)] if args.sizes else [])
                    + (["--quick"] if args.quick else [])
@@ -69,6 +70,10 @@ def main(argv=None) -> int:
                    help="rounds of the scaling table (two threads against one on the large "
                    "cases, each round bracketed by compute and memory probes of the "
                    "machine; default 5, 0 skips it)")
+    b.add_argument("--flatness-rounds", type=int, default=0, metavar="R",
+                   help="rounds of the flatness table: the cost per particle-step against "
+                   "size over the same early steps of fresh scenes, each timing bracketed "
+                   "by compute probes (default 0, which skips it)")
     b.add_argument("--store-kernel-gradients", action="store_true",
                    help="time the 3D cases with Simulation(store_kernel_gradients=True), "
                    "which costs about 1.1 KiB a particle more")
@@ -90,6 +95,9 @@ def main(argv=None) -> int:
     if args.command == "bench" and args.scaling_rounds < 0:
         parser.error(f"argument --scaling-rounds: {args.scaling_rounds} is not a round count, "
                      "must be >= 0")
+    if args.command == "bench" and args.flatness_rounds < 0:
+        parser.error(f"argument --flatness-rounds: {args.flatness_rounds} is not a round "
+                     "count, must be >= 0")
     if args.command == "validate" and args.processes < 1:
         parser.error(f"argument --processes: {args.processes} is not a process count, must be >= 1")
     if args.command == "validate":
