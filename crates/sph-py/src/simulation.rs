@@ -15,7 +15,7 @@ use sph_core::math::{Mat3, MatD, VecD};
 use sph_core::simulation::{Config, InitialStress, Simulation};
 use sph_core::symmetry::SymmetryPlane;
 use sph_core::{Result, SphError};
-use std::sync::{Mutex, MutexGuard, TryLockError};
+use std::sync::{LockResult, Mutex, MutexGuard, TryLockError};
 
 // The 3D simulation's fixed part is a few hundred bytes larger than the 2D one's (its
 // buffers live on the heap); one lives in each Python object, so boxing would save
@@ -135,26 +135,35 @@ pub struct PySimulation {
     dim: usize,
 }
 
+/// The state's lock as taken while the GIL was released (below).
+struct Waited<'a>(LockResult<MutexGuard<'a, Inner>>);
+
+// SAFETY: `Python::detach` runs its closure on the calling thread, so the guard is taken,
+// used and released on that one thread; the bound only keeps values tied to the GIL out
+// of the closure, and a guard is not one.
+unsafe impl Send for Waited<'_> {}
+
 impl PySimulation {
     /// The state, for the length of one call: at once if no other thread holds it,
-    /// otherwise after waiting, with the GIL released, for the call that does. (Waiting
-    /// with the GIL held would deadlock: the stepping thread takes the GIL back before it
-    /// lets the state go.) A call never takes the state twice.
+    /// otherwise once the call that does has finished, waiting with the GIL released.
+    /// (Waiting with the GIL held would deadlock: the stepping thread takes the GIL back
+    /// before it lets the state go.) The waiting thread keeps the state it was woken
+    /// with, so that a thread stepping in a loop cannot starve it. A call never takes
+    /// the state twice.
     fn lock(&self, py: Python<'_>) -> PyResult<MutexGuard<'_, Inner>> {
-        loop {
-            match self.inner.try_lock() {
-                Ok(guard) => return Ok(guard),
-                Err(TryLockError::WouldBlock) => py.detach(|| drop(self.inner.lock())),
-                // Only a panic inside the engine while it held the state poisons the lock;
-                // the state may then be half updated.
-                Err(TryLockError::Poisoned(_)) => {
-                    return Err(PyRuntimeError::new_err(
-                        "an earlier call on this Simulation failed inside the engine and \
-                         left its state unusable: set the scene up again",
-                    ))
-                }
-            }
-        }
+        let taken = match self.inner.try_lock() {
+            Ok(guard) => Ok(guard),
+            Err(TryLockError::WouldBlock) => py.detach(|| Waited(self.inner.lock())).0,
+            Err(TryLockError::Poisoned(e)) => Err(e),
+        };
+        // Only a panic inside the engine while it held the state poisons the lock; the
+        // state may then be half updated.
+        taken.map_err(|_| {
+            PyRuntimeError::new_err(
+                "an earlier call on this Simulation failed inside the engine and left its \
+                 state unusable: set the scene up again",
+            )
+        })
     }
 }
 
