@@ -77,6 +77,34 @@ def test_wall_motion_of_the_right_shape_is_taken():
     assert sim.add_wall([[0.0, 0.0]], motion=([0.0, 1.0], [[0.0, 0.0], [1.0, 0.0]])) == 0
 
 
+def test_coordinates_beyond_what_a_double_resolves_are_refused_by_name():
+    """Positions, and the places a wall's motion takes it, must lie within 2^40
+    particle spacings of the origin (1/4096 of a spacing resolved). Farther out a
+    lattice read as coinciding particles (1e15 spacings), or a wall moved by 1e300 m
+    stopped the run at its first step as unstable; at 1e12 m, within the bound for
+    dx = 1 m, a scene runs."""
+    sand = granusph.DruckerPrager(density=2000.0, youngs_modulus=2e7, poisson_ratio=0.3,
+                                  friction_angle=30.0)
+    dx = 0.02
+    block = scenes.block([0.0, 0.0], [0.2, 0.2], dx)
+    floor = scenes.floor(-0.1, 0.3, dx, 3)
+    for far in (0.03 * 2.0**40, 1e300):
+        sim = granusph.Simulation(2, particle_spacing=dx)
+        with pytest.raises(InputError, match="`positions` reach .* 2\\^40 particle spacings"):
+            sim.add_sediment(block + [far, 0.0], sand)
+        with pytest.raises(InputError, match="`positions` reach"):
+            sim.add_wall(floor + [0.0, -far])
+        with pytest.raises(InputError, match="`motion displacements` reach"):
+            sim.add_wall(floor, motion=([0.0, 1e-300], [[0.0, 0.0], [far, 0.0]]))
+        # Nothing was added by the refused calls.
+        assert sim.n_sediment == 0 and sim.n_walls == 0
+    sim = granusph.Simulation(2, particle_spacing=1.0, threads=1)
+    sim.add_wall(scenes.floor(-5.0, 15.0, 1.0, 3) + [1e12, 0.0])
+    sim.add_sediment(scenes.block([0.0, 0.0], [10.0, 10.0], 1.0) + [1e12, 0.0], sand)
+    sim.step(5)
+    assert np.isfinite(sim.positions).all() and sim.diagnostics()["inside_walls"] == 0
+
+
 def test_deformation_gradients_take_lists_and_check_their_shape():
     sim = small_scene()
     n = len(sim.positions)

@@ -55,6 +55,11 @@ impl<const D: usize> WallMotion<D> {
                 .all(|u| *u == self.displacements[0])
     }
 
+    /// The displacements (m) at the knots; none for a fixed wall.
+    pub fn knots(&self) -> impl Iterator<Item = VecD<D>> + '_ {
+        self.displacements.iter().copied()
+    }
+
     /// Displacement (m) from the wall's initial position at time `t` (s).
     pub fn displacement(&self, t: Real) -> VecD<D> {
         let n = self.times.len();

@@ -104,6 +104,11 @@ pub const MAX_CFL: Real = 3.0;
 pub const MIN_PARTICLE_SPACING: Real = 1e-6;
 /// See [`MIN_PARTICLE_SPACING`].
 pub const MAX_PARTICLE_SPACING: Real = 1e4;
+/// The largest coordinate accepted, in particle spacings: 2^40 (about 1.1e12), where a
+/// position still resolves 1/4096 of a spacing (a double carries 52 bits of fraction).
+/// Farther out, neighbours' distances lose their digits: a lattice at 1e15 spacings
+/// reads as coinciding particles.
+pub const MAX_COORDINATE_SPACINGS: Real = 1_099_511_627_776.0;
 /// The largest gravity accepted (m/s^2): a centrifuge's is some 1e3.
 pub const MAX_GRAVITY: Real = 1e6;
 
@@ -785,6 +790,7 @@ impl<const D: usize> Simulation<D> {
             ));
         }
         check_positions("positions", positions)?;
+        self.check_coordinates("positions", positions.iter().copied())?;
         // Everything is checked and computed before the scene changes: a call that fails
         // leaves the scene as it was. Errors name particles by insertion index.
         let first = self.sediment.len();
@@ -915,6 +921,20 @@ impl<const D: usize> Simulation<D> {
             ));
         }
         check_positions("positions", positions)?;
+        self.check_coordinates("positions", positions.iter().copied())?;
+        // Where the motion takes the wall: the displacements at its knots, as far as
+        // each axis reaches (the positions between knots lie between theirs).
+        let (lo, hi) = positions.iter().fold(
+            (
+                VecD::<D>::repeat(Real::INFINITY),
+                VecD::<D>::repeat(Real::NEG_INFINITY),
+            ),
+            |(lo, hi), x| (lo.inf(x), hi.sup(x)),
+        );
+        self.check_coordinates(
+            "motion displacements",
+            motion.knots().flat_map(|u| [lo + u, hi + u]),
+        )?;
         let group = self.motions.len();
         let start = motion.displacement(0.0);
         self.motions.push(motion);
@@ -932,6 +952,23 @@ impl<const D: usize> Simulation<D> {
         self.wall_force.clear();
         self.prepared = false;
         Ok(group)
+    }
+
+    /// Refuses points farther from the origin, along any axis, than
+    /// [`MAX_COORDINATE_SPACINGS`] particle spacings.
+    fn check_coordinates(&self, name: &str, points: impl Iterator<Item = VecD<D>>) -> Result<()> {
+        let limit = MAX_COORDINATE_SPACINGS * self.config.particle_spacing;
+        let far = points.map(|x| x.amax()).fold(0.0, Real::max);
+        if far > limit {
+            return Err(SphError::InvalidInput(format!(
+                "`{name}` reach {far:.3e} m from the origin along an axis: coordinates must \
+                 lie within 2^40 particle spacings of it ({limit:.3e} m at particle_spacing \
+                 = {:e} m), where a position still resolves a 4096th of a spacing; measure \
+                 them from an origin near the scene",
+                self.config.particle_spacing
+            )));
+        }
+        Ok(())
     }
 
     fn default_domain(&self) -> (VecD<D>, VecD<D>) {
