@@ -196,7 +196,9 @@ class Simulation(_core.Simulation):
         Parameters
         ----------
         positions : array_like, shape (N, dim)
-            Particle centres (m), on the lattice of spacing ``particle_spacing``.
+            Particle centres (m), on the lattice of spacing ``particle_spacing``, within
+            2^40 particle spacings of the origin along every axis (where a position still
+            resolves a 4096th of a spacing).
         material : DruckerPrager
             A material whose ``match`` was left at ``None`` takes the seed's match for
             the scene's dimension (``DruckerPrager.for_dimension``): plane strain in 2D,
@@ -249,7 +251,8 @@ class Simulation(_core.Simulation):
         ----------
         positions : array_like, shape (M, dim)
             Wall particle centres (m) at ``t = 0``, on the sediment lattice, with enough
-            layers to fill the kernel support (``ceil(2h / dx)``).
+            layers to fill the kernel support (``ceil(2h / dx)``), within 2^40 particle
+            spacings of the origin, as everywhere the motion takes them.
         motion : (times, displacements), optional
             A rigid, piecewise-linear prescribed displacement: ``times`` (K,) in s,
             strictly increasing, and ``displacements`` (K, dim) in m from the initial
