@@ -155,6 +155,38 @@ def test_wall_impulses_account_for_the_momentum_change():
     assert impulse[side][0] < 0.0
 
 
+def test_a_wall_that_comes_into_reach_of_the_sand_pushes_it_from_the_step_it_arrives():
+    """The wall passes update only the walls that list sediment at the last rebuild. A
+    piston that starts well out of reach (0.3 m, five supports, from a block at rest
+    without gravity) and moves onto the block: its stress is zero while it is away; it
+    pushes the block once in reach, and the piston's impulse is the block's momentum to
+    round-off at every sample, before contact, through it and after."""
+    sim = granusph.Simulation(2, particle_spacing=DX, gravity=(0.0, 0.0), threads=1)
+    piston0 = scenes.block([-0.38, 0.0], [-0.3, 0.2], DX)
+    speed = 1.0
+    piston = sim.add_wall(piston0, motion=([0.0, 1.0], [[0.0, 0.0], [speed, 0.0]]))
+    sim.add_sediment(scenes.block([0.0, 0.0], [0.2, 0.2], DX), sand(), initial_stress="none")
+    reach = 2 * sim.smoothing_length
+    gap0 = sim.positions[:, 0].min() - piston0[:, 0].max()
+    assert gap0 > 4.5 * reach
+    touched = None
+    for t in np.arange(0.02, 0.40, 0.02):
+        sim.run(t, progress=False)
+        gap = sim.positions[:, 0].min() - sim.wall_positions[:, 0].max()
+        stress = np.abs(sim.wall_stress).max()
+        if gap > 1.1 * reach:
+            assert stress == 0.0 and np.abs(sim.velocities).max() == 0.0
+        elif touched is None and stress > 0.0:
+            touched = sim.time
+        impulse = sim.wall_impulses()[piston]
+        p = np.array(sim.momentum())
+        assert np.abs(impulse - p).max() <= 1e-10 * sim.masses.sum() * speed
+    # The piston reaches the block's reach after gap0 - reach at 1 m/s; it has pushed it.
+    assert touched is not None and touched <= (gap0 - reach) / speed + 0.03
+    assert sim.momentum()[0] > 0.05 * sim.masses.sum() * speed
+    assert sim.diagnostics()["neighbor_builds"] > 3
+
+
 # ---------------------------------------------------------------- kinematics
 
 

@@ -13,6 +13,7 @@ mod grid;
 mod search;
 
 pub use active::ActivePairs;
+pub(crate) use active::DisjointWriter;
 pub use grid::CellGrid;
 
 use crate::math::{Real, VecD};

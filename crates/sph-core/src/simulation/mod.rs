@@ -360,6 +360,10 @@ pub struct Simulation<const D: usize> {
     /// Scratch of the neighbour rebuild: the sediment particles near the planes, for
     /// sediment and for wall queries.
     image_scratch: (Vec<u32>, Vec<u32>),
+    /// The wall particles that list sediment (or its images) at the last neighbour
+    /// rebuild, in order: only they can touch sediment until the next one, so the wall
+    /// passes update only them ([`Self::mark_active_walls`]).
+    active_walls: Vec<u32>,
     /// The sediment particles outside the domain at the last neighbour rebuild (storage
     /// slots): they have no neighbours and are no one's, so they fly under gravity alone
     /// and their motion does not renew the lists, until one comes back into the domain.
@@ -637,6 +641,7 @@ impl<const D: usize> Simulation<D> {
             threads,
             displacement: Vec::new(),
             image_scratch: Default::default(),
+            active_walls: Vec::new(),
             escaped_slots: Vec::new(),
             build_positions: Vec::new(),
             group_scratch: Default::default(),

@@ -39,7 +39,7 @@ impl<const D: usize> Simulation<D> {
         let w = &mut self.walls;
         let (wall_position, wall_group) = (&w.position, &w.group);
         let (shepard, mirrored) = (&mut w.shepard, &mut w.mirrored_displacement);
-        let images = &self.images;
+        let (images, active_walls) = (&self.images, &self.active_walls);
         let (sediment_pairs, wall_pairs) = (&mut self.sediment_pairs, &mut self.wall_pairs);
         sediment_pairs.reserve(sediment_sediment, cache);
         wall_pairs.reserve(sediment_wall, cache);
@@ -75,6 +75,7 @@ impl<const D: usize> Simulation<D> {
                     wall_sediment,
                     (images, wall_image),
                     (wall_position, wall_group, group_du),
+                    active_walls,
                     (shepard, mirrored),
                 );
             },

@@ -128,6 +128,7 @@ impl<const D: usize> Simulation<D> {
                 self.domain,
             );
         }
+        self.mark_active_walls();
         let d = &mut self.diagnostics;
         d.neighbor_builds = self.neighbors.builds;
         d.escaped = self.escaped_slots.len();
@@ -139,6 +140,38 @@ impl<const D: usize> Simulation<D> {
                 .count()
         };
         self.diagnostics.inside_walls = inside;
+    }
+
+    /// The wall particles whose lists hold sediment or its images ([`Self::active_walls`]);
+    /// the others' Shepard factor, mirrored displacement and stress are set to zero,
+    /// the values of a wall with no sediment in reach. No sediment particle lists such a
+    /// wall (the sediment's and the walls' lists come from one distance test, so a wall
+    /// lists a sediment particle where that particle lists the wall), and no pass
+    /// updates it until the next rebuild. A wall that stays active keeps its values, which
+    /// the measures read after a step.
+    fn mark_active_walls(&mut self) {
+        let nb = &self.neighbors;
+        let (_, images) = nb.image_lists();
+        let listed = |k: usize| {
+            !nb.wall_sediment.of(k).is_empty() || images.iter().any(|list| !list.of(k).is_empty())
+        };
+        let mut active = std::mem::take(&mut self.active_walls);
+        active.clear();
+        active.extend((0..self.walls.len() as u32).filter(|&k| listed(k as usize)));
+        let w = &mut self.walls;
+        w.shepard
+            .par_iter_mut()
+            .zip(w.mirrored_displacement.par_iter_mut())
+            .zip(w.piola_stress.par_iter_mut())
+            .enumerate()
+            .with_min_len(crate::parallel::LIGHT)
+            .filter(|(k, _)| !listed(*k))
+            .for_each(|(_, ((shepard, mirrored), piola))| {
+                *shepard = 0.0;
+                *mirrored = VecD::<D>::zeros();
+                *piola = MatD::<D>::zeros();
+            });
+        self.active_walls = active;
     }
 
     /// Stores the sediment in the cell order of the neighbour grid (cells in row-major

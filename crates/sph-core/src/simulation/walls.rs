@@ -3,6 +3,7 @@
 //! and the forces and impulses they receive.
 
 use super::*;
+use crate::neighbors::DisjointWriter;
 
 impl<const D: usize> Simulation<D> {
     /// Per wall group: prescribed displacement over `[t, t + dt]`, into `out` (cleared
@@ -36,6 +37,7 @@ impl<const D: usize> Simulation<D> {
             &self.neighbors.wall_sediment,
             (&self.images, &self.neighbors.wall_image),
             (&w.position, &w.group, group_du),
+            &self.active_walls,
             (&mut w.shepard, &mut w.mirrored_displacement),
         );
     }
@@ -50,11 +52,21 @@ impl<const D: usize> Simulation<D> {
         let (images, image_lists) = (&self.images, &self.neighbors.wall_image);
         let w = &mut self.walls;
         let (pos, shep, group) = (&w.position, &w.shepard, &w.group);
-        w.piola_stress
-            .par_iter_mut()
-            .enumerate()
+        // Only the walls that list sediment: the others' stress is zero since the last
+        // rebuild ([`Self::mark_active_walls`]).
+        assert!(self
+            .active_walls
+            .iter()
+            .all(|&k| (k as usize) < w.piola_stress.len()));
+        let piola = DisjointWriter::new(&mut w.piola_stress);
+        self.active_walls
+            .par_iter()
             .with_min_len(crate::parallel::HEAVY)
-            .for_each(|(k, pw)| {
+            .for_each(|&k| {
+                let k = k as usize;
+                // SAFETY: k lies inside the buffer (the assertion above), and the active
+                // walls are distinct indices, each written by the one task that visits it.
+                let pw = unsafe { &mut piola.slice(k..k + 1)[0] };
                 *pw = MatD::<D>::zeros();
                 if shep[k] == 0.0 {
                     return;
@@ -224,14 +236,28 @@ pub(super) fn shepard_and_displacement<const D: usize>(
     lists: &crate::neighbors::NeighborList,
     (images, image_lists): (&[Image<D>], &[crate::neighbors::NeighborList]),
     (wall_position, wall_group, group_du): (&[VecD<D>], &[u32], &[VecD<D>]),
+    active: &[u32],
     (shepard, mirrored): (&mut [Real], &mut [VecD<D>]),
 ) {
-    shepard
-        .par_iter_mut()
-        .zip(mirrored.par_iter_mut())
-        .enumerate()
+    // Only the `active` walls, those that list sediment: the others keep the zeros of
+    // the last rebuild ([`Simulation::mark_active_walls`]); no sediment lists them.
+    assert!(active
+        .iter()
+        .all(|&k| (k as usize) < shepard.len().min(mirrored.len())));
+    let (shepards, mirrors) = (DisjointWriter::new(shepard), DisjointWriter::new(mirrored));
+    active
+        .par_iter()
         .with_min_len(crate::parallel::HEAVY)
-        .for_each(|(k, (shepard, mirrored))| {
+        .for_each(|&k| {
+            let k = k as usize;
+            // SAFETY: k lies inside both buffers (the assertion above), and the active
+            // walls are distinct indices, each written by the one task that visits it.
+            let (shepard, mirrored) = unsafe {
+                (
+                    &mut shepards.slice(k..k + 1)[0],
+                    &mut mirrors.slice(k..k + 1)[0],
+                )
+            };
             let xw = wall_position[k];
             let mut sum_w = 0.0;
             let mut sum_du = VecD::<D>::zeros();
