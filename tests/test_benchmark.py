@@ -158,3 +158,18 @@ def test_flatness_case_refuses_bad_input_by_name(bad):
     name = next(iter(bad))
     with pytest.raises(ValueError, match=f"`{name}`"):
         benchmark.flatness_case(2, args.pop("sizes"), **args)
+
+
+def test_bench_flatness_table_with_sizes_that_leave_out_the_scaling_cases(tmp_path, capsys):
+    """``--sizes`` without the scaling table's sizes, with the flatness table: the run
+    says there is no scaling table and goes on to the flatness table and the JSON (the
+    note about the scaling table's sizes had overwritten the sizes the flatness table
+    used, which then failed after the whole throughput table)."""
+    out = tmp_path / "bench.json"
+    benchmark.main(["--threads", "1", "--seconds", "0.02", "--sizes", "1000",
+                    "--flatness-rounds", "1", "--no-accuracy", "--output", str(out)])
+    data = json.loads(out.read_text())
+    assert data["scaling"] == []
+    assert [(r["dim"], [row["particles"] for row in r["rows"]]) for r in data["flatness"]] == [
+        (2, [1024]), (3, [1056])]
+    assert "no scaling table" in capsys.readouterr().out

@@ -51,7 +51,8 @@ WHOLE_MACHINE = 0.95
 #: scene's collapse, the same steps at every size (:func:`flatness_case`).
 FLATNESS_WARM = 10
 FLATNESS_STEPS = 20
-#: The least wall time (s) of a flatness timing's warm-up steps.
+#: The least wall time (s) of a flatness timing's warm-up: its first steps, then work on
+#: the scene's thread pool that does not step it.
 FLATNESS_WARM_SECONDS = 0.1
 
 _probe_sizes: dict = {}
@@ -206,11 +207,13 @@ def flatness_case(dim: int, sizes, *, threads: int = 2, rounds: int = 3,
     """The cost per particle-step against the scene's size, measured so that sizes
     compare. The throughput table times each case for a fixed wall time, which is
     thousands of steps of a small scene's flow and a few steps of a large scene's
-    start; here every timing is of ``steps`` steps early in a fresh scene's collapse,
-    after ``warm`` steps and at least ``FLATNESS_WARM_SECONDS`` of them from its
-    geostatic start, repeated on fresh scenes until ``min_seconds`` (s) of steps are
-    timed or ten scenes have been (their median is the round's value), and bracketed
-    by two compute probes (:func:`compute_ceiling`). ``rounds`` rounds,
+    start; here every timing is of the same steps of a fresh scene's collapse, steps
+    ``warm`` to ``warm + steps`` from its geostatic start, after a warm-up of the
+    scene's thread pool that does not step it (its kernel sums, until
+    ``FLATNESS_WARM_SECONDS`` have passed since the first step), repeated on fresh
+    scenes until ``min_seconds`` (s) of steps are timed or ten scenes have been (their
+    median is the round's value), and bracketed by two compute probes
+    (:func:`compute_ceiling`). ``rounds`` rounds,
     the sizes in reversed order every other round, so that every size has one value a
     round. Per size: the median over all rounds; the best of them (the machine's noise
     only ever slows a step down, and on the project's virtual machine it does so also
@@ -236,14 +239,16 @@ def flatness_case(dim: int, sizes, *, threads: int = 2, rounds: int = 3,
         walls, particles, spent = [], 0, 0.0
         while not walls or (spent < min_seconds and len(walls) < 10):
             sim = _scene(dim, n, threads)
-            # At least FLATNESS_WARM_SECONDS of steps first: a fresh pool's first
-            # steps on two threads ran at one thread's speed on the project's machine
-            # (the 2D scene of 10,000 particles: 250-290 ns per particle-step over
-            # steps 5 to 20, 140 after, with no page faults past the fifth).
             t0 = time.perf_counter()
             sim.step(warm)
+            # Then at least FLATNESS_WARM_SECONDS in all of work on the scene's pool
+            # that does not step it (its kernel sums), so that every size is timed
+            # over the same steps: a fresh pool's first steps on two threads ran at one
+            # thread's speed on the project's machine (the 2D scene of 10,000
+            # particles: 250-290 ns per particle-step over steps 5 to 20, 140 after,
+            # with no page faults past the fifth).
             while time.perf_counter() - t0 < FLATNESS_WARM_SECONDS:
-                sim.step(max(1, warm))
+                sim.kernel_sum()
             t0 = time.perf_counter()
             sim.step(steps)
             wall = time.perf_counter() - t0
@@ -283,9 +288,9 @@ def flatness_case(dim: int, sizes, *, threads: int = 2, rounds: int = 3,
 
 
 def _flatness_table(sizes, threads, rounds) -> list:
-    print(f"\n{FLATNESS_STEPS} steps early in the collapse of fresh scenes at every size (after "
-          f"{FLATNESS_WARM} steps and at least {FLATNESS_WARM_SECONDS} s of them), {rounds} "
-          "rounds, each timing bracketed by compute probes")
+    print(f"\nsteps {FLATNESS_WARM} to {FLATNESS_WARM + FLATNESS_STEPS} of fresh scenes at every "
+          f"size (their pools warmed for {FLATNESS_WARM_SECONDS} s), {rounds} rounds, each "
+          "timing bracketed by compute probes")
     print(f"{'dim':>3} {'threads':>7} {'particles':>10} {'ns/p-step':>10} {'best-of':>8} "
           f"{'whole-machine rounds':>20} {'their ns/p-step':>15}")
     out = []
@@ -491,8 +496,8 @@ def main(argv=None, prog=None) -> list:
         if cases:
             scaling = _scaling_table(cases, 2, args.scaling_rounds, args.seconds)
         else:
-            sizes = sorted({n for _, n in candidates})
-            print(f"\nno scaling table: its sizes ({', '.join(map(str, sizes))} particles) "
+            counts = sorted({n for _, n in candidates})
+            print(f"\nno scaling table: its sizes ({', '.join(map(str, counts))} particles) "
                   "are not among --sizes")
     flatness = []
     if args.flatness_rounds > 0:
