@@ -294,28 +294,34 @@ impl DruckerPrager {
     /// Mohr–Coulomb surface `F = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi)` of its
     /// ordered principal values.
     ///
-    /// `F` is the sum of a part positively homogeneous of degree one in `tau` and a
-    /// constant (`F(0)`, `-kappa` or `-2 c cos(phi)`). A stress whose largest entry
-    /// passes 1e150 Pa is therefore evaluated as `s (F(tau / s) - F(0)) + F(0)`, `s`
-    /// that entry, so that near the floating-point range (where the squares in `q`
-    /// overflow and `q + alpha_phi p` would read `inf - inf`) `F` is its value or its
-    /// signed infinity, never NaN.
+    /// `F` is a part positively homogeneous of degree one in `tau` less a strength
+    /// (`kappa`, or `2 c cos(phi)`). A stress whose largest entry `s` passes 1e150 Pa is
+    /// therefore evaluated as `s g(tau / s) - strength`, `g` that part, so that near the
+    /// floating-point range (where the squares in `q` overflow and `q + alpha_phi p`
+    /// would read `inf - inf`) `F` keeps its digits, or is its signed infinity; never
+    /// NaN.
     pub fn yield_function(&self, tau: &Mat3) -> Real {
         let s = tau.amax();
         if s > 1e150 && s.is_finite() {
-            let f0 = self.unscaled_yield_function(&Mat3::zeros());
-            return s * (self.unscaled_yield_function(&(tau / s)) - f0) + f0;
+            let (g, strength) = self.yield_parts(&(tau / s));
+            return s * g - strength;
         }
-        self.unscaled_yield_function(tau)
+        let (g, strength) = self.yield_parts(tau);
+        g - strength
     }
 
-    fn unscaled_yield_function(&self, tau: &Mat3) -> Real {
+    /// The yield function's two parts at `tau`: the one homogeneous of degree one in the
+    /// stress, and the strength it is compared with.
+    fn yield_parts(&self, tau: &Mat3) -> (Real, Real) {
         if let Some(mc) = &self.mohr_coulomb {
             let sym = 0.5 * (tau + tau.transpose());
             let ev = sym.symmetric_eigenvalues();
-            return mc.yield_function([ev[0], ev[1], ev[2]]);
+            return (mc.homogeneous_part([ev[0], ev[1], ev[2]]), mc.strength());
         }
-        super::equivalent_stress(tau) + self.alpha_phi * super::mean_stress(tau) - self.kappa
+        (
+            super::equivalent_stress(tau) + self.alpha_phi * super::mean_stress(tau),
+            self.kappa,
+        )
     }
 
     /// Yield function of principal stresses (Pa).
@@ -396,10 +402,10 @@ pub(crate) mod tests {
             DruckerPragerMatch::CompressionCone,
             DruckerPragerMatch::MohrCoulomb,
         ] {
-            let mat = sand(m, 30.0, 0.0, 1000.0);
+            let mat = sand(m, 30.0, 0.0, 1e8);
             let shape = Mat3::from_diagonal(&nalgebra::Vector3::new(-1.0, -0.8, -0.9));
             // Homogeneity: at 1e200 and 1e300 F is 1e100 and 1e200 times F at 1e100
-            // (cohesion negligible at that scale), to round-off.
+            // (a cohesion of 1e8 Pa negligible at that scale), to round-off.
             let f100 = mat.yield_function(&(shape * 1e100));
             assert!(f100 < 0.0, "{m:?}");
             for e in [100.0, 200.0] {

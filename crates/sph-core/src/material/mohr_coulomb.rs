@@ -98,6 +98,20 @@ impl MohrCoulomb {
         (s[0] - s[2]) + (s[0] + s[2]) * self.sin_phi - self.strength
     }
 
+    /// The yield function's part homogeneous of degree one in the stresses, `(s1 - s3) +
+    /// (s1 + s3) sin(phi)`, of principal stresses in any order (Pa): the function is it
+    /// minus [`Self::strength`].
+    pub fn homogeneous_part(&self, stress: [Real; 3]) -> Real {
+        let mut s = stress;
+        s.sort_by(|a, b| b.total_cmp(a));
+        (s[0] - s[2]) + (s[0] + s[2]) * self.sin_phi
+    }
+
+    /// The strength `2 c cos(phi)` (Pa) the yield function compares with.
+    pub fn strength(&self) -> Real {
+        self.strength
+    }
+
     /// The yield function of principal stresses in any order (Pa).
     pub fn yield_function(&self, stress: [Real; 3]) -> Real {
         let mut s = stress;
