@@ -795,6 +795,10 @@ def test_calls_from_other_threads_wait_for_a_step_in_progress():
         try:
             for _ in range(chunks):
                 sim.step(10)
+                # Between its steps a stepper lets the lock go for a while, so that
+                # the monitor's reads fall between steps as well as during them (the
+                # lock need not go to the thread it wakes).
+                time.sleep(2e-3)
         except Exception as e:  # noqa: BLE001
             errors.append(e)
 

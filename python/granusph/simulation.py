@@ -117,10 +117,11 @@ class Simulation(_core.Simulation):
     tension-positive (Pa).
 
     A simulation may be shared between Python threads. A call made while another
-    thread's call is in progress (a step runs with the GIL released) waits for it, so a
-    monitor thread reads whole steps only. :meth:`run` is a series of such calls, one a
-    chunk, that takes the steps ``until`` asked for when it began: steps another thread
-    takes in between come on top of them.
+    thread's call is in progress (a step runs with the GIL released) waits for it, so
+    each call sees whole steps (two calls in a row may see different ones), and a
+    thread waiting so is not interrupted by Ctrl-C until the call it waits for ends.
+    :meth:`run` is a series of such calls, one a chunk, that takes the steps ``until``
+    asked for when it began: steps another thread takes in between come on top of them.
 
     ``GRANUSPH_SIMD=0`` in the environment turns off the vector paths chosen at run
     time (AVX-512 where the processor has AVX-512F, AVX2 where it has AVX2);

@@ -147,9 +147,11 @@ impl PySimulation {
     /// The state, for the length of one call: at once if no other thread holds it,
     /// otherwise once the call that does has finished, waiting with the GIL released.
     /// (Waiting with the GIL held would deadlock: the stepping thread takes the GIL back
-    /// before it lets the state go.) The waiting thread keeps the state it was woken
-    /// with, so that a thread stepping in a loop cannot starve it. A call never takes
-    /// the state twice.
+    /// before it lets the state go.) The waiting thread keeps the state it wakes with,
+    /// which in practice keeps a thread stepping in a loop from starving it (the lock is
+    /// not fair: the stepping thread may still take it first). A call never takes the
+    /// state twice. A thread waiting here cannot be interrupted (Ctrl-C acts once it has
+    /// the state).
     fn lock(&self, py: Python<'_>) -> PyResult<MutexGuard<'_, Inner>> {
         let taken = match self.inner.try_lock() {
             Ok(guard) => Ok(guard),
