@@ -364,6 +364,10 @@ pub struct Simulation<const D: usize> {
     /// rebuild, in order: only they can touch sediment until the next one, so the wall
     /// passes update only them ([`Self::mark_active_walls`]).
     active_walls: Vec<u32>,
+    /// The walls the last rebuild took out of [`Self::active_walls`]: their stress, that
+    /// of the step before the rebuild, is zeroed by the next wall-stress pass, as a pass
+    /// over every wall did.
+    retired_walls: Vec<u32>,
     /// The sediment particles outside the domain at the last neighbour rebuild (storage
     /// slots): they have no neighbours and are no one's, so they fly under gravity alone
     /// and their motion does not renew the lists, until one comes back into the domain.
@@ -642,6 +646,7 @@ impl<const D: usize> Simulation<D> {
             displacement: Vec::new(),
             image_scratch: Default::default(),
             active_walls: Vec::new(),
+            retired_walls: Vec::new(),
             escaped_slots: Vec::new(),
             build_positions: Vec::new(),
             group_scratch: Default::default(),

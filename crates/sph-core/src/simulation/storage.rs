@@ -142,20 +142,25 @@ impl<const D: usize> Simulation<D> {
         self.diagnostics.inside_walls = inside;
     }
 
-    /// The wall particles whose lists hold sediment or its images ([`Self::active_walls`]);
-    /// the others' Shepard factor, mirrored displacement and stress are set to zero,
-    /// the values of a wall with no sediment in reach. No sediment particle lists such a
-    /// wall (the sediment's and the walls' lists come from one distance test, so a wall
-    /// lists a sediment particle where that particle lists the wall), and no pass
-    /// updates it until the next rebuild. A wall that stays active keeps its values, which
-    /// the measures read after a step.
+    /// The wall particles whose lists hold sediment or its images ([`Self::active_walls`]).
+    /// No sediment particle lists any other wall (the sediment's and the walls' lists
+    /// come from one distance test, so a wall lists a sediment particle where that
+    /// particle lists the wall), and no pass updates one until the next rebuild. Their
+    /// Shepard factor and mirrored displacement are set to zero; so is their stress,
+    /// except for the walls that were active until now ([`Self::retired_walls`]), whose
+    /// stress of the last step the measures may still read: the next wall-stress pass
+    /// zeroes it. A wall that stays active keeps its values.
     fn mark_active_walls(&mut self) {
         let nb = &self.neighbors;
         let (_, images) = nb.image_lists();
         let listed = |k: usize| {
             !nb.wall_sediment.of(k).is_empty() || images.iter().any(|list| !list.of(k).is_empty())
         };
-        let mut active = std::mem::take(&mut self.active_walls);
+        let before = std::mem::take(&mut self.active_walls);
+        let mut retired = std::mem::take(&mut self.retired_walls);
+        retired.clear();
+        retired.extend(before.iter().copied().filter(|&k| !listed(k as usize)));
+        let mut active = before;
         active.clear();
         active.extend((0..self.walls.len() as u32).filter(|&k| listed(k as usize)));
         let w = &mut self.walls;
@@ -166,12 +171,15 @@ impl<const D: usize> Simulation<D> {
             .enumerate()
             .with_min_len(crate::parallel::LIGHT)
             .filter(|(k, _)| !listed(*k))
-            .for_each(|(_, ((shepard, mirrored), piola))| {
+            .for_each(|(k, ((shepard, mirrored), piola))| {
                 *shepard = 0.0;
                 *mirrored = VecD::<D>::zeros();
-                *piola = MatD::<D>::zeros();
+                if retired.binary_search(&(k as u32)).is_err() {
+                    *piola = MatD::<D>::zeros();
+                }
             });
         self.active_walls = active;
+        self.retired_walls = retired;
     }
 
     /// Stores the sediment in the cell order of the neighbour grid (cells in row-major

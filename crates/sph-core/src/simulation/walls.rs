@@ -53,7 +53,10 @@ impl<const D: usize> Simulation<D> {
         let w = &mut self.walls;
         let (pos, shep, group) = (&w.position, &w.shepard, &w.group);
         // Only the walls that list sediment: the others' stress is zero since the last
-        // rebuild ([`Self::mark_active_walls`]).
+        // rebuild ([`Self::mark_active_walls`]), or, for those it took out, from now.
+        for k in self.retired_walls.drain(..) {
+            w.piola_stress[k as usize] = MatD::<D>::zeros();
+        }
         assert!(self
             .active_walls
             .iter()
