@@ -114,9 +114,7 @@ impl MohrCoulomb {
 
     /// The yield function of principal stresses in any order (Pa).
     pub fn yield_function(&self, stress: [Real; 3]) -> Real {
-        let mut s = stress;
-        s.sort_by(|a, b| b.total_cmp(a));
-        self.yield_ordered(s)
+        self.homogeneous_part(stress) - self.strength
     }
 
     /// The return map from trial principal logarithmic strains (any order) to the

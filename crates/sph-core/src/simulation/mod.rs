@@ -934,13 +934,7 @@ impl<const D: usize> Simulation<D> {
         self.check_coordinates("positions", positions.iter().copied())?;
         // Where the motion takes the wall: the displacements at its knots, as far as
         // each axis reaches (the positions between knots lie between theirs).
-        let (lo, hi) = positions.iter().fold(
-            (
-                VecD::<D>::repeat(Real::INFINITY),
-                VecD::<D>::repeat(Real::NEG_INFINITY),
-            ),
-            |(lo, hi), x| (lo.inf(x), hi.sup(x)),
-        );
+        let (lo, hi) = bounding_box(positions.iter());
         self.check_coordinates(
             "motion displacements",
             motion.knots().flat_map(|u| [lo + u, hi + u]),
@@ -982,12 +976,7 @@ impl<const D: usize> Simulation<D> {
     }
 
     fn default_domain(&self) -> (VecD<D>, VecD<D>) {
-        let mut lo = VecD::<D>::repeat(Real::INFINITY);
-        let mut hi = VecD::<D>::repeat(Real::NEG_INFINITY);
-        for x in self.sediment.position.iter().chain(&self.walls.position) {
-            lo = lo.inf(x);
-            hi = hi.sup(x);
-        }
+        let (lo, hi) = bounding_box(self.sediment.position.iter().chain(&self.walls.position));
         let size = (hi - lo).max().max(4.0 * self.kernel.support_radius());
         (lo.add_scalar(-size), hi.add_scalar(size))
     }
@@ -1062,6 +1051,20 @@ impl<const D: usize> Simulation<D> {
 fn wide_pair_loops() -> bool {
     use crate::neighbors::{simd_level, SimdLevel};
     simd_level() >= SimdLevel::Avx2
+}
+
+/// The smallest box (lower, upper corner) holding `points`; inverted (+inf, -inf) for
+/// none.
+fn bounding_box<'a, const D: usize>(
+    points: impl Iterator<Item = &'a VecD<D>>,
+) -> (VecD<D>, VecD<D>) {
+    points.fold(
+        (
+            VecD::<D>::repeat(Real::INFINITY),
+            VecD::<D>::repeat(Real::NEG_INFINITY),
+        ),
+        |(lo, hi), x| (lo.inf(x), hi.sup(x)),
+    )
 }
 
 fn check_positions<const D: usize>(name: &str, positions: &[VecD<D>]) -> Result<()> {

@@ -61,47 +61,45 @@ impl<const D: usize> Simulation<D> {
             .active_walls
             .iter()
             .all(|&k| (k as usize) < w.piola_stress.len()));
+        let stress_at = |k: usize| {
+            if shep[k] == 0.0 {
+                return MatD::<D>::zeros();
+            }
+            let xw = pos[k];
+            let body = g - group_acc[group[k] as usize];
+            let mut sum = MatD::<D>::zeros();
+            let mut hydro = 0.0;
+            for &s in lists.of(k) {
+                let s = s as usize;
+                let r = sed.position[s] - xw;
+                let wk = kernel.value(r.norm());
+                if wk > 0.0 {
+                    let vw = volume[s] * wk;
+                    sum += sed.piola_stress[s] * vw;
+                    hydro += sed.density[s] * body.dot(&r) * vw;
+                }
+            }
+            for (image, list) in images.iter().zip(image_lists) {
+                for &s in list.of(k) {
+                    let s = s as usize;
+                    let r = image.point(&sed.position[s]) - xw;
+                    let wk = kernel.value(r.norm());
+                    if wk > 0.0 {
+                        let vw = volume[s] * wk;
+                        sum += image.tensor(&sed.piola_stress[s]) * vw;
+                        hydro += sed.density[s] * body.dot(&r) * vw;
+                    }
+                }
+            }
+            (sum + MatD::<D>::identity() * hydro) * shep[k]
+        };
         let piola = DisjointWriter::new(&mut w.piola_stress);
         self.active_walls
             .par_iter()
             .with_min_len(crate::parallel::HEAVY)
-            .for_each(|&k| {
-                let k = k as usize;
-                // SAFETY: k lies inside the buffer (the assertion above), and the active
-                // walls are distinct indices, each written by the one task that visits it.
-                let pw = unsafe { &mut piola.slice(k..k + 1)[0] };
-                *pw = MatD::<D>::zeros();
-                if shep[k] == 0.0 {
-                    return;
-                }
-                let xw = pos[k];
-                let body = g - group_acc[group[k] as usize];
-                let mut sum = MatD::<D>::zeros();
-                let mut hydro = 0.0;
-                for &s in lists.of(k) {
-                    let s = s as usize;
-                    let r = sed.position[s] - xw;
-                    let wk = kernel.value(r.norm());
-                    if wk > 0.0 {
-                        let vw = volume[s] * wk;
-                        sum += sed.piola_stress[s] * vw;
-                        hydro += sed.density[s] * body.dot(&r) * vw;
-                    }
-                }
-                for (image, list) in images.iter().zip(image_lists) {
-                    for &s in list.of(k) {
-                        let s = s as usize;
-                        let r = image.point(&sed.position[s]) - xw;
-                        let wk = kernel.value(r.norm());
-                        if wk > 0.0 {
-                            let vw = volume[s] * wk;
-                            sum += image.tensor(&sed.piola_stress[s]) * vw;
-                            hydro += sed.density[s] * body.dot(&r) * vw;
-                        }
-                    }
-                }
-                *pw = (sum + MatD::<D>::identity() * hydro) * shep[k];
-            });
+            // SAFETY: k lies inside the buffer (the assertion above), and the active walls
+            // are distinct indices, each written by the one task that visits it.
+            .for_each(|&k| unsafe { piola.write(k as usize, stress_at(k as usize)) });
     }
 
     /// The wall contact's spring constant for sediment particle `i` (N/m; N/m per m
@@ -247,50 +245,50 @@ pub(super) fn shepard_and_displacement<const D: usize>(
     assert!(active
         .iter()
         .all(|&k| (k as usize) < shepard.len().min(mirrored.len())));
+    // The Shepard factor and the mirrored displacement of wall `k`.
+    let at = |k: usize| {
+        let xw = wall_position[k];
+        let mut sum_w = 0.0;
+        let mut sum_du = VecD::<D>::zeros();
+        for &s in lists.of(k) {
+            let s = s as usize;
+            let wk = kernel.value((position[s] - xw).norm());
+            if wk > 0.0 {
+                let vw = volume[s] * wk;
+                sum_w += vw;
+                sum_du += du[s] * vw;
+            }
+        }
+        for (image, list) in images.iter().zip(image_lists) {
+            for &s in list.of(k) {
+                let s = s as usize;
+                let wk = kernel.value((image.point(&position[s]) - xw).norm());
+                if wk > 0.0 {
+                    let vw = volume[s] * wk;
+                    sum_w += vw;
+                    sum_du += image.vector(&du[s]) * vw;
+                }
+            }
+        }
+        let prescribed = group_du[wall_group[k] as usize];
+        if sum_w > 0.0 {
+            (1.0 / sum_w, prescribed * 2.0 - sum_du / sum_w)
+        } else {
+            (0.0, prescribed)
+        }
+    };
     let (shepards, mirrors) = (DisjointWriter::new(shepard), DisjointWriter::new(mirrored));
     active
         .par_iter()
         .with_min_len(crate::parallel::HEAVY)
         .for_each(|&k| {
             let k = k as usize;
+            let (factor, displacement) = at(k);
             // SAFETY: k lies inside both buffers (the assertion above), and the active
             // walls are distinct indices, each written by the one task that visits it.
-            let (shepard, mirrored) = unsafe {
-                (
-                    &mut shepards.slice(k..k + 1)[0],
-                    &mut mirrors.slice(k..k + 1)[0],
-                )
-            };
-            let xw = wall_position[k];
-            let mut sum_w = 0.0;
-            let mut sum_du = VecD::<D>::zeros();
-            for &s in lists.of(k) {
-                let s = s as usize;
-                let wk = kernel.value((position[s] - xw).norm());
-                if wk > 0.0 {
-                    let vw = volume[s] * wk;
-                    sum_w += vw;
-                    sum_du += du[s] * vw;
-                }
-            }
-            for (image, list) in images.iter().zip(image_lists) {
-                for &s in list.of(k) {
-                    let s = s as usize;
-                    let wk = kernel.value((image.point(&position[s]) - xw).norm());
-                    if wk > 0.0 {
-                        let vw = volume[s] * wk;
-                        sum_w += vw;
-                        sum_du += image.vector(&du[s]) * vw;
-                    }
-                }
-            }
-            let prescribed = group_du[wall_group[k] as usize];
-            if sum_w > 0.0 {
-                *shepard = 1.0 / sum_w;
-                *mirrored = prescribed * 2.0 - sum_du / sum_w;
-            } else {
-                *shepard = 0.0;
-                *mirrored = prescribed;
+            unsafe {
+                shepards.write(k, factor);
+                mirrors.write(k, displacement);
             }
         });
 }
