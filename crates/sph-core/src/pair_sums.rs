@@ -1,6 +1,6 @@
 //! The 3D pair sums of the deformation-gradient and momentum passes over sediment, wall
 //! and image neighbours (the last at the particle's preimage, see `Simulation`'s
-//! `deformation_sums`), four pairs at a time, with the pairs' kernel gradients computed
+//! `deformation_sums`), eight pairs at a time, with the pairs' kernel gradients computed
 //! in the same loop.
 //!
 //! Each pair's weighted gradient is `g_ij = d F_ij V_j`, `d = x_i - x_j`, with `F_ij`
@@ -12,17 +12,28 @@
 //! - momentum: `sum_j (P_i + P_j) g_ij`, taken as `S + P_i G` with `G = sum_j g_ij` and
 //!   `S = sum_j P_j g_ij`.
 //!
-//! Pair `k` of a particle's in-support pairs goes to lane `k mod 4`; each lane
-//! accumulates its pairs in order, and the lanes are added as `(l0 + l1) + (l2 + l3)`.
-//! The AVX2 copies load four neighbours' data in 16-byte pieces, interleave it into
-//! lanes (faster than the masked 32-byte loads and 4x4 transposes used before; see
-//! docs/performance.md) and perform the same IEEE operations lane by lane as the
-//! baseline copies, which run the lanes one after another, so the two give the same
-//! results bit for bit (no FMA). A partial last group is padded with its first
-//! neighbour at a zero weight (`g = 0`).
+//! Pair `k` of a particle's in-support pairs goes to lane `k mod 8`; each lane
+//! accumulates its pairs in order, and the lanes are added as
+//! `((l0 + l4) + (l1 + l5)) + ((l2 + l6) + (l3 + l7))`: one vector addition of the two
+//! halves, then the four lanes. A partial last group is padded with its first neighbour
+//! at a zero weight (`g = 0`). Three copies perform the same IEEE operations lane by
+//! lane (no FMA), so they give the same results bit for bit:
+//! - AVX-512: a group of eight pairs a register. The neighbours' data is loaded in
+//!   16-byte pieces and interleaved into lanes (faster than masked loads and
+//!   transposes; see docs/performance.md).
+//! - AVX2: the same lanes four at a time, in two sweeps over the list: lanes 0 to 3
+//!   (pairs `8k` to `8k + 3`), then lanes 4 to 7. A sweep has the registers for its
+//!   accumulators; one loop over both halves would not, and was slower (0.92x on the
+//!   3D step against 0.95x for the sweeps, each against the four-lane sums before).
+//! - Baseline: the eight lanes one after another.
+//!
+//! An accumulator starts at +0 and can never become -0, so adding a padding lane's
+//! zeros leaves it unchanged: the AVX2 copy skips a sweep's last group where it holds
+//! only padding.
 
 use crate::kernel::WendlandC6;
 use crate::math::Real;
+use crate::neighbors::SimdLevel;
 
 /// What every pair sum reads: the kernel, and by neighbour index the neighbours'
 /// positions (3 numbers a particle) and volumes.
@@ -71,12 +82,12 @@ impl PairGeometry<'_> {
         pairs: Pairs<'_>,
         mut visit: impl FnMut(usize, usize, [Real; 3]),
     ) {
-        for (k, chunk) in pairs.index.chunks(4).enumerate() {
-            for l in 0..4 {
+        for (k, chunk) in pairs.index.chunks(LANES).enumerate() {
+            for l in 0..LANES {
                 let (at, padding) = if l < chunk.len() {
-                    (4 * k + l, false)
+                    (LANES * k + l, false)
                 } else {
-                    (4 * k, true)
+                    (LANES * k, true)
                 };
                 let j = pairs.index[at] as usize;
                 let factor = pairs.factor.map(|f| f[at]);
@@ -115,10 +126,19 @@ impl<'a> Pairs<'a> {
     }
 }
 
-/// `(l0 + l1) + (l2 + l3)`.
+/// The lanes of the sums (see the module).
+const LANES: usize = 8;
+
+/// `(l0 + l1) + (l2 + l3)`: the sum of four lanes.
 #[inline(always)]
-fn reduce(l: [Real; 4]) -> Real {
+fn reduce4(l: [Real; 4]) -> Real {
     (l[0] + l[1]) + (l[2] + l[3])
+}
+
+/// The sum of the eight lanes, `((l0 + l4) + (l1 + l5)) + ((l2 + l6) + (l3 + l7))`.
+#[inline(always)]
+fn reduce(l: [Real; LANES]) -> Real {
+    reduce4(std::array::from_fn(|k| l[k] + l[k + 4]))
 }
 
 /// `sum_j (du_j - du_i) (x) g_ij` (column-major 3x3) over the in-support neighbours
@@ -129,10 +149,10 @@ fn reduce(l: [Real; 4]) -> Real {
 /// With `n` the largest index plus one, `geometry.position` and `displacement` must hold
 /// at least `3 n` numbers, and `geometry.volume`, if one each, `n`; every neighbour must
 /// lie inside the kernel's support; stored factors, if any, must be one a neighbour and
-/// the neighbours' own; `wide` only where the processor has AVX2.
+/// the neighbours' own; `level` at most the processor's ([`crate::neighbors::simd_level`]).
 #[inline(always)]
 pub(crate) unsafe fn deformation(
-    wide: bool,
+    level: SimdLevel,
     xi: [Real; 3],
     dui: [Real; 3],
     pairs: Pairs<'_>,
@@ -143,24 +163,33 @@ pub(crate) unsafe fn deformation(
         return [0.0; 9];
     }
     #[cfg(target_arch = "x86_64")]
-    if wide {
+    {
+        let (index, f) = (pairs.index, pairs.factor.unwrap_or(&[]));
+        let stored = pairs.factor.is_some();
         // SAFETY: as the caller promised.
-        return unsafe {
-            match pairs.factor {
-                Some(f) => {
-                    avx2::deformation::<true>(xi, dui, pairs.index, f, geometry, displacement)
+        unsafe {
+            match (level, stored) {
+                (SimdLevel::Avx512, true) => {
+                    return avx512::deformation::<true>(xi, dui, index, f, geometry, displacement)
                 }
-                None => {
-                    avx2::deformation::<false>(xi, dui, pairs.index, &[], geometry, displacement)
+                (SimdLevel::Avx512, false) => {
+                    return avx512::deformation::<false>(xi, dui, index, f, geometry, displacement)
                 }
+                (SimdLevel::Avx2, true) => {
+                    return avx2::deformation::<true>(xi, dui, index, f, geometry, displacement)
+                }
+                (SimdLevel::Avx2, false) => {
+                    return avx2::deformation::<false>(xi, dui, index, f, geometry, displacement)
+                }
+                (SimdLevel::Baseline, _) => {}
             }
-        };
+        }
     }
-    let _ = wide;
+    let _ = level;
     baseline_deformation(xi, dui, pairs, geometry, displacement)
 }
 
-/// The baseline copy of [`deformation`], the four lanes one after another; out of line,
+/// The baseline copy of [`deformation`], the eight lanes one after another; out of line,
 /// so that the callers of the AVX2 copy stay small.
 #[inline(never)]
 fn baseline_deformation(
@@ -170,7 +199,7 @@ fn baseline_deformation(
     geometry: PairGeometry<'_>,
     displacement: &[Real],
 ) -> [Real; 9] {
-    let mut acc = [[0.0; 4]; 9];
+    let mut acc = [[0.0; LANES]; 9];
     geometry.for_each_lane(&xi, pairs, |l, j, g| {
         let du = &displacement[3 * j..3 * j + 3];
         for b in 0..3 {
@@ -190,7 +219,7 @@ fn baseline_deformation(
 /// As [`deformation`], with `piola` holding at least `9 n` numbers.
 #[inline(always)]
 pub(crate) unsafe fn momentum(
-    wide: bool,
+    level: SimdLevel,
     xi: [Real; 3],
     pi: [Real; 9],
     pairs: Pairs<'_>,
@@ -201,37 +230,50 @@ pub(crate) unsafe fn momentum(
         return [0.0; 3];
     }
     // SAFETY: as the caller promised.
-    let (g, s) = unsafe { momentum_sums(wide, xi, pairs, geometry, piola) };
+    let (g, s) = unsafe { momentum_sums(level, xi, pairs, geometry, piola) };
     std::array::from_fn(|a| s[a] + ((pi[a] * g[0] + pi[3 + a] * g[1]) + pi[6 + a] * g[2]))
 }
 
 /// The momentum sums `G` and `S` (see the module), reduced.
 type MomentumSums = ([Real; 3], [Real; 3]);
 
-/// The momentum sums: the AVX2 copy when `wide`, otherwise the baseline copy, which runs
-/// the four lanes one after another.
+/// The momentum sums: the copy of `level` (the baseline one runs the eight lanes one
+/// after another).
 ///
 /// # Safety
 /// As [`momentum`].
 #[inline(always)]
 unsafe fn momentum_sums(
-    wide: bool,
+    level: SimdLevel,
     xi: [Real; 3],
     pairs: Pairs<'_>,
     geometry: PairGeometry<'_>,
     piola: &[Real],
 ) -> MomentumSums {
     #[cfg(target_arch = "x86_64")]
-    if wide {
+    {
+        let (index, f) = (pairs.index, pairs.factor.unwrap_or(&[]));
+        let stored = pairs.factor.is_some();
         // SAFETY: as the caller promised.
-        return unsafe {
-            match pairs.factor {
-                Some(f) => avx2::momentum::<true>(xi, pairs.index, f, geometry, piola),
-                None => avx2::momentum::<false>(xi, pairs.index, &[], geometry, piola),
+        unsafe {
+            match (level, stored) {
+                (SimdLevel::Avx512, true) => {
+                    return avx512::momentum::<true>(xi, index, f, geometry, piola)
+                }
+                (SimdLevel::Avx512, false) => {
+                    return avx512::momentum::<false>(xi, index, f, geometry, piola)
+                }
+                (SimdLevel::Avx2, true) => {
+                    return avx2::momentum::<true>(xi, index, f, geometry, piola)
+                }
+                (SimdLevel::Avx2, false) => {
+                    return avx2::momentum::<false>(xi, index, f, geometry, piola)
+                }
+                (SimdLevel::Baseline, _) => {}
             }
-        };
+        }
     }
-    let _ = wide;
+    let _ = level;
     baseline_momentum(xi, pairs, geometry, piola)
 }
 
@@ -243,8 +285,8 @@ fn baseline_momentum(
     geometry: PairGeometry<'_>,
     piola: &[Real],
 ) -> MomentumSums {
-    let mut g = [[0.0; 4]; 3];
-    let mut s = [[0.0; 4]; 3];
+    let mut g = [[0.0; LANES]; 3];
+    let mut s = [[0.0; LANES]; 3];
     geometry.for_each_lane(&xi, pairs, |l, j, gv| {
         let p = &piola[9 * j..9 * j + 9];
         for a in 0..3 {
@@ -255,7 +297,8 @@ fn baseline_momentum(
     (g.map(reduce), s.map(reduce))
 }
 
-/// The AVX2 copies (no FMA): four neighbours a group, their data transposed into lanes.
+/// The AVX2 copies (no FMA): four lanes of a group of eight a register, in two sweeps
+/// (see the module), the neighbours' data interleaved into lanes.
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx2 {
     use super::{MomentumSums, PairGeometry, Volumes};
@@ -380,13 +423,13 @@ pub(crate) mod avx2 {
     /// [`PairGeometry::weight`] for the four neighbours `j` of the particle at `xi`
     /// (each coordinate broadcast), operation by operation, with `STORED` the factors
     /// `factor[at..at + 4]`; `mask` (1 or 0 a lane) zeroes the padding of a partial
-    /// group, whose padding lanes take the factor at `at`.
+    /// group, whose padding lanes take the factor at `first` (the group's first pair).
     #[inline(always)]
     unsafe fn weights<const STORED: bool>(
         geometry: &PairGeometry<'_>,
         xi: &[__m256d; 3],
         j: [usize; 4],
-        (factor, at): (&[Real], usize),
+        (factor, at, first): (&[Real], usize, usize),
         mask: Option<__m256d>,
     ) -> [__m256d; 3] {
         let (d, r2) = separations(xi, geometry.position.as_ptr(), j);
@@ -396,7 +439,7 @@ pub(crate) mod avx2 {
             debug_assert!(at + 4 <= factor.len());
             _mm256_loadu_pd(factor.as_ptr().add(at))
         } else {
-            let lane = |l: usize| *factor.get(at + l).unwrap_or(&factor[at]);
+            let lane = |l: usize| *factor.get(at + l).unwrap_or(&factor[first]);
             _mm256_set_pd(lane(3), lane(2), lane(1), lane(0))
         };
         let volume = match geometry.volume {
@@ -410,8 +453,10 @@ pub(crate) mod avx2 {
         d.map(|d| _mm256_mul_pd(d, w))
     }
 
-    /// Calls `visit(j, g)` for each group of four pairs of `index`, the last padded; with
-    /// `STORED` the factors read from `factor` (one a pair), otherwise computed.
+    /// Calls `visit(j, g)` for lanes `half` to `half + 3` (`half` 0 or 4) of each group
+    /// of eight pairs of `index` (see the module), the last group padded with its first
+    /// pair and skipped where it has no pair in these lanes; with `STORED` the factors
+    /// read from `factor` (one a pair), otherwise computed.
     ///
     /// # Safety
     /// As [`super::deformation`].
@@ -419,38 +464,45 @@ pub(crate) mod avx2 {
     unsafe fn for_each_group<const STORED: bool>(
         geometry: &PairGeometry<'_>,
         xi: [Real; 3],
-        index: &[u32],
-        factor: &[Real],
+        (index, factor): (&[u32], &[Real]),
+        half: usize,
         mut visit: impl FnMut([usize; 4], [__m256d; 3]),
     ) {
         let xv = xi.map(|c| _mm256_set1_pd(c));
-        let mut chunks = index.chunks_exact(4);
-        let mut at = 0;
+        let mut chunks = index.chunks_exact(8);
+        let mut first = 0;
         for c in &mut chunks {
-            let j = [0, 1, 2, 3].map(|l| c[l] as usize);
-            visit(j, weights::<STORED>(geometry, &xv, j, (factor, at), None));
-            at += 4;
-        }
-        let rest = chunks.remainder();
-        if !rest.is_empty() {
-            let j = [0, 1, 2, 3].map(|l| *rest.get(l).unwrap_or(&rest[0]) as usize);
-            let mask = [0, 1, 2, 3].map(|l| if l < rest.len() { 1.0 } else { 0.0 });
-            let mask = _mm256_loadu_pd(mask.as_ptr());
+            let j = [0, 1, 2, 3].map(|l| c[half + l] as usize);
+            let at = first + half;
             visit(
                 j,
-                weights::<STORED>(geometry, &xv, j, (factor, at), Some(mask)),
+                weights::<STORED>(geometry, &xv, j, (factor, at, first), None),
+            );
+            first += 8;
+        }
+        let rest = chunks.remainder();
+        if rest.len() > half {
+            let j = [0, 1, 2, 3].map(|l| *rest.get(half + l).unwrap_or(&rest[0]) as usize);
+            let mask = [0, 1, 2, 3].map(|l| if half + l < rest.len() { 1.0 } else { 0.0 });
+            let mask = _mm256_loadu_pd(mask.as_ptr());
+            let at = first + half;
+            visit(
+                j,
+                weights::<STORED>(geometry, &xv, j, (factor, at, first), Some(mask)),
             );
         }
     }
 
+    /// The sum of the eight lanes of [`super::reduce`], lanes 0 to 3 in `low` and 4 to 7
+    /// in `high`.
     #[inline(always)]
-    unsafe fn reduce(a: __m256d) -> Real {
+    unsafe fn reduce(low: __m256d, high: __m256d) -> Real {
         let mut l = [0.0; 4];
-        _mm256_storeu_pd(l.as_mut_ptr(), a);
-        super::reduce(l)
+        _mm256_storeu_pd(l.as_mut_ptr(), _mm256_add_pd(low, high));
+        super::reduce4(l)
     }
 
-    /// [`super::deformation`] in AVX2.
+    /// [`super::deformation`] in AVX2, in two sweeps (see the module).
     ///
     /// # Safety
     /// The processor must have AVX2; the data as [`super::deformation`] requires.
@@ -464,20 +516,24 @@ pub(crate) mod avx2 {
         displacement: &[Real],
     ) -> [Real; 9] {
         let dui = dui.map(|c| _mm256_set1_pd(c));
-        let mut acc = [_mm256_setzero_pd(); 9];
-        for_each_group::<STORED>(&geometry, xi, index, factor, |j, g| {
-            let duj = three(displacement.as_ptr(), j);
-            let dd = [0, 1, 2].map(|a| _mm256_sub_pd(duj[a], dui[a]));
-            for b in 0..3 {
-                for a in 0..3 {
-                    acc[a + 3 * b] = _mm256_add_pd(acc[a + 3 * b], _mm256_mul_pd(dd[a], g[b]));
+        let sweep = |half| {
+            let mut acc = [_mm256_setzero_pd(); 9];
+            for_each_group::<STORED>(&geometry, xi, (index, factor), half, |j, g| {
+                let duj = three(displacement.as_ptr(), j);
+                let dd = [0, 1, 2].map(|a| _mm256_sub_pd(duj[a], dui[a]));
+                for b in 0..3 {
+                    for a in 0..3 {
+                        acc[a + 3 * b] = _mm256_add_pd(acc[a + 3 * b], _mm256_mul_pd(dd[a], g[b]));
+                    }
                 }
-            }
-        });
-        acc.map(|a| reduce(a))
+            });
+            acc
+        };
+        let (low, high) = (sweep(0), sweep(4));
+        std::array::from_fn(|c| reduce(low[c], high[c]))
     }
 
-    /// The momentum sums of [`super::momentum`] in AVX2.
+    /// The momentum sums of [`super::momentum`] in AVX2, in two sweeps (see the module).
     ///
     /// # Safety
     /// The processor must have AVX2; the data as [`super::momentum`] requires.
@@ -490,15 +546,263 @@ pub(crate) mod avx2 {
         piola: &[Real],
     ) -> MomentumSums {
         let p = piola.as_ptr();
-        let mut g = [_mm256_setzero_pd(); 3];
-        let mut s = [_mm256_setzero_pd(); 3];
-        for_each_group::<STORED>(&geometry, xi, index, factor, |j, gv| {
+        let sweep = |half| {
+            let mut g = [_mm256_setzero_pd(); 3];
+            let mut s = [_mm256_setzero_pd(); 3];
+            for_each_group::<STORED>(&geometry, xi, (index, factor), half, |j, gv| {
+                let c = nine(p, j);
+                for a in 0..3 {
+                    g[a] = _mm256_add_pd(g[a], gv[a]);
+                    let t01 =
+                        _mm256_add_pd(_mm256_mul_pd(c[a], gv[0]), _mm256_mul_pd(c[3 + a], gv[1]));
+                    let t = _mm256_add_pd(t01, _mm256_mul_pd(c[6 + a], gv[2]));
+                    s[a] = _mm256_add_pd(s[a], t);
+                }
+            });
+            (g, s)
+        };
+        let ((g_low, s_low), (g_high, s_high)) = (sweep(0), sweep(4));
+        (
+            std::array::from_fn(|a| reduce(g_low[a], g_high[a])),
+            std::array::from_fn(|a| reduce(s_low[a], s_high[a])),
+        )
+    }
+}
+
+/// The AVX-512 copies (AVX-512F, no FMA): a group of eight pairs a register, the
+/// neighbours' data loaded in 16-byte pieces and interleaved into lanes as in the AVX2
+/// copies.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{MomentumSums, PairGeometry, Volumes, LANES};
+    use crate::kernel::WendlandC6;
+    use crate::math::Real;
+    use std::arch::x86_64::*;
+
+    /// The two numbers at each of `p[0]` to `p[3]`, in the four 128-bit parts of a
+    /// register, in that order.
+    #[inline(always)]
+    unsafe fn quarters(p: [*const Real; 4]) -> __m512d {
+        let half = |a: *const Real, b: *const Real| {
+            _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
+        };
+        _mm512_insertf64x4(
+            _mm512_castpd256_pd512(half(p[0], p[1])),
+            half(p[2], p[3]),
+            1,
+        )
+    }
+
+    /// The pairs of numbers at offset `k` of the even and of the odd particles of `p`,
+    /// as [`quarters`]: `[a0 b0 | a2 b2 | a4 b4 | a6 b6]` and the same for 1, 3, 5, 7,
+    /// which `unpacklo` and `unpackhi` interleave into lanes 0 to 7.
+    #[inline(always)]
+    unsafe fn pieces(p: &[*const Real; 8], k: usize) -> (__m512d, __m512d) {
+        (
+            quarters([p[0].add(k), p[2].add(k), p[4].add(k), p[6].add(k)]),
+            quarters([p[1].add(k), p[3].add(k), p[5].add(k), p[7].add(k)]),
+        )
+    }
+
+    /// Three numbers a particle from `data` for the eight particles `j`, as three lanes
+    /// (see the AVX2 copy's `three`). Nothing past a particle is read.
+    ///
+    /// # Safety
+    /// AVX-512F (the caller's target feature); `data` must hold `3 j + 3` numbers for
+    /// each `j`.
+    #[inline(always)]
+    unsafe fn three(data: *const Real, j: [usize; LANES]) -> [__m512d; 3] {
+        let p = j.map(|j| data.add(3 * j));
+        let (xy_even, xy_odd) = pieces(&p, 0);
+        let (yz_even, yz_odd) = pieces(&p, 1);
+        [
+            _mm512_unpacklo_pd(xy_even, xy_odd),
+            _mm512_unpackhi_pd(xy_even, xy_odd),
+            _mm512_unpackhi_pd(yz_even, yz_odd),
+        ]
+    }
+
+    /// Nine numbers a particle from `data` for the eight particles `j`, as nine lanes
+    /// (see the AVX2 copy's `nine`). Nothing past a particle is read.
+    ///
+    /// # Safety
+    /// AVX-512F (the caller's target feature); `data` must hold `9 j + 9` numbers for
+    /// each `j`.
+    #[inline(always)]
+    unsafe fn nine(data: *const Real, j: [usize; LANES]) -> [__m512d; 9] {
+        let p = j.map(|j| data.add(9 * j));
+        let mut c = [_mm512_setzero_pd(); 9];
+        for k in [0, 2, 4, 6] {
+            let (even, odd) = pieces(&p, k);
+            c[k] = _mm512_unpacklo_pd(even, odd);
+            c[k + 1] = _mm512_unpackhi_pd(even, odd);
+        }
+        let (even, odd) = pieces(&p, 7);
+        c[8] = _mm512_unpackhi_pd(even, odd);
+        c
+    }
+
+    /// The numbers at offsets `j` of `data`, as lanes.
+    #[inline(always)]
+    unsafe fn one(data: *const Real, j: [usize; LANES]) -> __m512d {
+        let v = j.map(|j| *data.add(j));
+        _mm512_loadu_pd(v.as_ptr())
+    }
+
+    /// [`WendlandC6::gradient_factor_inside`] of `sqrt(r2)`, lane by lane, operation by
+    /// operation (as the AVX2 copy's `gradient_factors`).
+    #[inline(always)]
+    unsafe fn gradient_factors(k: &WendlandC6, r2: __m512d) -> __m512d {
+        let q = _mm512_mul_pd(_mm512_sqrt_pd(r2), _mm512_set1_pd(k.inv_support()));
+        let one_ = _mm512_set1_pd(1.0);
+        let u = _mm512_sub_pd(one_, q);
+        let u2 = _mm512_mul_pd(u, u);
+        let u4 = _mm512_mul_pd(u2, u2);
+        let poly = _mm512_add_pd(
+            one_,
+            _mm512_mul_pd(
+                q,
+                _mm512_add_pd(_mm512_set1_pd(7.0), _mm512_mul_pd(_mm512_set1_pd(16.0), q)),
+            ),
+        );
+        let scale = _mm512_set1_pd(k.gradient_scale());
+        _mm512_mul_pd(
+            _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(scale, u), u2), u4),
+            poly,
+        )
+    }
+
+    /// [`PairGeometry::weight`] for the eight neighbours `j` of the particle at `xi`
+    /// (each coordinate broadcast), operation by operation, with `STORED` the factors
+    /// `factor[at..at + 8]`; `mask` (1 or 0 a lane) zeroes the padding of a partial
+    /// group, whose padding lanes take the factor at `at`.
+    #[inline(always)]
+    unsafe fn weights<const STORED: bool>(
+        geometry: &PairGeometry<'_>,
+        xi: &[__m512d; 3],
+        j: [usize; LANES],
+        (factor, at): (&[Real], usize),
+        mask: Option<__m512d>,
+    ) -> [__m512d; 3] {
+        let x = three(geometry.position.as_ptr(), j);
+        let d = [0, 1, 2].map(|a| _mm512_sub_pd(xi[a], x[a]));
+        let f = if !STORED {
+            let r2 = _mm512_add_pd(
+                _mm512_add_pd(_mm512_mul_pd(d[0], d[0]), _mm512_mul_pd(d[1], d[1])),
+                _mm512_mul_pd(d[2], d[2]),
+            );
+            gradient_factors(geometry.kernel, r2)
+        } else if mask.is_none() {
+            debug_assert!(at + LANES <= factor.len());
+            _mm512_loadu_pd(factor.as_ptr().add(at))
+        } else {
+            let lanes: [Real; LANES] =
+                std::array::from_fn(|l| *factor.get(at + l).unwrap_or(&factor[at]));
+            _mm512_loadu_pd(lanes.as_ptr())
+        };
+        let volume = match geometry.volume {
+            Volumes::Each(v) => one(v.as_ptr(), j),
+            Volumes::All(v) => _mm512_set1_pd(v),
+        };
+        let mut w = _mm512_mul_pd(f, volume);
+        if let Some(mask) = mask {
+            w = _mm512_mul_pd(w, mask);
+        }
+        d.map(|d| _mm512_mul_pd(d, w))
+    }
+
+    /// Calls `visit(j, g)` for each group of eight pairs of `index`, the last padded;
+    /// with `STORED` the factors read from `factor` (one a pair), otherwise computed.
+    ///
+    /// # Safety
+    /// As [`super::deformation`].
+    #[inline(always)]
+    unsafe fn for_each_group<const STORED: bool>(
+        geometry: &PairGeometry<'_>,
+        xi: [Real; 3],
+        (index, factor): (&[u32], &[Real]),
+        mut visit: impl FnMut([usize; LANES], [__m512d; 3]),
+    ) {
+        let xv = xi.map(|c| _mm512_set1_pd(c));
+        let mut chunks = index.chunks_exact(LANES);
+        let mut at = 0;
+        for c in &mut chunks {
+            let j = std::array::from_fn(|l| c[l] as usize);
+            visit(j, weights::<STORED>(geometry, &xv, j, (factor, at), None));
+            at += LANES;
+        }
+        let rest = chunks.remainder();
+        if !rest.is_empty() {
+            let j = std::array::from_fn(|l| *rest.get(l).unwrap_or(&rest[0]) as usize);
+            let mask: [Real; LANES] =
+                std::array::from_fn(|l| if l < rest.len() { 1.0 } else { 0.0 });
+            let mask = _mm512_loadu_pd(mask.as_ptr());
+            visit(
+                j,
+                weights::<STORED>(geometry, &xv, j, (factor, at), Some(mask)),
+            );
+        }
+    }
+
+    /// The sum of the eight lanes of [`super::reduce`]: the two halves added, then the
+    /// four lanes.
+    #[inline(always)]
+    unsafe fn reduce(a: __m512d) -> Real {
+        let halves = _mm256_add_pd(_mm512_castpd512_pd256(a), _mm512_extractf64x4_pd::<1>(a));
+        let mut l = [0.0; 4];
+        _mm256_storeu_pd(l.as_mut_ptr(), halves);
+        super::reduce4(l)
+    }
+
+    /// [`super::deformation`] in AVX-512.
+    ///
+    /// # Safety
+    /// The processor must have AVX-512F; the data as [`super::deformation`] requires.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn deformation<const STORED: bool>(
+        xi: [Real; 3],
+        dui: [Real; 3],
+        index: &[u32],
+        factor: &[Real],
+        geometry: PairGeometry<'_>,
+        displacement: &[Real],
+    ) -> [Real; 9] {
+        let dui = dui.map(|c| _mm512_set1_pd(c));
+        let mut acc = [_mm512_setzero_pd(); 9];
+        for_each_group::<STORED>(&geometry, xi, (index, factor), |j, g| {
+            let duj = three(displacement.as_ptr(), j);
+            let dd = [0, 1, 2].map(|a| _mm512_sub_pd(duj[a], dui[a]));
+            for b in 0..3 {
+                for a in 0..3 {
+                    acc[a + 3 * b] = _mm512_add_pd(acc[a + 3 * b], _mm512_mul_pd(dd[a], g[b]));
+                }
+            }
+        });
+        acc.map(|a| reduce(a))
+    }
+
+    /// The momentum sums of [`super::momentum`] in AVX-512.
+    ///
+    /// # Safety
+    /// The processor must have AVX-512F; the data as [`super::momentum`] requires.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn momentum<const STORED: bool>(
+        xi: [Real; 3],
+        index: &[u32],
+        factor: &[Real],
+        geometry: PairGeometry<'_>,
+        piola: &[Real],
+    ) -> MomentumSums {
+        let p = piola.as_ptr();
+        let mut g = [_mm512_setzero_pd(); 3];
+        let mut s = [_mm512_setzero_pd(); 3];
+        for_each_group::<STORED>(&geometry, xi, (index, factor), |j, gv| {
             let c = nine(p, j);
             for a in 0..3 {
-                g[a] = _mm256_add_pd(g[a], gv[a]);
-                let t01 = _mm256_add_pd(_mm256_mul_pd(c[a], gv[0]), _mm256_mul_pd(c[3 + a], gv[1]));
-                let t = _mm256_add_pd(t01, _mm256_mul_pd(c[6 + a], gv[2]));
-                s[a] = _mm256_add_pd(s[a], t);
+                g[a] = _mm512_add_pd(g[a], gv[a]);
+                let t01 = _mm512_add_pd(_mm512_mul_pd(c[a], gv[0]), _mm512_mul_pd(c[3 + a], gv[1]));
+                let t = _mm512_add_pd(t01, _mm512_mul_pd(c[6 + a], gv[2]));
+                s[a] = _mm512_add_pd(s[a], t);
             }
         });
         (g.map(|a| reduce(a)), s.map(|a| reduce(a)))
@@ -523,9 +827,9 @@ mod tests {
             .collect()
     }
 
-    /// The two copies of both sums, with the factors computed and stored, on every list
-    /// length from 0 to 39, with volumes one each and one for all: the same bits, and
-    /// the plain pair-by-pair sums to round-off.
+    /// The three copies of both sums (those the processor runs), with the factors
+    /// computed and stored, on every list length from 0 to 39, with volumes one each and
+    /// one for all: the same bits, and the plain pair-by-pair sums to round-off.
     #[test]
     fn both_copies_agree_bit_for_bit_and_with_the_plain_sums() {
         let n = 64;
@@ -544,7 +848,10 @@ mod tests {
             volume: Volumes::All(1.25),
             ..each
         };
-        let wide = crate::neighbors::simd::processor_has_avx2();
+        let levels: Vec<SimdLevel> = [SimdLevel::Avx2, SimdLevel::Avx512]
+            .into_iter()
+            .filter(|&l| l <= crate::neighbors::simd::processor_level())
+            .collect();
         let xi = [0.002, -0.001, 0.003];
         let dui = [0.1, -0.2, 0.3];
         let pi: [Real; 9] = std::array::from_fn(|c| 0.5 - 0.1 * c as Real);
@@ -566,24 +873,26 @@ mod tests {
                 let stored = Pairs::stored(&index, &factor);
                 let bits = |v: &[Real]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 // SAFETY: every index is below n (taken modulo n), every point in the
-                // support; `wide` only with AVX2; one factor a pair.
+                // support; only the processor's levels; one factor a pair.
+                let base = SimdLevel::Baseline;
                 let (m, f) = unsafe {
                     (
-                        momentum(false, xi, pi, computed, geometry, &piola),
-                        deformation(false, xi, dui, computed, geometry, &displacement),
+                        momentum(base, xi, pi, computed, geometry, &piola),
+                        deformation(base, xi, dui, computed, geometry, &displacement),
                     )
                 };
-                for (copy, pairs) in [(false, stored), (wide, computed), (wide, stored)] {
+                let copies = levels
+                    .iter()
+                    .flat_map(|&l| [(l, computed), (l, stored)])
+                    .chain([(base, stored)]);
+                for (copy, pairs) in copies {
                     let (mw, fw) = unsafe {
                         (
                             momentum(copy, xi, pi, pairs, geometry, &piola),
                             deformation(copy, xi, dui, pairs, geometry, &displacement),
                         )
                     };
-                    let what = format!(
-                        "{len} pairs, wide {copy}, stored {}",
-                        pairs.factor.is_some()
-                    );
+                    let what = format!("{len} pairs, {copy:?}, stored {}", pairs.factor.is_some());
                     assert_eq!(bits(&m), bits(&mw), "momentum, {what}");
                     assert_eq!(bits(&f), bits(&fw), "deformation, {what}");
                 }

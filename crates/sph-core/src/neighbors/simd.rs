@@ -13,8 +13,9 @@
 //! - The per-particle pair sums of the deformation-gradient and momentum passes
 //!   (`Simulation`'s `deformation_gradient_of` and `acceleration_of`, their pair loops
 //!   inlined) have AVX2 copies, taken at the AVX2 and AVX-512 levels; in 3D their
-//!   sediment, wall and image pairs go through `pair_sums`, four pairs at a time, whose
-//!   AVX2 copy is written with intrinsics and its baseline copy in the same lane order.
+//!   sediment, wall and image pairs go through `pair_sums`, eight pairs at a time,
+//!   whose AVX-512 and AVX2 copies are written with intrinsics and its baseline copy in
+//!   the same lane order.
 //!
 //! Each copy is the same source compiled for other instructions, without fused
 //! multiply-adds, so every level gives the same results bit for bit. Hand-written
@@ -39,8 +40,8 @@ pub enum SimdLevel {
     /// lanes an instruction; the deformation-gradient and momentum pair sums compiled
     /// for AVX2.
     Avx2 = 1,
-    /// AVX-512F: the plane-strain material update eight lanes an instruction (the
-    /// factor loop stays at its AVX2 copy, which was faster).
+    /// AVX-512F: the plane-strain and 3D material updates and the 3D pair sums eight
+    /// lanes an instruction (the factor loop stays at its AVX2 copy, which was faster).
     Avx512 = 2,
 }
 
@@ -130,6 +131,13 @@ pub(crate) fn hold_cap() -> CapGuard {
 #[cfg(test)]
 pub(crate) fn processor_has_avx2() -> bool {
     detected() >= SimdLevel::Avx2
+}
+
+/// The processor's level, whatever the cap: for the tests that compare the copies of
+/// every level by calling them.
+#[cfg(test)]
+pub(crate) fn processor_level() -> SimdLevel {
+    detected()
 }
 
 #[cfg(target_arch = "x86_64")]

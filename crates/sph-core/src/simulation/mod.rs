@@ -21,7 +21,7 @@ use crate::error::{check, Result, SphError};
 use crate::kernel::{Kernel, WendlandC6};
 use crate::material::{planar, spatial, DruckerPrager, LaneInput, LaneOutput, ReturnBranch};
 use crate::math::{Mat3, MatD, Real, SymTensor, Vec3, VecD};
-use crate::neighbors::{ActivePairs, SceneNeighbors};
+use crate::neighbors::{ActivePairs, SceneNeighbors, SimdLevel};
 use crate::pair_sums::Pairs;
 use crate::particles::{Sediment, Walls};
 use crate::symmetry::{self, Image, SymmetryPlane};
@@ -1043,14 +1043,14 @@ impl<const D: usize> Simulation<D> {
     }
 }
 
-/// Whether the pair loops of the deformation-gradient and momentum passes take their
-/// AVX2 copies ([`crate::neighbors::simd_level`] at AVX2 or above; the AVX2 copies at
-/// the AVX-512 level too). The copies are the same source compiled for AVX2 without
-/// fused multiply-adds: the same IEEE operations in the same order, so the results are
-/// the same bit for bit at every level.
-fn wide_pair_loops() -> bool {
-    use crate::neighbors::{simd_level, SimdLevel};
-    simd_level() >= SimdLevel::Avx2
+/// The level of the pair loops of the deformation-gradient and momentum passes
+/// ([`crate::neighbors::simd_level`], read once a pass). At AVX2 and above the
+/// per-particle loops take their copies compiled for AVX2; the 3D pair sums
+/// (`pair_sums`) take the copy of the level itself, AVX2 or AVX-512. Every copy performs
+/// the same IEEE operations in the same order without fused multiply-adds, so the
+/// results are the same bit for bit at every level.
+fn pair_level() -> SimdLevel {
+    crate::neighbors::simd_level()
 }
 
 /// The smallest box (lower, upper corner) holding `points`; inverted (+inf, -inf) for

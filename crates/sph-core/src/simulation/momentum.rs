@@ -14,7 +14,7 @@ impl<const D: usize> Simulation<D> {
         let mut wall_force = std::mem::take(&mut self.wall_force);
         wall_force.resize(acc.len() * groups, VecD::<D>::zeros());
         let this = &*self;
-        let wide = wide_pair_loops();
+        let level = pair_level();
         let first_bad = acc
             .par_iter_mut()
             .zip(status.par_iter_mut())
@@ -22,7 +22,7 @@ impl<const D: usize> Simulation<D> {
             .enumerate()
             .with_min_len(crate::parallel::HEAVY)
             .map(|(i, ((a, st), forces))| {
-                *a = this.acceleration_of_dispatched(wide, i, forces) + g;
+                *a = this.acceleration_of_dispatched(level, i, forces) + g;
                 if a.iter().all(|x| x.is_finite()) {
                     NONE
                 } else {
@@ -44,7 +44,7 @@ impl<const D: usize> Simulation<D> {
     #[inline(always)]
     pub(super) fn acceleration_of<const STORED: bool>(
         &self,
-        wide: bool,
+        level: SimdLevel,
         i: usize,
         wall_force: &mut [VecD<D>],
     ) -> VecD<D> {
@@ -63,7 +63,7 @@ impl<const D: usize> Simulation<D> {
         );
         wall_force.fill(VecD::<D>::zeros());
         if D == 3 {
-            // Four pairs at a time, the kernel gradients in the same loop (`pair_sums`):
+            // Eight pairs at a time, the kernel gradients in the same loop (`pair_sums`):
             // another order of the same terms. The walls too where they form one group
             // (their terms are then that group's force).
             let xi = std::array::from_fn(|a| sed.position[i][a]);
@@ -76,10 +76,10 @@ impl<const D: usize> Simulation<D> {
             // so below the lengths checked above (check_gather_lengths), as is i (an image
             // list indexes the sediment); the pairs lie inside the support at `xi` (the
             // start-of-step partition put them there, at the preimage for an image); the
-            // stored factors are one a pair; `wide` only with AVX2.
+            // stored factors are one a pair; `level` the processor's at most.
             let part = unsafe {
                 self.momentum_3d(
-                    wide,
+                    level,
                     (xi, pi),
                     sediment_pairs,
                     false,
@@ -91,7 +91,7 @@ impl<const D: usize> Simulation<D> {
             }
             if wall_force.len() == 1 {
                 let part = unsafe {
-                    self.momentum_3d(wide, (xi, pi), wall_pairs, true, crate::math::flat(wall_p))
+                    self.momentum_3d(level, (xi, pi), wall_pairs, true, crate::math::flat(wall_p))
                 };
                 for a in 0..D {
                     sum[a] += part[a];
@@ -107,7 +107,7 @@ impl<const D: usize> Simulation<D> {
                 let pi = image.tensor(&sed.piola_stress[i]);
                 let part = unsafe {
                     self.momentum_3d(
-                        wide,
+                        level,
                         (
                             std::array::from_fn(|a| y[a]),
                             std::array::from_fn(|c| pi.as_slice()[c]),
@@ -125,10 +125,10 @@ impl<const D: usize> Simulation<D> {
             // `(P_i + P_j) (((x_i - x_j) F_ij) V_j)`, bit for bit.
             let xi = &sed.position[i];
             // SAFETY: every index is below the list's targets, and so below the lengths
-            // checked above; one stored factor a pair; `wide` only with AVX2.
+            // checked above; one stored factor a pair; the AVX2 copy only with AVX2.
             let part = unsafe {
                 crate::pair_sums_2d::momentum(
-                    wide,
+                    level >= SimdLevel::Avx2,
                     std::array::from_fn(|a| xi[a]),
                     std::array::from_fn(|c| pi.as_slice()[c]),
                     self.planar_pairs(i),
@@ -158,31 +158,31 @@ impl<const D: usize> Simulation<D> {
         a
     }
 
-    /// [`Self::acceleration_of`], in its AVX2 copy when `wide` ([`wide_pair_loops`]).
+    /// [`Self::acceleration_of`], in its AVX2 copy at the AVX2 level and above
+    /// ([`pair_level`]; the 3D pair sums then take the copy of `level`).
     #[inline(always)]
     pub(super) fn acceleration_of_dispatched(
         &self,
-        wide: bool,
+        level: SimdLevel,
         i: usize,
         wall_force: &mut [VecD<D>],
     ) -> VecD<D> {
         let stored = self.cache_gradients();
         #[cfg(target_arch = "x86_64")]
-        if wide {
-            // SAFETY: `wide` is `wide_pair_loops()`, which checked that the processor
-            // has AVX2.
+        if level >= SimdLevel::Avx2 {
+            // SAFETY: `level` is `pair_level()`, the processor's at most, so it has AVX2.
             return unsafe {
                 if stored {
-                    self.acceleration_of_avx2::<true>(i, wall_force)
+                    self.acceleration_of_avx2::<true>(level, i, wall_force)
                 } else {
-                    self.acceleration_of_avx2::<false>(i, wall_force)
+                    self.acceleration_of_avx2::<false>(level, i, wall_force)
                 }
             };
         }
         if stored {
-            self.acceleration_of::<true>(wide, i, wall_force)
+            self.acceleration_of::<true>(level, i, wall_force)
         } else {
-            self.acceleration_of::<false>(wide, i, wall_force)
+            self.acceleration_of::<false>(level, i, wall_force)
         }
     }
 
@@ -191,10 +191,11 @@ impl<const D: usize> Simulation<D> {
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn acceleration_of_avx2<const STORED: bool>(
         &self,
+        level: SimdLevel,
         i: usize,
         wall_force: &mut [VecD<D>],
     ) -> VecD<D> {
-        self.acceleration_of::<STORED>(true, i, wall_force)
+        self.acceleration_of::<STORED>(level, i, wall_force)
     }
 
     /// Monaghan artificial viscosity `-sum_j m_j Pi_ij grad W_ij` (off by default). Walls

@@ -311,14 +311,16 @@ impl<const D: usize> Simulation<D> {
     #[inline(always)]
     pub(super) unsafe fn momentum_3d(
         &self,
-        wide: bool,
+        level: SimdLevel,
         (xi, pi): ([Real; 3], [Real; 9]),
         pairs: Pairs<'_>,
         walls: bool,
         piola: &[Real],
     ) -> [Real; 3] {
         // SAFETY: as the caller promised.
-        unsafe { crate::pair_sums::momentum(wide, xi, pi, pairs, self.pair_geometry(walls), piola) }
+        unsafe {
+            crate::pair_sums::momentum(level, xi, pi, pairs, self.pair_geometry(walls), piola)
+        }
     }
 
     /// [`crate::pair_sums::deformation`] of the particle at `xi` with displacement `dui`
@@ -330,7 +332,7 @@ impl<const D: usize> Simulation<D> {
     #[inline(always)]
     pub(super) unsafe fn deformation_3d(
         &self,
-        wide: bool,
+        level: SimdLevel,
         (xi, dui): ([Real; 3], [Real; 3]),
         pairs: Pairs<'_>,
         walls: bool,
@@ -339,7 +341,7 @@ impl<const D: usize> Simulation<D> {
         // SAFETY: as the caller promised.
         unsafe {
             crate::pair_sums::deformation(
-                wide,
+                level,
                 xi,
                 dui,
                 pairs,

@@ -9,11 +9,15 @@ impl<const D: usize> Simulation<D> {
     /// mirrored displacements, at the current positions.
     /// `STORED` as in [`Self::acceleration_of`].
     #[inline(always)]
-    pub(super) fn deformation_gradient_of<const STORED: bool>(&self, wide: bool, i: usize) -> Mat3 {
+    pub(super) fn deformation_gradient_of<const STORED: bool>(
+        &self,
+        level: SimdLevel,
+        i: usize,
+    ) -> Mat3 {
         // The correction's test is taken out of the pair loops (as a constant of two
         // copies of them), which the compiler does not do on its own.
         if self.config.gradient_correction {
-            let (grad, moment) = self.deformation_sums::<true, STORED>(wide, i);
+            let (grad, moment) = self.deformation_sums::<true, STORED>(level, i);
             // Corrected gradient M^-T grad W: exact for linear fields where the
             // neighbourhood spans the space; elsewhere the plain sum (see
             // CORRECTION_MIN_SINGULAR_VALUE).
@@ -32,31 +36,30 @@ impl<const D: usize> Simulation<D> {
                 _ => padded(&grad),
             }
         } else {
-            padded(&self.deformation_sums::<false, STORED>(wide, i).0)
+            padded(&self.deformation_sums::<false, STORED>(level, i).0)
         }
     }
 
-    /// [`Self::deformation_gradient_of`], in its AVX2 copy when `wide`
-    /// ([`wide_pair_loops`]).
+    /// [`Self::deformation_gradient_of`], in its AVX2 copy at the AVX2 level and above
+    /// ([`pair_level`]; the 3D pair sums then take the copy of `level`).
     #[inline(always)]
-    pub(super) fn deformation_gradient_dispatched(&self, wide: bool, i: usize) -> Mat3 {
+    pub(super) fn deformation_gradient_dispatched(&self, level: SimdLevel, i: usize) -> Mat3 {
         let stored = self.cache_gradients();
         #[cfg(target_arch = "x86_64")]
-        if wide {
-            // SAFETY: `wide` is `wide_pair_loops()`, which checked that the processor
-            // has AVX2.
+        if level >= SimdLevel::Avx2 {
+            // SAFETY: `level` is `pair_level()`, the processor's at most, so it has AVX2.
             return unsafe {
                 if stored {
-                    self.deformation_gradient_avx2::<true>(i)
+                    self.deformation_gradient_avx2::<true>(level, i)
                 } else {
-                    self.deformation_gradient_avx2::<false>(i)
+                    self.deformation_gradient_avx2::<false>(level, i)
                 }
             };
         }
         if stored {
-            self.deformation_gradient_of::<true>(wide, i)
+            self.deformation_gradient_of::<true>(level, i)
         } else {
-            self.deformation_gradient_of::<false>(wide, i)
+            self.deformation_gradient_of::<false>(level, i)
         }
     }
 
@@ -64,8 +67,12 @@ impl<const D: usize> Simulation<D> {
     /// for bit.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn deformation_gradient_avx2<const STORED: bool>(&self, i: usize) -> Mat3 {
-        self.deformation_gradient_of::<STORED>(true, i)
+    pub(super) unsafe fn deformation_gradient_avx2<const STORED: bool>(
+        &self,
+        level: SimdLevel,
+        i: usize,
+    ) -> Mat3 {
+        self.deformation_gradient_of::<STORED>(level, i)
     }
 
     /// `sum_j V_j (du_j - du_i) (x) grad W_ij` and, with `CORRECT`, the moment
@@ -74,7 +81,7 @@ impl<const D: usize> Simulation<D> {
     #[inline(always)]
     pub(super) fn deformation_sums<const CORRECT: bool, const STORED: bool>(
         &self,
-        wide: bool,
+        level: SimdLevel,
         i: usize,
     ) -> (MatD<D>, MatD<D>) {
         let sed = &self.sediment;
@@ -91,7 +98,7 @@ impl<const D: usize> Simulation<D> {
             &[walls.mirrored_displacement.len(), walls.position.len()],
         );
         if D == 3 && !CORRECT {
-            // Four pairs at a time, the kernel gradients in the same loop (`pair_sums`):
+            // Eight pairs at a time, the kernel gradients in the same loop (`pair_sums`):
             // another order of the same terms.
             let n = &self.neighbors;
             let sediment_pairs =
@@ -105,10 +112,10 @@ impl<const D: usize> Simulation<D> {
             // targets, and so below the lengths checked above (check_gather_lengths), as
             // is i (an image list indexes the sediment); the pairs lie inside the support
             // at `xi` (the start-of-step partition put them there, at the preimage for an
-            // image); the stored factors are one a pair; `wide` only with AVX2.
+            // image); the stored factors are one a pair; `level` the processor's at most.
             let sediment = unsafe {
                 self.deformation_3d(
-                    wide,
+                    level,
                     (x3, du3),
                     sediment_pairs,
                     false,
@@ -117,7 +124,7 @@ impl<const D: usize> Simulation<D> {
             };
             let wall = unsafe {
                 self.deformation_3d(
-                    wide,
+                    level,
                     (x3, du3),
                     wall_pairs,
                     true,
@@ -134,7 +141,7 @@ impl<const D: usize> Simulation<D> {
                 let dy = image.vector(&dui);
                 let part = unsafe {
                     self.deformation_3d(
-                        wide,
+                        level,
                         (
                             std::array::from_fn(|a| y[a]),
                             std::array::from_fn(|a| dy[a]),
@@ -152,10 +159,10 @@ impl<const D: usize> Simulation<D> {
                 // `acceleration_of`, the same operations as the closure below.
                 let part = unsafe {
                     // SAFETY: every index is below the list's targets, and so below the
-                    // lengths checked above; one stored factor a pair; `wide` only with
-                    // AVX2.
+                    // lengths checked above; one stored factor a pair; the AVX2 copy
+                    // only with AVX2.
                     crate::pair_sums_2d::deformation(
-                        wide,
+                        level >= SimdLevel::Avx2,
                         std::array::from_fn(|a| xi[a]),
                         std::array::from_fn(|a| dui[a]),
                         self.planar_pairs(i),
@@ -215,13 +222,13 @@ impl<const D: usize> Simulation<D> {
         let du = self.in_storage_order(du);
         let saved = std::mem::replace(&mut self.displacement, du);
         let zeros = vec![VecD::<D>::zeros(); self.motions.len()];
-        let wide = wide_pair_loops();
+        let level = pair_level();
         let out = pool.install(|| {
             self.start_of_step_geometry();
             self.wall_shepard_and_displacement(&zeros);
             (0..self.sediment.len())
                 .into_par_iter()
-                .map(|i| self.deformation_gradient_dispatched(wide, i))
+                .map(|i| self.deformation_gradient_dispatched(level, i))
                 .collect::<Vec<_>>()
         });
         self.displacement = saved;
@@ -265,7 +272,7 @@ impl<const D: usize> Simulation<D> {
     /// The material updates of [`Self::stress_pass`] one particle at a time: the scenes
     /// with a Mohr–Coulomb material.
     pub(super) fn general_updates(&self, out: &mut StressBuffers<D>) -> BranchTally {
-        let wide = wide_pair_loops();
+        let level = pair_level();
         out.be
             .par_iter_mut()
             .zip(out.tau.par_iter_mut())
@@ -276,7 +283,7 @@ impl<const D: usize> Simulation<D> {
             .enumerate()
             .map(|(i, (((((be, tau), rho), branch), p), st))| {
                 let s = &self.sediment;
-                let f = self.deformation_gradient_dispatched(wide, i);
+                let f = self.deformation_gradient_dispatched(level, i);
                 let mat = &self.materials[s.material[i] as usize];
                 match mat.update(&f, &be.to_mat3(), D == 2) {
                     Ok(u) => {
@@ -326,7 +333,7 @@ impl<const D: usize> Simulation<D> {
         update: fn(&I, &mut O),
     ) -> BranchTally {
         const L: usize = planar::LANES;
-        let wide = wide_pair_loops();
+        let level = pair_level();
         out.be
             .par_chunks_mut(L)
             .zip(out.tau.par_chunks_mut(L))
@@ -342,7 +349,7 @@ impl<const D: usize> Simulation<D> {
                 let mut input = I::default();
                 for (l, b) in be.iter().enumerate() {
                     let i = base + l;
-                    let f = self.deformation_gradient_dispatched(wide, i);
+                    let f = self.deformation_gradient_dispatched(level, i);
                     let ratio = s.density[i] / s.reference_density[i];
                     input.set_lane(l, &f, b, ratio, &self.materials[s.material[i] as usize]);
                 }

@@ -121,7 +121,7 @@ fn centred_block(quarter: bool, n: usize, h: usize) -> Simulation<3> {
     sim
 }
 
-/// The mirror images' pair sums (the four-lane sums at the preimage of each particle,
+/// The mirror images' pair sums (the eight-lane sums at the preimage of each particle,
 /// over the image lists' in-support pairs): a quarter block between two mirror
 /// planes moves as the quarter of the whole block does, to round-off.
 #[test]
@@ -195,7 +195,7 @@ fn bit_identical_with_and_without_the_simd_paths() {
 /// The stored kernel-gradient factors of 3D (`store_kernel_gradients`) are the
 /// factors the pair sums would compute: the same bits with and without them, on
 /// the vector paths and the baseline, for a block on a floor (one wall group: the
-/// four-lane wall sums), the same block beside a second wall group (the pair-by-pair
+/// eight-lane wall sums), the same block beside a second wall group (the pair-by-pair
 /// wall sums) and a quarter block between two mirror planes (image pairs, whose
 /// factors are always computed).
 #[test]
@@ -231,7 +231,7 @@ fn stored_kernel_gradients_change_no_bit_in_3d() {
         assert!(sim.kinetic_energy() > 0.0);
         state_bits(&sim)
     };
-    for level in [SimdLevel::Baseline, SimdLevel::Avx2] {
+    for level in [SimdLevel::Baseline, SimdLevel::Avx2, SimdLevel::Avx512] {
         crate::neighbors::set_simd_cap(level);
         for scene in 0..3 {
             assert!(
