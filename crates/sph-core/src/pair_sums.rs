@@ -19,17 +19,20 @@
 //! at a zero weight (`g = 0`). Three copies perform the same IEEE operations lane by
 //! lane (no FMA), so they give the same results bit for bit:
 //! - AVX-512: a group of eight pairs a register. The neighbours' data is loaded in
-//!   16-byte pieces and interleaved into lanes (faster than masked loads and
-//!   transposes; see docs/performance.md).
+//!   16-byte pieces and interleaved into lanes, as in the AVX2 copy (where that was
+//!   faster than masked loads and transposes; see docs/performance.md).
 //! - AVX2: the same lanes four at a time, in two sweeps over the list: lanes 0 to 3
 //!   (pairs `8k` to `8k + 3`), then lanes 4 to 7. A sweep has the registers for its
 //!   accumulators; one loop over both halves would not, and was slower (0.92x on the
 //!   3D step against 0.95x for the sweeps, each against the four-lane sums before).
 //! - Baseline: the eight lanes one after another.
 //!
-//! An accumulator starts at +0 and can never become -0, so adding a padding lane's
-//! zeros leaves it unchanged: the AVX2 copy skips a sweep's last group where it holds
-//! only padding.
+//! An accumulator starts at +0 and, in the default floating-point mode (round to
+//! nearest, no flush to zero), can never become -0, so adding a padding lane's zeros
+//! leaves it unchanged: the AVX2 copy skips a sweep's last group where it holds only
+//! padding. (Where the padding neighbour's data is not finite, its padding lanes are
+//! not zeros; the group's first lane holds the same neighbour, so every copy's sum is
+//! then not finite, though an infinity in one copy may be a NaN in another.)
 
 use crate::kernel::WendlandC6;
 use crate::math::Real;
@@ -831,7 +834,7 @@ mod tests {
     /// computed and stored, on every list length from 0 to 39, with volumes one each and
     /// one for all: the same bits, and the plain pair-by-pair sums to round-off.
     #[test]
-    fn both_copies_agree_bit_for_bit_and_with_the_plain_sums() {
+    fn the_three_copies_agree_bit_for_bit_and_with_the_plain_sums() {
         let n = 64;
         // Points within 0.01 m of the origin, all inside a 0.06 m support.
         let position: Vec<Real> = values(3 * n, 1).iter().map(|v| 0.01 * v).collect();

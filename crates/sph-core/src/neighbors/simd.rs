@@ -4,8 +4,8 @@
 //!   in-support pairs from their squared distances, in a branch-free loop that the
 //!   compiler vectorises: an AVX2 copy and the baseline one (the 2D partition's stored
 //!   factors and the factors of the 3D passes).
-//! - The plane-strain material update (`material::planar`) has its own AVX-512 and AVX2
-//!   copies, selected by the same level.
+//! - The plane-strain and 3D material updates (`material::planar`, `material::spatial`)
+//!   have their own AVX-512 and AVX2 copies, selected by the same level.
 //! - The 3D start-of-step partition of the neighbour lists (`active`) tests four
 //!   neighbours at a time in AVX2, the scalar loop taking the rest.
 //! - A list build (`search`, in 2D and 3D) tests the candidates of each stencil row
@@ -41,7 +41,9 @@ pub enum SimdLevel {
     /// for AVX2.
     Avx2 = 1,
     /// AVX-512F: the plane-strain and 3D material updates and the 3D pair sums eight
-    /// lanes an instruction (the factor loop stays at its AVX2 copy, which was faster).
+    /// lanes an instruction. The other paths (the factor loop, the 3D partition, the
+    /// list search, the 2D pair sums and the rest of the per-particle loops) stay at
+    /// their AVX2 copies, whose AVX-512 versions were slower or no faster.
     Avx512 = 2,
 }
 
@@ -107,7 +109,7 @@ pub fn set_simd_enabled(enabled: bool) {
 /// Held by the unit tests that set the process-wide cap ([`set_simd_cap`]): cargo runs
 /// tests on several threads, and a cap set by one would otherwise change the paths the
 /// other compares. On drop it lifts the cap again. (Tests that call a vector copy
-/// directly ask [`processor_has_avx2`], which no cap changes.)
+/// directly ask [`processor_has_avx2`] or [`processor_level`], which no cap changes.)
 #[cfg(test)]
 pub(crate) struct CapGuard(#[allow(dead_code)] std::sync::MutexGuard<'static, ()>);
 
@@ -133,9 +135,9 @@ pub(crate) fn processor_has_avx2() -> bool {
     detected() >= SimdLevel::Avx2
 }
 
-/// The processor's level, whatever the cap: for the tests that compare the copies of
-/// every level by calling them.
-#[cfg(test)]
+/// The processor's level, whatever the cap: the most a caller may pass to the copies
+/// that take a level, and what the tests that compare the copies of every level by
+/// calling them may run.
 pub(crate) fn processor_level() -> SimdLevel {
     detected()
 }

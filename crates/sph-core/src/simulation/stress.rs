@@ -45,6 +45,10 @@ impl<const D: usize> Simulation<D> {
     #[inline(always)]
     pub(super) fn deformation_gradient_dispatched(&self, level: SimdLevel, i: usize) -> Mat3 {
         let stored = self.cache_gradients();
+        debug_assert!(
+            level <= crate::neighbors::simd::processor_level(),
+            "{level:?} above the processor's"
+        );
         #[cfg(target_arch = "x86_64")]
         if level >= SimdLevel::Avx2 {
             // SAFETY: `level` is `pair_level()`, the processor's at most, so it has AVX2.

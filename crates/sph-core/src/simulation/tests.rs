@@ -177,7 +177,11 @@ fn bit_identical_with_and_without_the_simd_paths() {
         let mut sim3 = block_3d(2);
         sim3.step(60).unwrap();
         assert!(sim3.kinetic_energy() > 0.0);
-        runs.push((state_bits(&sim), state_bits(&sim3)));
+        // A quarter block between two mirror planes: the image pairs' sums too.
+        let mut quarter = centred_block(true, 4, 6);
+        quarter.step(60).unwrap();
+        assert!(quarter.kinetic_energy() > 0.0);
+        runs.push((state_bits(&sim), state_bits(&sim3), state_bits(&quarter)));
     }
     crate::neighbors::set_simd_enabled(true);
     for (level, run) in levels.iter().zip(&runs).skip(1) {
@@ -188,6 +192,10 @@ fn bit_identical_with_and_without_the_simd_paths() {
         assert!(
             run.1 == runs[0].1,
             "the {level:?} and baseline paths differ in 3D"
+        );
+        assert!(
+            run.2 == runs[0].2,
+            "the {level:?} and baseline paths differ in 3D with mirror planes"
         );
     }
 }
