@@ -421,7 +421,8 @@ def main(argv=None, prog=None) -> list:
                         "timing bracketed by compute probes; default 0, which skips it)")
     parser.add_argument("--store-kernel-gradients", action="store_true",
                         help="3D cases with Simulation(store_kernel_gradients=True): about "
-                        "1.1 KiB a particle more, for a faster step (2D always stores them)")
+                        "1.1 KiB a particle more, for a step 1.1x faster on AVX2-only "
+                        "processors and slower on AVX-512 ones (2D always stores them)")
     parser.add_argument("--case", nargs=3, type=int, metavar=("DIM", "N", "THREADS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)

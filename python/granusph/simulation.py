@@ -86,9 +86,11 @@ class Simulation(_core.Simulation):
         3D: store each listed neighbour pair's kernel-gradient factor at the start of a
         step (8 bytes a pair, about 1.1 KiB a particle more at ``h = 1.5 dx``) instead of
         computing it in both the deformation-gradient and the momentum pass: a 3D step
-        about 1.1x faster. Results are the same bit for bit either way. Off by default to
-        keep 3D at about 1.4 KiB a particle; 2D always stores them (its pairs cost 8
-        bytes, which it repays in every pass).
+        about 1.1x faster on processors with AVX2 only, but about 0.75x as fast on
+        processors with AVX-512, whose pair sums compute the factors eight at a time
+        (docs/performance.md). Results are the same bit for bit either way. Off by
+        default, which also keeps 3D at about 1.4 KiB a particle; 2D always stores them
+        (its pairs cost 8 bytes, which it repays in every pass).
     wall_contact : float, default 0
         Contact stiffness ``kappa`` in [0, 1] between sediment and wall particles, a
         fraction of the sediment's Young's modulus; 0 (default) is none, as in the seed.

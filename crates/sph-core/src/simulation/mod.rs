@@ -167,9 +167,11 @@ pub struct Config<const D: usize> {
     /// 3D: store each listed pair's kernel-gradient factor `F(r_ij)` at the start of the
     /// step, for the deformation-gradient and momentum passes, instead of computing it
     /// in both. 8 bytes a listed neighbour: about 1.1 KiB a particle more at `h = 1.5
-    /// dx`, for a step about 1.1x faster (docs/performance.md). The results are the same
-    /// bit for bit either way. 2D always stores them. `false` (default) keeps a 3D scene
-    /// within about 1.4 KiB a particle.
+    /// dx`, for a step about 1.1x faster where the processor has AVX2 only, and about
+    /// 0.75x as fast where it has AVX-512, whose pair sums compute the factors eight at a
+    /// time (docs/performance.md). The results are the same bit for bit either way. 2D
+    /// always stores them. `false` (default) keeps a 3D scene within about 1.4 KiB a
+    /// particle.
     pub store_kernel_gradients: bool,
     /// Contact stiffness between sediment and wall particles, as a fraction `kappa` of
     /// the sediment's Young's modulus; 0 (default) is none, as in the seed paper. A
