@@ -302,8 +302,148 @@ fn baseline_momentum(
 
 /// The AVX2 copies (no FMA): four lanes of a group of eight a register, in two sweeps
 /// (see the module), the neighbours' data interleaved into lanes.
+/// The lane arithmetic the AVX2 and AVX-512 copies share, written once over [`Lanes`]:
+/// the same IEEE operations in the same order whatever the register's width.
+#[cfg(target_arch = "x86_64")]
+mod lanes {
+    use crate::kernel::WendlandC6;
+    use crate::math::Real;
+    use std::arch::x86_64::*;
+
+    /// A register of lanes and the lane-wise operations of the pair sums (no FMA).
+    ///
+    /// # Safety
+    /// The methods run the register's instructions: AVX for `__m256d`, AVX-512F for
+    /// `__m512d`, which the calling function must enable.
+    pub(super) trait Lanes: Copy {
+        unsafe fn splat(x: Real) -> Self;
+        unsafe fn add(self, b: Self) -> Self;
+        unsafe fn sub(self, b: Self) -> Self;
+        unsafe fn mul(self, b: Self) -> Self;
+        unsafe fn sqrt(self) -> Self;
+    }
+
+    /// [`Lanes`] for a register type, from its intrinsics.
+    macro_rules! lanes {
+        ($t:ty, $splat:ident, $add:ident, $sub:ident, $mul:ident, $sqrt:ident) => {
+            impl Lanes for $t {
+                #[inline(always)]
+                unsafe fn splat(x: Real) -> Self {
+                    $splat(x)
+                }
+                #[inline(always)]
+                unsafe fn add(self, b: Self) -> Self {
+                    $add(self, b)
+                }
+                #[inline(always)]
+                unsafe fn sub(self, b: Self) -> Self {
+                    $sub(self, b)
+                }
+                #[inline(always)]
+                unsafe fn mul(self, b: Self) -> Self {
+                    $mul(self, b)
+                }
+                #[inline(always)]
+                unsafe fn sqrt(self) -> Self {
+                    $sqrt(self)
+                }
+            }
+        };
+    }
+    lanes!(
+        __m256d,
+        _mm256_set1_pd,
+        _mm256_add_pd,
+        _mm256_sub_pd,
+        _mm256_mul_pd,
+        _mm256_sqrt_pd
+    );
+    lanes!(
+        __m512d,
+        _mm512_set1_pd,
+        _mm512_add_pd,
+        _mm512_sub_pd,
+        _mm512_mul_pd,
+        _mm512_sqrt_pd
+    );
+
+    /// `d = x_i - x_j` from the particle at `xi` (each coordinate broadcast) and the
+    /// neighbours' coordinates `x` in lanes, and `r² = (d_x^2 + d_y^2) + d_z^2`, as the
+    /// scalar loops form them.
+    #[inline(always)]
+    pub(super) unsafe fn separations<V: Lanes>(xi: &[V; 3], x: [V; 3]) -> ([V; 3], V) {
+        let d = [0, 1, 2].map(|a| xi[a].sub(x[a]));
+        let r2 = d[0].mul(d[0]).add(d[1].mul(d[1])).add(d[2].mul(d[2]));
+        (d, r2)
+    }
+
+    /// [`WendlandC6::gradient_factor_inside`] of `sqrt(r2)`, lane by lane, operation by
+    /// operation.
+    #[inline(always)]
+    pub(super) unsafe fn gradient_factors<V: Lanes>(k: &WendlandC6, r2: V) -> V {
+        let q = r2.sqrt().mul(V::splat(k.inv_support()));
+        let one = V::splat(1.0);
+        let u = one.sub(q);
+        let u2 = u.mul(u);
+        let u4 = u2.mul(u2);
+        let poly = one.add(q.mul(V::splat(7.0).add(V::splat(16.0).mul(q))));
+        V::splat(k.gradient_scale())
+            .mul(u)
+            .mul(u2)
+            .mul(u4)
+            .mul(poly)
+    }
+
+    /// `g = d (F V)`, the padding lanes zeroed by `mask` (1 or 0 a lane) where given.
+    #[inline(always)]
+    pub(super) unsafe fn weighted<V: Lanes>(d: [V; 3], f: V, volume: V, mask: Option<V>) -> [V; 3] {
+        let mut w = f.mul(volume);
+        if let Some(mask) = mask {
+            w = w.mul(mask);
+        }
+        d.map(|d| d.mul(w))
+    }
+
+    /// Adds the deformation terms `(du_j - du_i) (x) g` of a group to `acc` (column-major
+    /// 3x3).
+    #[inline(always)]
+    pub(super) unsafe fn add_deformation<V: Lanes>(
+        acc: &mut [V; 9],
+        duj: [V; 3],
+        dui: &[V; 3],
+        g: [V; 3],
+    ) {
+        let dd = [0, 1, 2].map(|a| duj[a].sub(dui[a]));
+        for b in 0..3 {
+            for a in 0..3 {
+                acc[a + 3 * b] = acc[a + 3 * b].add(dd[a].mul(g[b]));
+            }
+        }
+    }
+
+    /// Adds a group's `g` to `sum_g` and its `P_j g` (`p` the nine entries of `P_j`,
+    /// column-major) to `sum_s`.
+    #[inline(always)]
+    pub(super) unsafe fn add_momentum<V: Lanes>(
+        sum_g: &mut [V; 3],
+        sum_s: &mut [V; 3],
+        p: &[V; 9],
+        g: [V; 3],
+    ) {
+        for a in 0..3 {
+            sum_g[a] = sum_g[a].add(g[a]);
+            let t = p[a]
+                .mul(g[0])
+                .add(p[3 + a].mul(g[1]))
+                .add(p[6 + a].mul(g[2]));
+            sum_s[a] = sum_s[a].add(t);
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx2 {
+    use super::lanes::{add_deformation, add_momentum};
     use super::{MomentumSums, PairGeometry, Volumes};
     use crate::kernel::WendlandC6;
     use crate::math::Real;
@@ -388,13 +528,7 @@ pub(crate) mod avx2 {
         position: *const Real,
         j: [usize; 4],
     ) -> ([__m256d; 3], __m256d) {
-        let x = three(position, j);
-        let d = [0, 1, 2].map(|a| _mm256_sub_pd(xi[a], x[a]));
-        let r2 = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(d[0], d[0]), _mm256_mul_pd(d[1], d[1])),
-            _mm256_mul_pd(d[2], d[2]),
-        );
-        (d, r2)
+        super::lanes::separations(xi, three(position, j))
     }
 
     /// [`WendlandC6::gradient_factor_inside`] of `sqrt(r2)`, lane by lane, operation by
@@ -404,23 +538,7 @@ pub(crate) mod avx2 {
     /// AVX2 (the caller's target feature).
     #[inline(always)]
     pub(crate) unsafe fn gradient_factors(k: &WendlandC6, r2: __m256d) -> __m256d {
-        let q = _mm256_mul_pd(_mm256_sqrt_pd(r2), _mm256_set1_pd(k.inv_support()));
-        let one_ = _mm256_set1_pd(1.0);
-        let u = _mm256_sub_pd(one_, q);
-        let u2 = _mm256_mul_pd(u, u);
-        let u4 = _mm256_mul_pd(u2, u2);
-        let poly = _mm256_add_pd(
-            one_,
-            _mm256_mul_pd(
-                q,
-                _mm256_add_pd(_mm256_set1_pd(7.0), _mm256_mul_pd(_mm256_set1_pd(16.0), q)),
-            ),
-        );
-        let scale = _mm256_set1_pd(k.gradient_scale());
-        _mm256_mul_pd(
-            _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(scale, u), u2), u4),
-            poly,
-        )
+        super::lanes::gradient_factors(k, r2)
     }
 
     /// [`PairGeometry::weight`] for the four neighbours `j` of the particle at `xi`
@@ -449,11 +567,7 @@ pub(crate) mod avx2 {
             Volumes::Each(v) => one(v.as_ptr(), j),
             Volumes::All(v) => _mm256_set1_pd(v),
         };
-        let mut w = _mm256_mul_pd(f, volume);
-        if let Some(mask) = mask {
-            w = _mm256_mul_pd(w, mask);
-        }
-        d.map(|d| _mm256_mul_pd(d, w))
+        super::lanes::weighted(d, f, volume, mask)
     }
 
     /// Calls `visit(j, g)` for lanes `half` to `half + 3` (`half` 0 or 4) of each group
@@ -522,13 +636,7 @@ pub(crate) mod avx2 {
         let sweep = |half| {
             let mut acc = [_mm256_setzero_pd(); 9];
             for_each_group::<STORED>(&geometry, xi, (index, factor), half, |j, g| {
-                let duj = three(displacement.as_ptr(), j);
-                let dd = [0, 1, 2].map(|a| _mm256_sub_pd(duj[a], dui[a]));
-                for b in 0..3 {
-                    for a in 0..3 {
-                        acc[a + 3 * b] = _mm256_add_pd(acc[a + 3 * b], _mm256_mul_pd(dd[a], g[b]));
-                    }
-                }
+                add_deformation(&mut acc, three(displacement.as_ptr(), j), &dui, g);
             });
             acc
         };
@@ -553,14 +661,7 @@ pub(crate) mod avx2 {
             let mut g = [_mm256_setzero_pd(); 3];
             let mut s = [_mm256_setzero_pd(); 3];
             for_each_group::<STORED>(&geometry, xi, (index, factor), half, |j, gv| {
-                let c = nine(p, j);
-                for a in 0..3 {
-                    g[a] = _mm256_add_pd(g[a], gv[a]);
-                    let t01 =
-                        _mm256_add_pd(_mm256_mul_pd(c[a], gv[0]), _mm256_mul_pd(c[3 + a], gv[1]));
-                    let t = _mm256_add_pd(t01, _mm256_mul_pd(c[6 + a], gv[2]));
-                    s[a] = _mm256_add_pd(s[a], t);
-                }
+                add_momentum(&mut g, &mut s, &nine(p, j), gv);
             });
             (g, s)
         };
@@ -577,8 +678,8 @@ pub(crate) mod avx2 {
 /// copies.
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
+    use super::lanes::{add_deformation, add_momentum, gradient_factors, separations, weighted};
     use super::{MomentumSums, PairGeometry, Volumes, LANES};
-    use crate::kernel::WendlandC6;
     use crate::math::Real;
     use std::arch::x86_64::*;
 
@@ -652,29 +753,6 @@ mod avx512 {
         _mm512_loadu_pd(v.as_ptr())
     }
 
-    /// [`WendlandC6::gradient_factor_inside`] of `sqrt(r2)`, lane by lane, operation by
-    /// operation (as the AVX2 copy's `gradient_factors`).
-    #[inline(always)]
-    unsafe fn gradient_factors(k: &WendlandC6, r2: __m512d) -> __m512d {
-        let q = _mm512_mul_pd(_mm512_sqrt_pd(r2), _mm512_set1_pd(k.inv_support()));
-        let one_ = _mm512_set1_pd(1.0);
-        let u = _mm512_sub_pd(one_, q);
-        let u2 = _mm512_mul_pd(u, u);
-        let u4 = _mm512_mul_pd(u2, u2);
-        let poly = _mm512_add_pd(
-            one_,
-            _mm512_mul_pd(
-                q,
-                _mm512_add_pd(_mm512_set1_pd(7.0), _mm512_mul_pd(_mm512_set1_pd(16.0), q)),
-            ),
-        );
-        let scale = _mm512_set1_pd(k.gradient_scale());
-        _mm512_mul_pd(
-            _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(scale, u), u2), u4),
-            poly,
-        )
-    }
-
     /// [`PairGeometry::weight`] for the eight neighbours `j` of the particle at `xi`
     /// (each coordinate broadcast), operation by operation, with `STORED` the factors
     /// `factor[at..at + 8]`; `mask` (1 or 0 a lane) zeroes the padding of a partial
@@ -687,13 +765,8 @@ mod avx512 {
         (factor, at): (&[Real], usize),
         mask: Option<__m512d>,
     ) -> [__m512d; 3] {
-        let x = three(geometry.position.as_ptr(), j);
-        let d = [0, 1, 2].map(|a| _mm512_sub_pd(xi[a], x[a]));
+        let (d, r2) = separations(xi, three(geometry.position.as_ptr(), j));
         let f = if !STORED {
-            let r2 = _mm512_add_pd(
-                _mm512_add_pd(_mm512_mul_pd(d[0], d[0]), _mm512_mul_pd(d[1], d[1])),
-                _mm512_mul_pd(d[2], d[2]),
-            );
             gradient_factors(geometry.kernel, r2)
         } else if mask.is_none() {
             debug_assert!(at + LANES <= factor.len());
@@ -707,11 +780,7 @@ mod avx512 {
             Volumes::Each(v) => one(v.as_ptr(), j),
             Volumes::All(v) => _mm512_set1_pd(v),
         };
-        let mut w = _mm512_mul_pd(f, volume);
-        if let Some(mask) = mask {
-            w = _mm512_mul_pd(w, mask);
-        }
-        d.map(|d| _mm512_mul_pd(d, w))
+        weighted(d, f, volume, mask)
     }
 
     /// Calls `visit(j, g)` for each group of eight pairs of `index`, the last padded;
@@ -773,13 +842,7 @@ mod avx512 {
         let dui = dui.map(|c| _mm512_set1_pd(c));
         let mut acc = [_mm512_setzero_pd(); 9];
         for_each_group::<STORED>(&geometry, xi, (index, factor), |j, g| {
-            let duj = three(displacement.as_ptr(), j);
-            let dd = [0, 1, 2].map(|a| _mm512_sub_pd(duj[a], dui[a]));
-            for b in 0..3 {
-                for a in 0..3 {
-                    acc[a + 3 * b] = _mm512_add_pd(acc[a + 3 * b], _mm512_mul_pd(dd[a], g[b]));
-                }
-            }
+            add_deformation(&mut acc, three(displacement.as_ptr(), j), &dui, g);
         });
         acc.map(|a| reduce(a))
     }
@@ -800,13 +863,7 @@ mod avx512 {
         let mut g = [_mm512_setzero_pd(); 3];
         let mut s = [_mm512_setzero_pd(); 3];
         for_each_group::<STORED>(&geometry, xi, (index, factor), |j, gv| {
-            let c = nine(p, j);
-            for a in 0..3 {
-                g[a] = _mm512_add_pd(g[a], gv[a]);
-                let t01 = _mm512_add_pd(_mm512_mul_pd(c[a], gv[0]), _mm512_mul_pd(c[3 + a], gv[1]));
-                let t = _mm512_add_pd(t01, _mm512_mul_pd(c[6 + a], gv[2]));
-                s[a] = _mm512_add_pd(s[a], t);
-            }
+            add_momentum(&mut g, &mut s, &nine(p, j), gv);
         });
         (g.map(|a| reduce(a)), s.map(|a| reduce(a)))
     }
