@@ -300,9 +300,7 @@ fn baseline_momentum(
     (g.map(reduce), s.map(reduce))
 }
 
-/// The AVX2 copies (no FMA): four lanes of a group of eight a register, in two sweeps
-/// (see the module), the neighbours' data interleaved into lanes.
-/// The lane arithmetic the AVX2 and AVX-512 copies share, written once over [`Lanes`]:
+/// The lane arithmetic the AVX2 and AVX-512 copies share, written once over `Lanes`:
 /// the same IEEE operations in the same order whatever the register's width.
 #[cfg(target_arch = "x86_64")]
 mod lanes {
@@ -441,6 +439,8 @@ mod lanes {
     }
 }
 
+/// The AVX2 copies (no FMA): four lanes of a group of eight a register, in two sweeps
+/// (see the module), the neighbours' data interleaved into lanes.
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx2 {
     use super::lanes::{add_deformation, add_momentum};
