@@ -23,5 +23,6 @@ pub mod particles;
 pub mod probe;
 pub mod simulation;
 pub mod symmetry;
+mod wall_sums;
 
 pub use error::{Result, SphError};

@@ -870,12 +870,12 @@ mod avx512 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::kernel::Kernel;
 
     /// A small deterministic generator of test values in [-1, 1).
-    fn values(n: usize, seed: u64) -> Vec<Real> {
+    pub(crate) fn values(n: usize, seed: u64) -> Vec<Real> {
         let mut s = seed;
         (0..n)
             .map(|_| {

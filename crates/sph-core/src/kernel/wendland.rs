@@ -50,6 +50,12 @@ impl WendlandC6 {
         self.inv_support
     }
 
+    /// The scale `sigma_D / H^D` of the value: `W = scale (1 - q)^8 (1 + 8q + 25q^2 + 32q^3)`.
+    #[inline]
+    pub fn value_scale(&self) -> Real {
+        self.value_scale
+    }
+
     /// The scale `-22 sigma_D / H^(D+2)` of the gradient factor.
     #[inline]
     pub fn gradient_scale(&self) -> Real {

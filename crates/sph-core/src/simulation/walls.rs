@@ -4,6 +4,7 @@
 
 use super::*;
 use crate::neighbors::DisjointWriter;
+use crate::wall_sums;
 
 impl<const D: usize> Simulation<D> {
     /// Per wall group: prescribed displacement over `[t, t + dt]`, into `out` (cleared
@@ -61,35 +62,42 @@ impl<const D: usize> Simulation<D> {
             .active_walls
             .iter()
             .all(|&k| (k as usize) < w.piola_stress.len()));
+        let level = pair_level();
+        let geometry = wall_sums::WallGeometry::<D> {
+            kernel: &kernel,
+            position: crate::math::flat(&sed.position),
+            volume,
+        };
+        check_wall_gather_lengths(
+            lists,
+            image_lists,
+            &[
+                sed.position.len(),
+                volume.len(),
+                sed.piola_stress.len(),
+                sed.density.len(),
+            ],
+        );
+        let data = (crate::math::flat(&sed.piola_stress), &sed.density[..]);
+        // Eight pairs at a time (`wall_sums`); an image list's at the wall's preimage with
+        // the body force reflected, its stress sum reflected back.
         let stress_at = |k: usize| {
             if shep[k] == 0.0 {
                 return MatD::<D>::zeros();
             }
             let xw = pos[k];
             let body = g - group_acc[group[k] as usize];
-            let mut sum = MatD::<D>::zeros();
-            let mut hydro = 0.0;
-            for &s in lists.of(k) {
-                let s = s as usize;
-                let r = sed.position[s] - xw;
-                let wk = kernel.value(r.norm());
-                if wk > 0.0 {
-                    let vw = volume[s] * wk;
-                    sum += sed.piola_stress[s] * vw;
-                    hydro += sed.density[s] * body.dot(&r) * vw;
-                }
-            }
+            // SAFETY (each call): every index is below its list's targets, and so below
+            // the lengths checked above; `level` is the processor's at most.
+            let at = (arr3(&xw), arr3(&body));
+            let (p, mut hydro) =
+                unsafe { wall_sums::stress(level, &geometry, at, lists.of(k), data) };
+            let mut sum = mat_of(p);
             for (image, list) in images.iter().zip(image_lists) {
-                for &s in list.of(k) {
-                    let s = s as usize;
-                    let r = image.point(&sed.position[s]) - xw;
-                    let wk = kernel.value(r.norm());
-                    if wk > 0.0 {
-                        let vw = volume[s] * wk;
-                        sum += image.tensor(&sed.piola_stress[s]) * vw;
-                        hydro += sed.density[s] * body.dot(&r) * vw;
-                    }
-                }
+                let at = (arr3(&image.preimage(&xw)), arr3(&image.vector(&body)));
+                let (p, h) = unsafe { wall_sums::stress(level, &geometry, at, list.of(k), data) };
+                sum += image.tensor(&mat_of(p));
+                hydro += h;
             }
             (sum + MatD::<D>::identity() * hydro) * shep[k]
         };
@@ -245,31 +253,38 @@ pub(super) fn shepard_and_displacement<const D: usize>(
     assert!(active
         .iter()
         .all(|&k| (k as usize) < shepard.len().min(mirrored.len())));
+    let level = pair_level();
+    let geometry = wall_sums::WallGeometry::<D> {
+        kernel,
+        position: crate::math::flat(position),
+        volume,
+    };
+    check_wall_gather_lengths(
+        lists,
+        image_lists,
+        &[position.len(), volume.len(), du.len()],
+    );
+    let du = crate::math::flat(du);
+    // The sums of wall `k`, eight pairs at a time (`wall_sums`); an image list's at the
+    // wall's preimage, its displacement sum reflected back.
+    let sums = |k: usize| {
+        let xw = wall_position[k];
+        // SAFETY (each call): every index is below its list's targets, and so below the
+        // lengths checked above; `level` is the processor's at most.
+        let (mut sum_w, d) =
+            unsafe { wall_sums::shepard(level, &geometry, arr3(&xw), lists.of(k), du) };
+        let mut sum_du = vec_of(d);
+        for (image, list) in images.iter().zip(image_lists) {
+            let y = arr3(&image.preimage(&xw));
+            let (w, d) = unsafe { wall_sums::shepard(level, &geometry, y, list.of(k), du) };
+            sum_w += w;
+            sum_du += image.vector(&vec_of(d));
+        }
+        (sum_w, sum_du)
+    };
     // The Shepard factor and the mirrored displacement of wall `k`.
     let at = |k: usize| {
-        let xw = wall_position[k];
-        let mut sum_w = 0.0;
-        let mut sum_du = VecD::<D>::zeros();
-        for &s in lists.of(k) {
-            let s = s as usize;
-            let wk = kernel.value((position[s] - xw).norm());
-            if wk > 0.0 {
-                let vw = volume[s] * wk;
-                sum_w += vw;
-                sum_du += du[s] * vw;
-            }
-        }
-        for (image, list) in images.iter().zip(image_lists) {
-            for &s in list.of(k) {
-                let s = s as usize;
-                let wk = kernel.value((image.point(&position[s]) - xw).norm());
-                if wk > 0.0 {
-                    let vw = volume[s] * wk;
-                    sum_w += vw;
-                    sum_du += image.vector(&du[s]) * vw;
-                }
-            }
-        }
+        let (sum_w, sum_du) = sums(k);
         let prescribed = group_du[wall_group[k] as usize];
         if sum_w > 0.0 {
             (1.0 / sum_w, prescribed * 2.0 - sum_du / sum_w)
@@ -291,4 +306,40 @@ pub(super) fn shepard_and_displacement<const D: usize>(
                 mirrors.write(k, displacement);
             }
         });
+}
+
+/// The coordinates of `x` as the wall sums take them: the first `D` of three, the
+/// rest zeros.
+#[inline(always)]
+fn arr3<const D: usize>(x: &VecD<D>) -> [Real; 3] {
+    std::array::from_fn(|a| if a < D { x[a] } else { 0.0 })
+}
+
+/// The vector of the wall sums' `v` (its first `D` entries).
+#[inline(always)]
+fn vec_of<const D: usize>(v: [Real; 3]) -> VecD<D> {
+    VecD::<D>::from_fn(|a, _| v[a])
+}
+
+/// The tensor of the wall sums' `p` (its first `D * D` entries, column-major).
+#[inline(always)]
+fn mat_of<const D: usize>(p: [Real; 9]) -> MatD<D> {
+    MatD::<D>::from_fn(|a, b| p[a + D * b])
+}
+
+/// Panics unless every per-sediment array in `lengths` covers the targets of the walls'
+/// sediment and image lists, which the wall sums index unchecked.
+fn check_wall_gather_lengths(
+    lists: &crate::neighbors::NeighborList,
+    image_lists: &[crate::neighbors::NeighborList],
+    lengths: &[usize],
+) {
+    let n = image_lists
+        .iter()
+        .map(|l| l.targets())
+        .fold(lists.targets(), usize::max);
+    assert!(
+        lengths.iter().all(|&len| len >= n),
+        "per-particle data shorter than the wall lists"
+    );
 }
