@@ -5,8 +5,10 @@
 //!   `sum_s rho_s (b . (x_s - x_w)) V_s W_ws`.
 //!
 //! A wall's lists are the neighbour build's, within the search radius: a pair beyond the
-//! kernel's support weighs exactly zero (`u = max(1 - q, 0)` below), the value that a
-//! test of `W > 0` would have left out. An image list is summed at the wall's preimage
+//! kernel's support weighs exactly zero (`u = max(1 - q, 0)` below), so that with finite
+//! data it adds nothing, as a test of `W > 0` would have left it out. (A non-finite
+//! neighbour beyond the support now makes the wall's sums non-finite, where the test
+//! skipped it; that happens only in a run that has gone unstable.) An image list is summed at the wall's preimage
 //! `y_w`, since `|image(x_s) - x_w| = |x_s - y_w|`; its vector and tensor sums are then
 //! reflected by the caller (`S sum`, `S sum S`), and its body force taken as `S b`.
 //!
@@ -130,7 +132,8 @@ mod x86 {
         _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
     }
 
-    /// Numbers `k` and `k + 1` of the four particles at `p`, as two lanes: `[a0 b0 | a2
+    /// Numbers `k` and `k + 1` (`a` and `b`) of the four particles at `p`, as two
+    /// registers `[a0 a1 a2 a3]` and `[b0 b1 b2 b3]`: the 16-byte pieces `[a0 b0 | a2
     /// b2]` and `[a1 b1 | a3 b3]` interleaved.
     #[inline(always)]
     unsafe fn pair4(p: &[*const Real; 4], k: usize) -> (__m256d, __m256d) {
@@ -144,6 +147,7 @@ mod x86 {
     /// 1)`. Nothing past a particle is read.
     #[inline(always)]
     unsafe fn load4<const N: usize>(p: &[*const Real; 4], n: usize) -> [__m256d; N] {
+        debug_assert!((2..=N).contains(&n));
         let mut out = [_mm256_setzero_pd(); N];
         let mut k = 0;
         while k + 1 < n {
@@ -238,9 +242,9 @@ mod x86 {
     #[derive(Clone, Copy)]
     pub(super) struct Avx512(__m512d);
 
-    /// Numbers `k` and `k + 1` of the eight particles at `p`, as two lanes: the pieces
-    /// of the even particles `[a0 b0 | a2 b2 | a4 b4 | a6 b6]` and of the odd ones
-    /// interleaved.
+    /// Numbers `k` and `k + 1` (`a` and `b`) of the eight particles at `p`, as two
+    /// registers `[a0 .. a7]` and `[b0 .. b7]`: the 16-byte pieces of the even particles
+    /// `[a0 b0 | a2 b2 | a4 b4 | a6 b6]` and of the odd ones interleaved.
     #[inline(always)]
     unsafe fn pair8(p: &[*const Real; LANES], k: usize) -> (__m512d, __m512d) {
         let even = _mm512_insertf64x4(
@@ -302,6 +306,7 @@ mod x86 {
             j: &[usize; LANES],
             n: usize,
         ) -> [Self; N] {
+            debug_assert!((2..=N).contains(&n));
             let p = j.map(|j| data.add(n * j));
             let mut out = [Self(_mm512_setzero_pd()); N];
             let mut k = 0;

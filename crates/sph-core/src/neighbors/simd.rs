@@ -16,6 +16,9 @@
 //!   sediment, wall and image pairs go through `pair_sums`, eight pairs at a time,
 //!   whose AVX-512 and AVX2 copies are written with intrinsics and its baseline copy in
 //!   the same lane order.
+//! - The walls' Shepard and stress sums (`wall_sums`, 2D and 3D) run eight pairs at a
+//!   time, written once over a group of eight lanes: one AVX-512 register, two AVX2
+//!   registers, or eight numbers (the baseline).
 //!
 //! Each copy is the same source compiled for other instructions, without fused
 //! multiply-adds, so every level gives the same results bit for bit. Hand-written

@@ -202,10 +202,10 @@ fn bit_identical_with_and_without_the_simd_paths() {
 
 /// The stored kernel-gradient factors of 3D (`store_kernel_gradients`) are the
 /// factors the pair sums would compute: the same bits with and without them, on
-/// the vector paths and the baseline, for a block on a floor (one wall group: the
-/// eight-lane wall sums), the same block beside a second wall group (the pair-by-pair
-/// wall sums) and a quarter block between two mirror planes (image pairs, whose
-/// factors are always computed).
+/// the vector paths and the baseline, for a block on a floor (one wall group: its
+/// sediment–wall pairs in the eight-lane pair sums), the same block beside a second
+/// wall group (the sediment–wall pairs one at a time) and a quarter block between two
+/// mirror planes (image pairs, whose factors are always computed).
 #[test]
 fn stored_kernel_gradients_change_no_bit_in_3d() {
     use crate::neighbors::SimdLevel;
