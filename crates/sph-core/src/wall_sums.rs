@@ -162,6 +162,14 @@ mod x86 {
         out
     }
 
+    /// A two-operand intrinsic applied to both registers of two AVX2 groups (a macro,
+    /// not a closure: see the module above).
+    macro_rules! both {
+        ($op:ident, $a:expr, $b:expr) => {
+            Avx2([$op($a.0[0], $b.0[0]), $op($a.0[1], $b.0[1])])
+        };
+    }
+
     impl Group for Avx2 {
         #[inline(always)]
         unsafe fn splat(x: Real) -> Self {
@@ -169,24 +177,15 @@ mod x86 {
         }
         #[inline(always)]
         unsafe fn add(self, b: Self) -> Self {
-            Self([
-                _mm256_add_pd(self.0[0], b.0[0]),
-                _mm256_add_pd(self.0[1], b.0[1]),
-            ])
+            both!(_mm256_add_pd, self, b)
         }
         #[inline(always)]
         unsafe fn sub(self, b: Self) -> Self {
-            Self([
-                _mm256_sub_pd(self.0[0], b.0[0]),
-                _mm256_sub_pd(self.0[1], b.0[1]),
-            ])
+            both!(_mm256_sub_pd, self, b)
         }
         #[inline(always)]
         unsafe fn mul(self, b: Self) -> Self {
-            Self([
-                _mm256_mul_pd(self.0[0], b.0[0]),
-                _mm256_mul_pd(self.0[1], b.0[1]),
-            ])
+            both!(_mm256_mul_pd, self, b)
         }
         #[inline(always)]
         unsafe fn sqrt(self) -> Self {
@@ -194,10 +193,7 @@ mod x86 {
         }
         #[inline(always)]
         unsafe fn max(self, b: Self) -> Self {
-            Self([
-                _mm256_max_pd(self.0[0], b.0[0]),
-                _mm256_max_pd(self.0[1], b.0[1]),
-            ])
+            both!(_mm256_max_pd, self, b)
         }
         #[inline(always)]
         unsafe fn from_lanes(l: [Real; LANES]) -> Self {
