@@ -130,7 +130,7 @@ impl<'a> Pairs<'a> {
 }
 
 /// The lanes of the sums (see the module).
-const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 
 /// `(l0 + l1) + (l2 + l3)`: the sum of four lanes.
 #[inline(always)]
@@ -140,7 +140,7 @@ fn reduce4(l: [Real; 4]) -> Real {
 
 /// The sum of the eight lanes, `((l0 + l4) + (l1 + l5)) + ((l2 + l6) + (l3 + l7))`.
 #[inline(always)]
-fn reduce(l: [Real; LANES]) -> Real {
+pub(crate) fn reduce(l: [Real; LANES]) -> Real {
     reduce4(std::array::from_fn(|k| l[k] + l[k + 4]))
 }
 

@@ -26,8 +26,8 @@ use crate::kernel::WendlandC6;
 use crate::math::Real;
 use crate::neighbors::SimdLevel;
 
-/// The lanes of a group.
-const LANES: usize = 8;
+// The lanes of a group, and their sum: those of the 3D pair sums.
+use crate::pair_sums::{reduce, LANES};
 
 /// Eight lanes and the lane-wise operations of the sums, with the loads of eight
 /// particles' data into lanes.
@@ -318,12 +318,6 @@ mod x86 {
             out
         }
     }
-}
-
-/// The sum of the eight lanes, `((l0 + l4) + (l1 + l5)) + ((l2 + l6) + (l3 + l7))`.
-#[inline(always)]
-fn reduce(l: [Real; LANES]) -> Real {
-    ((l[0] + l[4]) + (l[1] + l[5])) + ((l[2] + l[6]) + (l[3] + l[7]))
 }
 
 /// What both sums read: the kernel, and by sediment index the positions (`D` numbers a
