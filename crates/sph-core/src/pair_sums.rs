@@ -452,7 +452,7 @@ pub(crate) mod avx2 {
     /// The two numbers at `a` in the low half of a register and the two at `b` in the
     /// high half.
     #[inline(always)]
-    unsafe fn halves(a: *const Real, b: *const Real) -> __m256d {
+    pub(crate) unsafe fn halves(a: *const Real, b: *const Real) -> __m256d {
         _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
     }
 

@@ -119,18 +119,12 @@ impl Group for Scalar {
 mod x86 {
     use super::{Group, LANES};
     use crate::math::Real;
+    use crate::pair_sums::avx2::halves;
     use std::arch::x86_64::*;
 
     /// The AVX2 group: lanes 0 to 3 in the first register, 4 to 7 in the second.
     #[derive(Clone, Copy)]
     pub(super) struct Avx2([__m256d; 2]);
-
-    /// The two numbers at `a` in the low half of a register and the two at `b` in the
-    /// high half.
-    #[inline(always)]
-    unsafe fn halves(a: *const Real, b: *const Real) -> __m256d {
-        _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(a)), _mm_loadu_pd(b), 1)
-    }
 
     /// Numbers `k` and `k + 1` (`a` and `b`) of the four particles at `p`, as two
     /// registers `[a0 a1 a2 a3]` and `[b0 b1 b2 b3]`: the 16-byte pieces `[a0 b0 | a2

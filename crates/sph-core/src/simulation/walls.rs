@@ -265,9 +265,10 @@ pub(super) fn shepard_and_displacement<const D: usize>(
         &[position.len(), volume.len(), du.len()],
     );
     let du = crate::math::flat(du);
-    // The sums of wall `k`, eight pairs at a time (`wall_sums`); an image list's at the
-    // wall's preimage, its displacement sum reflected back.
-    let sums = |k: usize| {
+    // The Shepard factor and the mirrored displacement of wall `k`, from its sums eight
+    // pairs at a time (`wall_sums`); an image list's at the wall's preimage, its
+    // displacement sum reflected back.
+    let at = |k: usize| {
         let xw = wall_position[k];
         // SAFETY (each call): every index is below its list's targets, and so below the
         // lengths checked above; `level` is the processor's at most.
@@ -280,11 +281,6 @@ pub(super) fn shepard_and_displacement<const D: usize>(
             sum_w += w;
             sum_du += image.vector(&vec_of(d));
         }
-        (sum_w, sum_du)
-    };
-    // The Shepard factor and the mirrored displacement of wall `k`.
-    let at = |k: usize| {
-        let (sum_w, sum_du) = sums(k);
         let prescribed = group_du[wall_group[k] as usize];
         if sum_w > 0.0 {
             (1.0 / sum_w, prescribed * 2.0 - sum_du / sum_w)
