@@ -472,6 +472,15 @@ def test_time_step_above_the_safe_limit_is_an_error():
     ok = granusph.Simulation(2, particle_spacing=DX, dt=2 * limit, allow_large_dt=True)
     ok.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
     assert ok.dt == 2 * limit
+    # A dt has the bound of cfl, MAX_CFL h / c_v, even with allow_large_dt.
+    bound = granusph.MAX_CFL * 1.5 * DX / np.sqrt(E / RHO)
+    too_large = granusph.Simulation(2, particle_spacing=DX, dt=1.01 * bound,
+                                    allow_large_dt=True)
+    too_large.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
+    with pytest.raises(granusph.ParameterError) as info:
+        too_large.step()
+    assert info.value.parameter == "dt"
+    assert too_large.step_count == 0
     default = granusph.Simulation(2, particle_spacing=DX)
     default.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
     assert default.dt == pytest.approx(0.2 * 1.5 * DX / np.sqrt(E / RHO))

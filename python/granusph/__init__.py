@@ -6,7 +6,7 @@ throughout, angles in degrees, stress tension-positive unless a name says otherw
 """
 
 from . import errors, measure, scenes, validation
-from ._core import MAX_SAFE_CFL, __version__
+from ._core import MAX_CFL, MAX_SAFE_CFL, __version__
 from .element_tests import StressPath, plot_stress_path, simple_shear, triaxial_compression
 from .errors import (
     ConvergenceError,
@@ -22,6 +22,7 @@ from .simulation import Simulation
 
 __all__ = [
     "__version__",
+    "MAX_CFL",
     "MAX_SAFE_CFL",
     "errors",
     "measure",

@@ -42,7 +42,9 @@ class Simulation(_core.Simulation):
         CFL number ``alpha`` of ``dt = alpha h / c_v``, ``c_v = sqrt(E / rho_0)``, in
         (0, 3]; above the safe limit (below) only with ``allow_large_dt``.
     dt : float, optional
-        A fixed time step (s) instead of the CFL rule.
+        A fixed time step (s) instead of the CFL rule; at most ``MAX_CFL h / c_v``
+        (``MAX_CFL = 3``, ``c_v`` of the stiffest material) even with
+        ``allow_large_dt``, as ``cfl`` is (checked before the first step).
     allow_large_dt : bool, default False
         Accept a ``dt`` (or ``cfl``) above the safe limit ``MAX_SAFE_CFL h / c_v``
         (``MAX_SAFE_CFL = 0.6``, half the largest stable value measured, at Poisson's

@@ -737,6 +737,19 @@ impl<const D: usize> Simulation<D> {
         }
         let h = self.config.smoothing_length;
         let dt = self.config.dt.unwrap_or(self.config.cfl * h / cv);
+        // A requested dt has the bound of `cfl` (`Config::validate`): `MAX_CFL h / c_v`,
+        // with allow_large_dt or not. It needs the materials' wave speed, so it is
+        // checked here, before the first step, rather than with the configuration.
+        if self.config.dt.is_some() && dt > MAX_CFL * h / cv * (1.0 + 1e-12) {
+            return Err(SphError::InvalidParameter {
+                name: "dt",
+                value: dt,
+                // MAX_CFL, spelled out for the message.
+                allowed: "at most 3 h / c_v (s), the CFL rule's step at cfl = 3 with c_v = \
+                          sqrt(E / rho_0) of the stiffest material: the largest step accepted \
+                          at all, even with allow_large_dt",
+            });
+        }
         let reference = DruckerPrager::pressure_wave_ratio_at(SAFE_CFL_POISSON_RATIO);
         let limit = self
             .materials

@@ -614,3 +614,33 @@ fn cfl_bound_and_its_message_follow_the_constants() {
     assert!(msg.contains(&format!("(0, {MAX_CFL}]")), "{msg}");
     assert!(msg.contains(&format!("above {MAX_SAFE_CFL}")), "{msg}");
 }
+
+#[test]
+fn a_requested_dt_has_the_bound_of_cfl_even_with_allow_large_dt() {
+    let mut config = Config::<2>::new(0.02);
+    config.allow_large_dt = true;
+    let h = config.smoothing_length;
+    let scene = |config: &Config<2>| {
+        let mut sim = Simulation::<2>::new(config.clone(), Some(1)).unwrap();
+        sim.add_sediment(&lattice(3, 3, 0.02, 0.0), sand(), InitialStress::None)
+            .unwrap();
+        sim
+    };
+    let cv = scene(&config).max_wave_speed();
+    config.dt = Some(MAX_CFL * h / cv);
+    let mut at_bound = scene(&config);
+    assert!(at_bound.step(1).is_ok());
+    config.dt = Some(MAX_CFL * h / cv * 1.001);
+    let mut above = scene(&config);
+    let err = above.step(1).expect_err("dt above MAX_CFL h / c_v");
+    assert!(
+        matches!(err, SphError::InvalidParameter { name: "dt", .. }),
+        "{err}"
+    );
+    assert!(
+        err.to_string()
+            .contains(&format!("at most {MAX_CFL} h / c_v")),
+        "{err}"
+    );
+    assert_eq!(above.step_count(), 0);
+}
