@@ -11,9 +11,12 @@ project's own install):
   (``pysph.examples.solid_mech.taylor_bar``), with OpenMP on the same thread count.
 
 Each code is timed by the difference of two runs of different length, so that set-up
-and compilation cancel. Run:
+and compilation cancel. The whole set runs ``--rounds`` times, granusph and each peer
+in alternating order, and the table gives each code's median rate and the median
+(and range) of the rounds' ratios, each ratio taken within one round: on a shared
+machine one round's rates move by 2x or more. Run:
 
-    python3 benchmarks/peers.py [--env DIR] [--threads 2] [--sizes 2400 20000]
+    python3 benchmarks/peers.py [--env DIR] [--threads 2] [--sizes 2400 20000] [--rounds 5]
 
 A peer that cannot be installed or run is reported as such and skipped.
 """
@@ -221,6 +224,57 @@ def run_granusph(n_target: int, threads: int, steps: int) -> dict:
                 particle_steps_per_s=n * steps / (t2 - t1))
 
 
+def summarise(rounds):
+    """The table's rows from the rows of each round (dicts with ``code``, ``case``,
+    ``particles`` and ``particle_steps_per_s``, or ``error``): per code and case, the
+    median rate over the rounds it ran, and for a peer the median, lowest and highest
+    of its rounds' ratios (granusph's rate over the peer's), each against granusph's
+    row of the same case in the same round, or else the one nearest in particle count."""
+    keys = []
+    for rows in rounds:
+        for r in rows:
+            if (r["code"], r["case"]) not in keys:
+                keys.append((r["code"], r["case"]))
+    table = []
+    for code, case in keys:
+        mine = [r for rows in rounds for r in rows
+                if (r["code"], r["case"]) == (code, case) and not r.get("error")]
+        errors = [r["error"] for rows in rounds for r in rows
+                  if (r["code"], r["case"]) == (code, case) and r.get("error")]
+        row = dict(code=code, case=case, rounds=len(mine))
+        if not mine:
+            row["error"] = errors[0] if errors else "not run"
+            table.append(row)
+            continue
+        rates = [r["particle_steps_per_s"] for r in mine]
+        row.update(particles=mine[0]["particles"], particle_steps_per_s=median(rates),
+                   rates=rates)
+        if not code.startswith("granusph"):
+            ratios = []
+            for rows in rounds:
+                peer = [r for r in rows if (r["code"], r["case"]) == (code, case)
+                        and not r.get("error")]
+                ours = [r for r in rows if r["code"].startswith("granusph")
+                        and not r.get("error")]
+                if not peer or not ours:
+                    continue
+                same = [o for o in ours if o["case"] == case]
+                o = same[0] if same else min(
+                    ours, key=lambda o: abs(o["particles"] - peer[0]["particles"]))
+                ratios.append(o["particle_steps_per_s"] / peer[0]["particle_steps_per_s"])
+            if ratios:
+                row.update(ratio=median(ratios), ratio_low=min(ratios),
+                           ratio_high=max(ratios))
+        table.append(row)
+    return table
+
+
+def median(values):
+    v = sorted(values)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default=".peers-env", help="scratch virtual environment")
@@ -228,11 +282,15 @@ def main(argv=None):
     parser.add_argument("--sizes", type=int, nargs="+", default=[2400, 20000],
                         help="particle counts of the column family")
     parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--rounds", type=int, default=5,
+                        help="repetitions of the whole set, in alternating order")
     parser.add_argument("--timeout", type=float, default=1800.0, help="per peer run (s)")
     parser.add_argument("--output", default="granusph-peers.json")
     args = parser.parse_args(argv)
-    if args.threads < 1 or args.steps < 1 or not args.timeout > 0 or min(args.sizes) < 4:
-        parser.error("--threads and --steps must be >= 1, --timeout > 0 and --sizes >= 4")
+    if (args.threads < 1 or args.steps < 1 or args.rounds < 1 or not args.timeout > 0
+            or min(args.sizes) < 4):
+        parser.error("--threads, --steps and --rounds must be >= 1, --timeout > 0 and "
+                     "--sizes >= 4")
     try:
         with open(args.output, "a"):
             pass
@@ -240,35 +298,47 @@ def main(argv=None):
         parser.error(f"argument --output: cannot write {args.output!r} ({e.strerror})")
     env = pathlib.Path(args.env).resolve()
     python = ensure_env(env)
-    rows = []
-    for n in args.sizes:
-        ours = run_granusph(n, args.threads, args.steps)
-        rows.append(dict(code="granusph (SPH, this project)", case=f"column a=2, ~{n}", **ours))
-        taichi, why = run_peer(python, TAICHI_SAND, [n, args.threads, args.steps],
-                               args.threads, args.timeout, env)
-        rows.append(dict(code="Taichi MLS-MPM sand", case=f"column a=2, ~{n}",
-                         **(taichi or {}), error=why))
-    pysph, why = run_peer(python, PYSPH_TAYLOR_BAR, [args.threads, args.steps],
-                          args.threads, args.timeout, env)
-    rows.append(dict(code="PySPH solid_mech.taylor_bar", case="example as shipped",
-                     **(pysph or {}), error=why))
-    print(f"threads: {args.threads}")
-    print(f"{'code':<32} {'case':<22} {'particles':>9} {'p-steps/s':>11} {'granusph / peer':>16}")
-    ours_by_case = {r["case"]: r for r in rows if r["code"].startswith("granusph")}
-    for r in rows:
+    rounds = []
+    for k in range(args.rounds):
+        rows = []
+        for n in args.sizes:
+            case = f"column a=2, ~{n}"
+
+            def ours():
+                rows.append(dict(code="granusph (SPH, this project)", case=case,
+                                 **run_granusph(n, args.threads, args.steps)))
+
+            def taichi():
+                row, why = run_peer(python, TAICHI_SAND, [n, args.threads, args.steps],
+                                    args.threads, args.timeout, env)
+                rows.append(dict(code="Taichi MLS-MPM sand", case=case, **(row or {}),
+                                 error=why))
+
+            for run in ((ours, taichi) if k % 2 == 0 else (taichi, ours)):
+                run()
+        pysph, why = run_peer(python, PYSPH_TAYLOR_BAR, [args.threads, args.steps],
+                              args.threads, args.timeout, env)
+        rows.append(dict(code="PySPH solid_mech.taylor_bar", case="example as shipped",
+                         **(pysph or {}), error=why))
+        rounds.append(rows)
+        print(f"round {k + 1} of {args.rounds} done", flush=True)
+    table = summarise(rounds)
+    print(f"threads: {args.threads}, {args.rounds} rounds; medians over the rounds")
+    print(f"{'code':<32} {'case':<22} {'particles':>9} {'p-steps/s':>11} "
+          f"{'granusph / peer':>16} {'rounds: lowest-highest':>23}")
+    for r in table:
         if r.get("error"):
             print(f"{r['code']:<32} {r['case']:<22} {'—':>9} {'not run':>11}  ({r['error']})")
             continue
-        # The same case, or else the granusph case nearest in particle count.
-        mine = ours_by_case.get(r["case"]) or min(
-            ours_by_case.values(), key=lambda o: abs(o["particles"] - r["particles"]))
-        ratio = mine["particle_steps_per_s"] / r["particle_steps_per_s"]
+        ratio = f"{r['ratio']:>16.2f} {r['ratio_low']:>11.2f}-{r['ratio_high']:<11.2f}" \
+            if "ratio" in r else f"{'—':>16}"
         print(f"{r['code']:<32} {r['case']:<22} {r['particles']:>9} "
-              f"{r['particle_steps_per_s']:>11.3e} {ratio:>16.2f}")
+              f"{r['particle_steps_per_s']:>11.3e} {ratio}")
     with open(args.output, "w") as f:
-        json.dump(rows, f, indent=1)
+        json.dump(dict(threads=args.threads, steps=args.steps, table=table, rounds=rounds),
+                  f, indent=1)
     print(f"wrote {args.output}")
-    return rows
+    return table
 
 
 if __name__ == "__main__":
