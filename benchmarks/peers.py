@@ -11,10 +11,12 @@ project's own install):
   (``pysph.examples.solid_mech.taylor_bar``), with OpenMP on the same thread count.
 
 Each code is timed by the difference of two runs of different length, so that set-up
-and compilation cancel. The whole set runs ``--rounds`` times, granusph and each peer
-in alternating order, and the table gives each code's median rate and the median
+and compilation cancel. The whole set runs ``--rounds`` times, granusph and Taichi in
+alternating order and PySPH (which has no case of the family) first in every other
+round, and the table gives each code's median rate, the rounds it ran, and the median
 (and range) of the rounds' ratios, each ratio taken within one round: on a shared
-machine one round's rates move by 2x or more. Run:
+machine one round's rates move by 2x or more. The JSON is written after every round.
+Run:
 
     python3 benchmarks/peers.py [--env DIR] [--threads 2] [--sizes 2400 20000] [--rounds 5]
 
@@ -195,7 +197,10 @@ def run_peer(python, script: str, args, threads: int, timeout: float, workdir: p
     if done.returncode != 0:
         tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
         return None, tail[0][:200]
-    row = json.loads(done.stdout.strip().splitlines()[-1])
+    try:
+        row = json.loads(done.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        return None, f"no timing in its output ({done.stdout.strip()[-200:]!r})"
     if not row["seconds"] > 0:
         return None, (f"the run of {2 * row['steps']} steps took no longer than that of "
                       f"{row['steps']} ({row['seconds']:.3g} s): raise --steps")
@@ -218,8 +223,8 @@ def run_granusph(n_target: int, threads: int, steps: int) -> dict:
     n, t1 = run(steps)
     _, t2 = run(2 * steps)
     if not t2 > t1:
-        raise SystemExit(f"granusph: the run of {2 * steps} steps took no longer than that of "
-                         f"{steps}: raise --steps")
+        return dict(error=f"the run of {2 * steps} steps took no longer than that of "
+                          f"{steps}: raise --steps")
     return dict(particles=n, steps=steps, seconds=t2 - t1,
                 particle_steps_per_s=n * steps / (t2 - t1))
 
@@ -241,7 +246,9 @@ def summarise(rounds):
                 if (r["code"], r["case"]) == (code, case) and not r.get("error")]
         errors = [r["error"] for rows in rounds for r in rows
                   if (r["code"], r["case"]) == (code, case) and r.get("error")]
-        row = dict(code=code, case=case, rounds=len(mine))
+        row = dict(code=code, case=case, rounds=len(mine), failed=len(errors))
+        if errors:
+            row["errors"] = sorted(set(errors))
         if not mine:
             row["error"] = errors[0] if errors else "not run"
             table.append(row)
@@ -299,8 +306,23 @@ def main(argv=None):
     env = pathlib.Path(args.env).resolve()
     python = ensure_env(env)
     rounds = []
+
+    def write(table):
+        with open(args.output, "w") as f:
+            json.dump(dict(threads=args.threads, steps=args.steps, table=table,
+                           rounds=rounds), f, indent=1)
+
     for k in range(args.rounds):
         rows = []
+
+        def pysph():
+            row, why = run_peer(python, PYSPH_TAYLOR_BAR, [args.threads, args.steps],
+                                args.threads, args.timeout, env)
+            rows.append(dict(code="PySPH solid_mech.taylor_bar", case="example as shipped",
+                             **(row or {}), error=why))
+
+        if k % 2 == 1:
+            pysph()
         for n in args.sizes:
             case = f"column a=2, ~{n}"
 
@@ -316,27 +338,27 @@ def main(argv=None):
 
             for run in ((ours, taichi) if k % 2 == 0 else (taichi, ours)):
                 run()
-        pysph, why = run_peer(python, PYSPH_TAYLOR_BAR, [args.threads, args.steps],
-                              args.threads, args.timeout, env)
-        rows.append(dict(code="PySPH solid_mech.taylor_bar", case="example as shipped",
-                         **(pysph or {}), error=why))
+        if k % 2 == 0:
+            pysph()
         rounds.append(rows)
+        write(summarise(rounds))
         print(f"round {k + 1} of {args.rounds} done", flush=True)
     table = summarise(rounds)
     print(f"threads: {args.threads}, {args.rounds} rounds; medians over the rounds")
     print(f"{'code':<32} {'case':<22} {'particles':>9} {'p-steps/s':>11} "
-          f"{'granusph / peer':>16} {'rounds: lowest-highest':>23}")
+          f"{'granusph / peer':>16} {'rounds: lowest-highest':>23} {'ran':>7}")
     for r in table:
+        ran = f"{r['rounds']}/{r['rounds'] + r['failed']}"
         if r.get("error"):
             print(f"{r['code']:<32} {r['case']:<22} {'—':>9} {'not run':>11}  ({r['error']})")
             continue
         ratio = f"{r['ratio']:>16.2f} {r['ratio_low']:>11.2f}-{r['ratio_high']:<11.2f}" \
-            if "ratio" in r else f"{'—':>16}"
+            if "ratio" in r else f"{'—':>16} {'':>23}"
         print(f"{r['code']:<32} {r['case']:<22} {r['particles']:>9} "
-              f"{r['particle_steps_per_s']:>11.3e} {ratio}")
-    with open(args.output, "w") as f:
-        json.dump(dict(threads=args.threads, steps=args.steps, table=table, rounds=rounds),
-                  f, indent=1)
+              f"{r['particle_steps_per_s']:>11.3e} {ratio} {ran:>7}")
+        for e in r.get("errors", []):
+            print(f"{'':<32} failed in some rounds: {e}")
+    write(table)
     print(f"wrote {args.output}")
     return table
 

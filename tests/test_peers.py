@@ -19,21 +19,36 @@ def row(code, case, particles, rate):
 
 
 def test_ratios_are_taken_within_a_round_and_their_median_reported():
-    # Round 2 is a slow spell for both codes: its rates halve, its ratio does not move.
-    # A ratio of the medians (3e6 / 2.5e6) would read 1.2; the rounds' ratios read 1.5,
-    # 1.5 and 1.0.
+    # Round 3 is a slow spell for granusph only. The rounds' ratios read 1.5, 2.0 and
+    # 0.6, median 1.5; the ratio of the medians (3e6 / 2.5e6) would read 1.2.
     rounds = [
         [row(OURS, "a", 2304, 3e6), row("MPM", "a", 2401, 2e6)],
-        [row(OURS, "a", 2304, 1.5e6), row("MPM", "a", 2401, 1e6)],
-        [row(OURS, "a", 2304, 4e6), row("MPM", "a", 2401, 4e6)],
+        [row(OURS, "a", 2304, 6e6), row("MPM", "a", 2401, 3e6)],
+        [row(OURS, "a", 2304, 1.5e6), row("MPM", "a", 2401, 2.5e6)],
     ]
     table = {r["code"]: r for r in peers.summarise(rounds)}
     assert table[OURS]["particle_steps_per_s"] == 3e6
-    assert table["MPM"]["particle_steps_per_s"] == 2e6
+    assert table["MPM"]["particle_steps_per_s"] == 2.5e6
     assert table["MPM"]["ratio"] == pytest.approx(1.5)
-    assert (table["MPM"]["ratio_low"], table["MPM"]["ratio_high"]) == (1.0, 1.5)
+    assert table["MPM"]["ratio_low"] == pytest.approx(0.6)
+    assert table["MPM"]["ratio_high"] == pytest.approx(2.0)
     assert "ratio" not in table[OURS]
-    assert table["MPM"]["rounds"] == 3
+    assert (table["MPM"]["rounds"], table["MPM"]["failed"]) == (3, 0)
+
+
+def test_a_round_that_failed_is_counted_and_its_error_kept():
+    rounds = [
+        [row(OURS, "a", 2304, 3e6), row("MPM", "a", 2401, 2e6)],
+        [row(OURS, "a", 2304, 3e6), dict(code="MPM", case="a", error="timed out")],
+        [dict(code=OURS, case="a", error="raise --steps"), row("MPM", "a", 2401, 1e6)],
+    ]
+    table = {r["code"]: r for r in peers.summarise(rounds)}
+    assert (table["MPM"]["rounds"], table["MPM"]["failed"]) == (2, 1)
+    assert table["MPM"]["errors"] == ["timed out"]
+    assert (table[OURS]["rounds"], table[OURS]["failed"]) == (2, 1)
+    # Only round 1 has both codes: its ratio alone.
+    assert table["MPM"]["ratio"] == pytest.approx(1.5)
+    assert table["MPM"]["particle_steps_per_s"] == pytest.approx(1.5e6)
 
 
 def test_a_peer_without_its_case_is_compared_with_the_nearest_size_and_errors_kept():

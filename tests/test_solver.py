@@ -477,8 +477,9 @@ def test_time_step_above_the_safe_limit_is_an_error():
     too_large = granusph.Simulation(2, particle_spacing=DX, dt=1.01 * bound,
                                     allow_large_dt=True)
     too_large.add_sediment(scenes.block([0, 0], [0.1, 0.1], DX), sand())
-    with pytest.raises(granusph.ParameterError) as info:
+    with pytest.raises(granusph.ParameterError, match=r"at most 3 h / c_v") as info:
         too_large.step()
+    assert not isinstance(info.value, TimeStepError)
     assert info.value.parameter == "dt"
     assert too_large.step_count == 0
     default = granusph.Simulation(2, particle_spacing=DX)

@@ -53,6 +53,8 @@ class Simulation(_core.Simulation):
         speeds (0.168 h / c_v at 0.49), and by ``1 / sqrt(1 + alpha^2)`` for the
         artificial viscosity's ``alpha`` (0.42 h / c_v at ``alpha = 1``;
         docs/stability.md); otherwise the first step raises :class:`TimeStepError`.
+        A ``dt`` above ``MAX_CFL h / c_v`` raises :class:`ParameterError` (naming
+        ``dt``) with or without this flag.
     gradient_correction : bool, default False
         First-order kernel-gradient correction in the deformation gradient.
     skin : float, default 0.1

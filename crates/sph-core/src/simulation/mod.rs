@@ -134,7 +134,9 @@ pub struct Config<const D: usize> {
     pub gravity: VecD<D>,
     /// CFL number `alpha` of `dt = alpha h / c_v` (Eq. 22).
     pub cfl: Real,
-    /// A fixed time step (s) instead of the CFL rule; checked against the CFL limit.
+    /// A fixed time step (s) instead of the CFL rule; checked against the CFL limit
+    /// (the safe one unless `allow_large_dt`, and [`MAX_CFL`] `h / c_v` always) before
+    /// the first step.
     pub dt: Option<Real>,
     /// Accept a `dt` above the CFL limit.
     pub allow_large_dt: bool,
@@ -727,7 +729,9 @@ impl<const D: usize> Simulation<D> {
     /// waves travel faster against the rule's `c_v = sqrt(E / rho_0)` than at 0.3 (a
     /// ratio above 0.3, or below -3/7): 12.9 times `c_v` at `nu = 0.499`,
     /// against 1.16 at 0.3; and by `1 / sqrt(1 + alpha^2)` for the artificial
-    /// viscosity's `alpha` ([`viscous_time_step_factor`]).
+    /// viscosity's `alpha` ([`viscous_time_step_factor`]). A requested `dt` above
+    /// [`MAX_CFL`] `h / c_v` is an [`SphError::InvalidParameter`] even with
+    /// `allow_large_dt`, as `cfl` above [`MAX_CFL`] is.
     pub fn time_step(&self) -> Result<Real> {
         let cv = self.max_wave_speed();
         if cv == 0.0 {
