@@ -803,3 +803,89 @@ def test_positions_in_millimetres_against_a_spacing_in_metres_are_refused_before
                            granusph.DruckerPrager(**SAND))
         with pytest.raises(InputError, match=message):
             dense.step()
+
+
+# ---- the validation suite, the reference laws, clusters, the benchmark -------------
+
+@pytest.mark.parametrize("cases,name", [
+    ([dict(kind="column_2d", aspect=1.0), dict(kind="colum_2d")], "cases[1]['kind']"),
+    ([dict(aspect=1.0)], "cases[0]['kind']"),
+    ([dict(kind="column_2d", aspect=1.0), dict(kind="column_2d", aspect=2.0, fricton=30)],
+     "cases[1]"),
+    ([dict(kind="column_2d", aspect=1.0), dict(kind="column_3d", aspect=1.0,
+                                               until=float("nan"))], "cases[1]['until']"),
+    ([dict(kind="flume", snapshots=5)], "cases[0]['snapshots']"),
+    ([dict(kind="flume", duration=1.0, snapshots=[0.5, 2.0])], "cases[0]['snapshots']"),
+    ([dict(kind="flume", duration=0.01)], "cases[0]['duration']"),
+    ("column_2d", "cases"),
+])
+def test_the_suite_checks_every_case_before_the_first_runs(tmp_path, cases, name):
+    from granusph import validation
+
+    out = tmp_path / "suite"
+    with pytest.raises(ParameterError) as info:
+        validation.run_suite(cases, out, echo=lambda *_: None)
+    assert info.value.parameter == name
+    assert not out.exists()  # nothing ran, nothing was written
+
+
+def test_the_suite_takes_the_keywords_of_its_runners_scenes_and_simulation(tmp_path):
+    from granusph import validation
+
+    with pytest.raises(ParameterError) as info:
+        validation.run_suite([dict(kind="column_2d", aspect=1.0)], tmp_path, echo=5)
+    assert info.value.parameter == "echo"
+    # Every case of the full suite passes the check (runner, scene and Simulation
+    # keywords, and the study tag).
+    validation._check_cases(validation.full_cases() + validation.quick_cases(), print)
+
+
+@pytest.mark.parametrize("until", [float("nan"), -1.0, "1", float("inf")])
+def test_column_runners_check_until_before_building(until):
+    from granusph import validation
+
+    for run in (lambda: validation.run_column_2d(1.0, particle_spacing=0.05, until=until),
+                lambda: validation.run_column_3d(1.0, particle_spacing=0.05, until=until)):
+        with pytest.raises(ParameterError) as info:
+            run()
+        assert info.value.parameter == "until"
+
+
+@pytest.mark.parametrize("law", [scenes.lube_2005_runout, scenes.lube_2005_height,
+                                 scenes.lube_2004_runout, scenes.lube_2004_height])
+def test_reference_laws_refuse_impossible_aspect_ratios(law):
+    for aspect in (-1.0, 0.0, float("nan"), [1.0, float("inf")]):
+        with pytest.raises(ParameterError) as info:
+            law(aspect)
+        assert info.value.parameter == "aspect"
+    with pytest.raises(InputError, match="aspect"):
+        law("a")
+    assert np.ndim(law(2.0)) == 0 and np.shape(law([1.0, 2.0])) == (2,)
+
+
+def test_clusters_refuse_non_finite_positions():
+    with pytest.raises(ParameterError) as info:
+        measure.clusters([[np.nan, 0.0], [0.0, 0.0]], 0.5)
+    assert info.value.parameter == "positions"
+    with pytest.raises(InputError, match="positions"):
+        measure.clusters([["a", "b"]], 0.5)
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda b: b.measure_case(7, 100, 1), "dim"),
+    (lambda b: b.measure_case(2, -5, 1), "particles"),
+    (lambda b: b.measure_case(2, 100, 1, repeats=0), "repeats"),
+    (lambda b: b.measure_case(2, 100, 1, seconds=float("nan")), "seconds"),
+    (lambda b: b.measure_case(2, 100, True), "threads"),
+    (lambda b: b.scaling_case(4, 100), "dim"),
+    (lambda b: b.flatness_case(1, [100]), "dim"),
+    (lambda b: b.flatness_case(2, 100), "sizes"),
+    (lambda b: b.compute_ceiling(True), "threads"),
+    (lambda b: b.memory_ceiling(8, megabytes=4096), "megabytes"),
+])
+def test_benchmark_functions_name_bad_arguments_before_building(call, name):
+    from granusph import benchmark
+
+    with pytest.raises(ParameterError) as info:
+        call(benchmark)
+    assert info.value.parameter == name

@@ -32,6 +32,8 @@ import sys
 import time
 from typing import Optional
 
+from . import _checks
+
 __all__ = ["measure_case", "compute_ceiling", "memory_ceiling", "scaling_case",
            "flatness_case", "accuracy_case", "main"]
 
@@ -58,16 +60,43 @@ FLATNESS_WARM_SECONDS = 0.1
 _probe_sizes: dict = {}
 
 
+def _whole(name: str, value, minimum: int, maximum: Optional[int] = None) -> int:
+    """An integer (not a bool) in ``[minimum, maximum]``, or a :class:`ParameterError`
+    naming ``name``."""
+    import numbers
+
+    if (isinstance(value, bool) or not isinstance(value, numbers.Integral)
+            or value < minimum or (maximum is not None and value > maximum)):
+        must = (f"an integer >= {minimum}" if maximum is None
+                else f"an integer from {minimum} to {maximum}")
+        raise _checks.error(name, value, must)
+    return int(value)
+
+
+def _seconds(name: str, value, high: float = 60.0, *, zero: bool = False) -> float:
+    """A time in ``(0, high]`` s (``[0, high]`` with ``zero``), or a
+    :class:`ParameterError` naming ``name``."""
+    if not (_checks.is_finite(value) and (value >= 0 if zero else value > 0)
+            and value <= high):
+        raise _checks.error(name, value, f"in {'[' if zero else '('}0, {high:g}] (s)")
+    return float(value)
+
+
+def _case(dim, particles) -> None:
+    """The dimension and particle count of a benchmark scene."""
+    if isinstance(dim, bool) or dim not in (2, 3):
+        raise _checks.error("dim", dim, "2 or 3")
+    _whole("particles", particles, 1, 10**9)
+
+
 def _ceiling(threads: int, seconds: float, key: tuple, probe, first: int, least: int,
              most: int) -> float:
     """``threads * t(1) / t(threads)``, with ``probe(k, size)`` the wall time of a probe
     of ``size`` (iterations or passes) on ``k`` threads at once. ``size`` is calibrated
     once for each ``key`` from a one-thread run of ``first``, so that a run takes about
     ``seconds`` (s), and kept within ``least`` to ``most``."""
-    if not isinstance(threads, int) or not 1 <= threads <= 1024:
-        raise ValueError(f"`threads` must be an integer from 1 to 1024, got {threads!r}")
-    if not 0 < seconds <= 60:
-        raise ValueError(f"`seconds` must lie in (0, 60] s, got {seconds!r}")
+    _whole("threads", threads, 1, 1024)
+    _seconds("seconds", seconds)
     size = _probe_sizes.get(key)
     if size is None:
         t = probe(1, first)
@@ -100,11 +129,11 @@ def memory_ceiling(threads: int = 2, *, megabytes: int = 256, seconds: float = 0
     virtual machine reads about 1.0 to 1.9)."""
     from . import _core
 
-    if not isinstance(megabytes, int) or not 1 <= megabytes <= 4096:
-        raise ValueError(f"`megabytes` must be an integer from 1 to 4096, got {megabytes!r}")
-    if isinstance(threads, int) and threads * megabytes > 16_384:
-        raise ValueError(f"`megabytes` times `threads` must be at most 16384 MB, got "
-                         f"{megabytes} x {threads}")
+    _whole("megabytes", megabytes, 1, 4096)
+    _whole("threads", threads, 1, 1024)
+    if threads * megabytes > 16_384:
+        raise _checks.error("megabytes", megabytes, f"at most 16384 / threads = "
+                            f"{16_384 // threads} (MB a thread, {threads} threads)")
     return _ceiling(threads, seconds, ("memory", megabytes, seconds),
                     lambda k, passes: _core.memory_probe(k, megabytes, passes),
                     first=2, least=1, most=1_000_000)
@@ -127,17 +156,12 @@ def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
     ``probe_megabytes`` (MB a thread) size the probes."""
     import numpy as np
 
-    if not isinstance(rounds, int) or rounds < 1:
-        raise ValueError(f"`rounds` must be an integer >= 1, got {rounds!r}")
-    if not isinstance(threads, int) or threads < 2:
-        raise ValueError(f"`threads` must be an integer >= 2, got {threads!r}")
-    if not seconds > 0:
-        raise ValueError(f"`seconds` must be > 0 s, got {seconds!r}")
-    if not 0 < probe_seconds <= 60:
-        raise ValueError(f"`probe_seconds` must lie in (0, 60] s, got {probe_seconds!r}")
-    if not isinstance(probe_megabytes, int) or not 1 <= probe_megabytes <= 4096:
-        raise ValueError("`probe_megabytes` must be an integer from 1 to 4096, got "
-                         f"{probe_megabytes!r}")
+    _case(dim, particles)
+    _whole("rounds", rounds, 1)
+    _whole("threads", threads, 2, 1024)
+    _seconds("seconds", seconds, 3600.0)
+    _seconds("probe_seconds", probe_seconds)
+    _whole("probe_megabytes", probe_megabytes, 1, 4096)
     one, many = _scene(dim, particles, 1), _scene(dim, particles, threads)
     for sim in (one, many):
         sim.step(5)
@@ -222,18 +246,21 @@ def flatness_case(dim: int, sizes, *, threads: int = 2, rounds: int = 3,
     the rounds in which both probes read at least ``WHOLE_MACHINE * threads``. The
     flatness is the largest of the sizes' values over the smallest, for each of the
     three."""
-    sizes = list(sizes)
-    if not sizes or any(not isinstance(n, int) or n < 1 for n in sizes):
-        raise ValueError(f"`sizes` must be particle counts >= 1, got {sizes!r}")
-    for name, value in (("rounds", rounds), ("steps", steps), ("threads", threads)):
-        if not isinstance(value, int) or value < 1:
-            raise ValueError(f"`{name}` must be an integer >= 1, got {value!r}")
-    if not isinstance(warm, int) or warm < 0:
-        raise ValueError(f"`warm` must be an integer >= 0, got {warm!r}")
-    if not 0 <= min_seconds <= 60:
-        raise ValueError(f"`min_seconds` must lie in [0, 60] s, got {min_seconds!r}")
-    if not 0 < probe_seconds <= 60:
-        raise ValueError(f"`probe_seconds` must lie in (0, 60] s, got {probe_seconds!r}")
+    try:
+        sizes = list(sizes)
+    except TypeError:
+        raise _checks.error("sizes", sizes, "a non-empty list of particle counts") from None
+    if not sizes:
+        raise _checks.error("sizes", sizes, "a non-empty list of particle counts")
+    _case(dim, 1)
+    for n in sizes:
+        _whole("sizes", n, 1, 10**9)
+    _whole("rounds", rounds, 1)
+    _whole("steps", steps, 1)
+    _whole("threads", threads, 1, 1024)
+    _whole("warm", warm, 0)
+    _seconds("min_seconds", min_seconds, zero=True)
+    _seconds("probe_seconds", probe_seconds)
 
     def timing(n):
         walls, particles, spent = [], 0, 0.0
@@ -339,6 +366,11 @@ def measure_case(dim: int, particles: int, threads: int, *, seconds: float = 1.0
     is the growth of the peak resident set over the interpreter's, per sediment particle
     (walls, neighbour lists and scratch included). ``store_kernel_gradients``: the
     :class:`Simulation` option, for the 3D cases (2D always stores them)."""
+    _case(dim, particles)
+    _whole("threads", threads, 1, 1024)
+    _seconds("seconds", seconds, 3600.0)
+    _whole("repeats", repeats, 1)
+    _checks.flag("store_kernel_gradients", store_kernel_gradients)
     baseline_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     sim = _scene(dim, particles, threads, store_kernel_gradients)
     sim.step(5)

@@ -97,9 +97,12 @@ def clusters(positions, link: float) -> np.ndarray:
     """Cluster label of each point: points closer than ``link`` (m) belong to one
     cluster, and so, transitively, do their chains. Labels are ``0 .. n_clusters - 1``,
     numbered by each cluster's lowest point index."""
-    pos = np.asarray(positions, dtype=float)
+    pos = _checks.real_array("positions", positions)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3):
         raise ParameterError(f"invalid parameter `positions`: shape {pos.shape}, must be (N, 2) or (N, 3)")
+    if not np.all(np.isfinite(pos)):
+        raise _checks.error("positions", "an array with non-finite entries",
+                            "an (N, 2) or (N, 3) array of finite coordinates (m)")
     link = _checks.positive("link", link, "m")
     n = pos.shape[0]
     label = np.arange(n)

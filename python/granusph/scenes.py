@@ -217,31 +217,40 @@ def floor(x_min: float, x_max: float, dx: float, layers: int, *, top: float = 0.
     return box([x_min, top], [x_max, top + dx], dx, layers, sides=[False])
 
 
+def _aspects(aspect) -> np.ndarray:
+    """The aspect ratio(s) of a reference law, finite and > 0."""
+    _checks.real_array("aspect", aspect)  # the type, named
+    a = np.asarray(aspect, dtype=float)
+    if not (np.all(np.isfinite(a)) and np.all(a > 0)):
+        raise _checks.error("aspect", aspect, "finite and > 0 (a number or an array)")
+    return a
+
+
 def lube_2005_runout(aspect):
     """Lube et al. (2005) plane-strain runout ``d_inf/d0``: ``1 + 1.2 a`` for
     ``a <= 2.3``, ``1 + 1.9 a^(2/3)`` above (seed Eqs. 33)."""
-    a = np.asarray(aspect, float)
+    a = _aspects(aspect)
     return np.where(a <= 2.3, 1 + 1.2 * a, 1 + 1.9 * a ** (2.0 / 3.0))
 
 
 def lube_2005_height(aspect, theta: float = 1.0):
     """Lube et al. (2005) final height ``h_inf/d0``: ``a`` for ``a <= 1.15``,
     ``theta a^(2/5)`` above (seed Eq. 34)."""
-    a = np.asarray(aspect, float)
+    a = _aspects(aspect)
     return np.where(a <= 1.15, a, theta * a**0.4)
 
 
 def lube_2004_runout(aspect):
     """Lube et al. (2004) axisymmetric runout ``r_inf/r0``: ``1 + 1.24 a`` for
     ``a <= 1.7``, ``1 + 1.6 a^(1/2)`` above (seed Eq. 37)."""
-    a = np.asarray(aspect, float)
+    a = _aspects(aspect)
     return np.where(a <= 1.7, 1 + 1.24 * a, 1 + 1.6 * np.sqrt(a))
 
 
 def lube_2004_height(aspect):
     """Lube et al. (2004) final height ``h_inf/r0``: ``a`` for ``a <= 1``,
     ``0.88 a^(1/6)`` above (seed Eq. 38)."""
-    a = np.asarray(aspect, float)
+    a = _aspects(aspect)
     return np.where(a <= 1.0, a, 0.88 * a ** (1.0 / 6.0))
 
 

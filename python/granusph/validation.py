@@ -150,12 +150,43 @@ def _cost(sim, wall: float) -> Dict:
                 particle_steps_per_s=sim.n_sediment * sim.step_count / max(wall, 1e-9))
 
 
+def _check_until(until) -> None:
+    """``until`` of the column runners: None (to rest, or the default end time) or a
+    finite time >= 0 (s); checked before the scene is built."""
+    if until is not None and not (_checks.is_finite(until) and until >= 0):
+        raise _checks.error("until", until, "None or a finite time >= 0 (s)")
+
+
+def _check_flume_times(duration, sample_interval, peak_window, snapshots) -> List[float]:
+    """The times of :func:`run_flume`, checked before its scene is built; returns the
+    snapshot times, sorted."""
+    for name, value in [("duration", duration), ("sample_interval", sample_interval),
+                        ("peak_window", peak_window)]:
+        if not (_checks.is_finite(value) and value > 0):
+            raise _checks.error(name, value, "a finite time > 0 (s)")
+    if peak_window < sample_interval:
+        raise _checks.error("peak_window", peak_window,
+                            f"at least `sample_interval` = {sample_interval} (s)")
+    if duration < peak_window:
+        raise _checks.error("duration", duration, f"at least `peak_window` = {peak_window} "
+                            "(s), the window of the peak force")
+    must = f"a sequence of finite times in [0, duration = {duration}] (s)"
+    try:
+        wanted = list(snapshots)
+    except TypeError:
+        raise _checks.error("snapshots", snapshots, must) from None
+    if not all(_checks.is_finite(t) and 0 <= t <= duration for t in wanted):
+        raise _checks.error("snapshots", snapshots, must)
+    return sorted(float(t) for t in wanted)
+
+
 def run_column_2d(aspect: float, friction_angle: float = 37.0, *, particle_spacing: float = 0.02,
                   half: bool = True, match: str = "plane_strain", threads: Optional[int] = None,
                   until: Optional[float] = None, keep_positions: bool = False, **options) -> Dict:
     """One plane-strain column collapse (seed §4.1) run to rest and scored, against the
     column as built (``aspect_built``: whole spacings wide and high, the nearest to
     ``aspect`` where its height is not)."""
+    _check_until(until)
     sim = scenes.column_collapse(aspect=aspect, d0=0.4 if aspect == 0.5 else 0.2,
                                  friction_angle=friction_angle,
                                  particle_spacing=particle_spacing, half=half, match=match,
@@ -189,6 +220,7 @@ def run_column_3d(aspect: float, friction_angle: float = 37.0, *, particle_spaci
     """One axisymmetric collapse (seed §4.2) run to rest and scored, against the
     cylinder as built (``aspect_built``: whole spacings high, the nearest to ``aspect``
     where its height is not)."""
+    _check_until(until)
     r0 = 0.2
     sim = scenes.axisymmetric_collapse(aspect=aspect, r0=r0, friction_angle=friction_angle,
                                        particle_spacing=particle_spacing, quarter=quarter,
@@ -316,6 +348,7 @@ def time_step_ensemble(members: int, *, aspect: float = 2.0, particle_spacing: f
     them as independent) and ``paired_standard_error`` (from the members' differences,
     seed by seed; smaller where a seed's runs at the two time steps stay alike).
     """
+    _check_until(until)
     cfls = tuple(cfls)
     # Checked here for both, so that a bad second one does not stop the study after the
     # first ensemble has run (the simulation refuses a CFL number above MAX_SAFE_CFL
@@ -360,16 +393,7 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     (50 ms, centred; a load cell's bandwidth), ``peak_force_instantaneous`` the peak of
     the raw samples. ``duration`` must hold the window: at least ``peak_window`` (s).
     """
-    for name, value in [("duration", duration), ("sample_interval", sample_interval),
-                        ("peak_window", peak_window)]:
-        if not (_checks.is_finite(value) and value > 0):
-            raise _checks.error(name, value, "a finite time > 0 (s)")
-    if peak_window < sample_interval:
-        raise _checks.error("peak_window", peak_window,
-                            f"at least `sample_interval` = {sample_interval} (s)")
-    if duration < peak_window:
-        raise _checks.error("duration", duration, f"at least `peak_window` = {peak_window} "
-                            "(s), the window of the peak force")
+    wanted = _check_flume_times(duration, sample_interval, peak_window, snapshots)
     sim = scenes.flume_impact(friction_angle=friction_angle, particle_spacing=particle_spacing,
                               threads=threads, **options)
     sc = sim.scene
@@ -379,7 +403,6 @@ def run_flume(friction_angle: float = 35.0, *, particle_spacing: float = 0.01,
     p0 = np.array(sim.momentum())
     times, eq41, contact, total_force, momentum, wedges = [], [], [], [], [], []
     shots = {}
-    wanted = sorted(snapshots)
     start = time.perf_counter()
     while sim.time < duration - 0.5 * sim.dt:
         sim.run(min(duration, sim.time + sample_interval), progress=False)
@@ -978,8 +1001,9 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
         raise ParameterError(f"invalid parameter `ensemble` = {ensemble!r}: must be an "
                              "integer >= 1")
     _check_processes(processes)
-    out = _output_folder(output)
     runners = dict(_COLUMN_RUNNERS, flume=run_flume)
+    _check_cases(cases, echo)
+    out = _output_folder(output)
     results = []
     for spec in cases:
         spec = dict(spec)
@@ -1015,6 +1039,61 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
         echo(f"wrote {out / name}")
     echo(f"wrote {out / 'results.json'} and {out / 'results.md'}")
     return results
+
+
+#: The runners as defined here, whose signatures :func:`_check_cases` reads (not the
+#: module attributes at call time, which a test may replace).
+_RUNNERS = dict(_COLUMN_RUNNERS, flume=run_flume)
+
+#: The scene builder each runner passes its other keywords to.
+_SCENES = dict(column_2d=scenes.column_collapse, column_3d=scenes.axisymmetric_collapse,
+               flume=scenes.flume_impact)
+
+
+def _check_cases(cases, echo) -> None:
+    """The whole of :func:`run_suite`'s input, before its first case runs: each case a
+    mapping with a known ``kind``, its keywords those of its runner, of the scene
+    builder the runner passes the rest to, or of :class:`Simulation`, and the runners'
+    own times (``until``; the flume's ``duration``, ``sample_interval``,
+    ``peak_window`` and ``snapshots``) in range. The values of the scene's and the
+    simulation's parameters are checked when each case builds its scene."""
+    import inspect
+
+    from .simulation import Simulation
+
+    if not callable(echo):
+        raise _checks.error("echo", echo, "a callable taking one string (print, or a logger)")
+    if isinstance(cases, (str, bytes, dict)) or not hasattr(cases, "__iter__"):
+        raise _checks.error("cases", cases, "a list of dicts, each with `kind`")
+
+    def names(f):
+        return {n for n, p in inspect.signature(f).parameters.items()
+                if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)}
+
+    runners = _RUNNERS
+    kinds = ", ".join(sorted(runners))
+    for i, spec in enumerate(cases):
+        where = f"cases[{i}]"
+        if not isinstance(spec, dict) or spec.get("kind") not in runners:
+            kind = spec.get("kind") if isinstance(spec, dict) else None
+            raise _checks.error(f"{where}['kind']", kind, f"one of {kinds}")
+        kind = spec["kind"]
+        known = (names(runners[kind]) | names(_SCENES[kind]) | names(Simulation.__new__)
+                 | {"kind", "study"}) - {"cls", "dim", "d0", "r0"}
+        unknown = sorted(set(spec) - known)
+        if unknown:
+            raise _checks.error(f"{where}", spec, f"keywords of the {kind} runner, its scene "
+                                f"or Simulation (not {', '.join(map(repr, unknown))})")
+        try:
+            if kind == "flume":
+                defaults = inspect.signature(runners["flume"]).parameters
+                _check_flume_times(*(spec.get(n, defaults[n].default) for n in
+                                     ("duration", "sample_interval", "peak_window",
+                                      "snapshots")))
+            else:
+                _check_until(spec.get("until"))
+        except ParameterError as e:
+            raise _checks.error(f"{where}['{e.parameter}']", e.value, e.allowed) from None
 
 
 def _write_results(out: pathlib.Path, results: List[Dict]) -> None:
