@@ -889,3 +889,15 @@ def test_benchmark_functions_name_bad_arguments_before_building(call, name):
     with pytest.raises(ParameterError) as info:
         call(benchmark)
     assert info.value.parameter == name
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda: scenes.column_collapse(floor_length=1e7), "floor_length"),
+    (lambda: scenes.axisymmetric_collapse(floor_radius=1e4), "floor_radius"),
+    (lambda: scenes.flume_impact(flume_length=1e8), "flume_length"),
+    (lambda: scenes.flume_impact(wall_height=1e8), "wall_height"),
+])
+def test_a_scene_too_large_to_build_names_the_length_that_sized_it(call, name):
+    with pytest.raises(ParameterError, match="lattice points") as info:
+        call()
+    assert info.value.parameter == name

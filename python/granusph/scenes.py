@@ -6,6 +6,7 @@ sediment and walls share one lattice (physics.md, "Walls").
 
 from __future__ import annotations
 
+import contextlib
 import math
 from typing import Optional, Sequence
 
@@ -39,6 +40,28 @@ def _positive(name, value, unit="m"):
 #: Most lattice points a builder makes (about 2.4 GB of 3D coordinates): a spacing far
 #: too small for the box is refused before anything is allocated.
 MAX_LATTICE_POINTS = 10**8
+
+
+class LatticeTooLargeError(ParameterError):
+    """A lattice beyond :data:`MAX_LATTICE_POINTS`, raised by :func:`block` naming its
+    spacing; a builder whose argument sized the box names that instead
+    (:func:`_sized_by`)."""
+
+    def __init__(self, message, count, dx):
+        super().__init__(message)
+        self.count, self.dx = count, dx
+
+
+@contextlib.contextmanager
+def _sized_by(name: str, value, what: str):
+    """Re-raises a lattice too large from the block inside as an error of the argument
+    ``name`` that sized it (``what``: the walls it sets, in words)."""
+    try:
+        yield
+    except LatticeTooLargeError as e:
+        raise _checks.error(name, value, f"small enough that {what} hold at most "
+                            f"{MAX_LATTICE_POINTS:.0e} lattice points at the spacing "
+                            f"{e.dx} m (these would hold {e.count:.3g})") from None
 
 
 def _layers(layers) -> int:
@@ -101,8 +124,9 @@ def block(lower: Sequence[float], upper: Sequence[float], dx: float, *,
         raise ParameterError("`lower` and `upper` must be corners with upper > lower")
     count = float(np.prod(np.round((upper - lower) / dx)))
     if count > MAX_LATTICE_POINTS:
-        raise ParameterError(f"invalid parameter `{name}` = {dx}: the box would hold {count:.3g} "
-                             f"lattice points, more than {MAX_LATTICE_POINTS:.0e}")
+        raise LatticeTooLargeError(f"invalid parameter `{name}` = {dx}: the box from "
+                             f"{lower.tolist()} to {upper.tolist()} m would hold {count:.3g} "
+                             f"lattice points, more than {MAX_LATTICE_POINTS:.0e}", count, dx)
     axes = [_axis(a, b, dx) for a, b in zip(lower, upper)]
     grid = np.meshgrid(*axes, indexing="ij")
     return np.stack([g.ravel() for g in grid], axis=1)
@@ -303,7 +327,7 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
         ``scene["requested"]`` holds the arguments.
     """
     if dim != 2:
-        raise ParameterError(f"invalid parameter `dim` = {dim}: column_collapse is the "
+        raise ParameterError(f"invalid parameter `dim` = {dim!r}: column_collapse is the "
                              "plane-strain case, must be 2 (see axisymmetric_collapse)")
     _positive("aspect", aspect, "dimensionless")
     _positive("d0", d0)
@@ -327,12 +351,17 @@ def column_collapse(dim: int = 2, *, aspect: float = 2.0, d0: float = 0.2,
     if (d0, h0) != (requested["d0"], requested["h0"]):
         aspect = h0 / d0
     sand = block([0.0 if half else -d0, 0.0], [d0, h0], dx, name="particle_spacing")
+    # The argument that sizes the floor: its length, or the column's aspect (through
+    # the default length, 1.5 times Lube's runout).
+    sized_floor = ("aspect", requested["aspect"]) if floor_length is None else \
+        ("floor_length", floor_length)
     if floor_length is None:
         floor_length = 1.5 * float(lube_2005_runout(aspect)) * d0 + 4 * dx
     length = math.ceil(floor_length / dx) * dx
     layers = wall_layers(sim.smoothing_length, dx)
     start = -layers * dx if half else -length
-    sim.add_wall(floor(start, length, dx, layers))
+    with _sized_by(*sized_floor, "the floor's layers"):
+        sim.add_wall(floor(start, length, dx, layers))
     _add_sand(sim, sand, material, initial_stress, position_noise, seed)
     sim.scene = dict(case="column_collapse", dim=2, aspect=aspect, d0=d0, h0=h0,
                      friction_angle=friction_angle, match=match, particle_spacing=dx,
@@ -387,12 +416,15 @@ def axisymmetric_collapse(*, aspect: float = 1.0, r0: float = 0.2,
     if quarter:
         pts = pts[(pts[:, 0] > 0) & (pts[:, 1] > 0)]
     _check_noise(position_noise, seed)
+    sized_floor = ("aspect", requested["aspect"]) if floor_radius is None else \
+        ("floor_radius", floor_radius)
     if floor_radius is None:
         floor_radius = 1.4 * float(lube_2004_runout(aspect)) * r0 + 4 * dx
     extent = math.ceil(floor_radius / dx) * dx
     layers = wall_layers(sim.smoothing_length, dx)
     lo = -layers * dx if quarter else -extent
-    plate = block([lo, lo, -layers * dx], [extent, extent, 0.0], dx)
+    with _sized_by(*sized_floor, "the floor plate's layers"):
+        plate = block([lo, lo, -layers * dx], [extent, extent, 0.0], dx)
     sim.add_wall(plate)
     _add_sand(sim, pts, material, initial_stress, position_noise, seed)
     sim.scene = dict(case="axisymmetric_collapse", dim=3, aspect=aspect, r0=r0, h0=h0,
@@ -457,9 +489,12 @@ def flume_impact(*, friction_angle: float = 35.0, slope: float = 45.0,
     layers = wall_layers(sim.smoothing_length, dx)
     pad = layers * dx
     L = math.ceil(flume_length / dx) * dx
-    bed = block([-pad, -pad], [L + pad, 0.0], dx)
-    back = block([-pad, 0.0], [0.0, block_height + 4 * pad], dx)
-    wall = block([L, 0.0], [L + pad, math.ceil(wall_height / dx) * dx], dx)
+    with _sized_by("flume_length", flume_length, "the bed's layers"):
+        bed = block([-pad, -pad], [L + pad, 0.0], dx)
+    with _sized_by("block_height", block_height, "the back wall's layers"):
+        back = block([-pad, 0.0], [0.0, block_height + 4 * pad], dx)
+    with _sized_by("wall_height", wall_height, "the impact wall's layers"):
+        wall = block([L, 0.0], [L + pad, math.ceil(wall_height / dx) * dx], dx)
     sim.add_wall(bed)
     sim.add_wall(back)
     impact_group = sim.add_wall(wall)

@@ -266,10 +266,8 @@ def _ensemble_member(kind: str, seed: int, spec: Dict) -> Dict:
                      print)
 
 
-def _check_processes(processes) -> None:
-    if not (isinstance(processes, int) and not isinstance(processes, bool) and processes >= 1):
-        raise ParameterError(f"invalid parameter `processes` = {processes!r}: must be an "
-                             "integer >= 1")
+def _check_processes(processes) -> int:
+    return _checks.count("processes", processes, 1, "worker processes", maximum=1024)
 
 
 def run_ensemble(kind: str, members: int, *, processes: int = 1, **spec) -> Dict:
@@ -289,10 +287,8 @@ def run_ensemble(kind: str, members: int, *, processes: int = 1, **spec) -> Dict
     if kind not in _COLUMN_RUNNERS:
         raise ParameterError(f"invalid parameter `kind` = {kind!r}: an ensemble runs "
                              "column_2d or column_3d")
-    if not (isinstance(members, int) and members >= 2):
-        raise ParameterError(f"invalid parameter `members` = {members!r}: must be an "
-                             "integer >= 2")
-    _check_processes(processes)
+    members = _checks.count("members", members, 2, "runs")
+    processes = _check_processes(processes)
     if "position_noise" in spec or "seed" in spec:
         raise ParameterError("`position_noise` and `seed` are set by the ensemble")
     seeds = range(1, members + 1)
@@ -997,10 +993,8 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
     tables of ``results.md``). A case that still stops unstable is recorded with
     ``failed`` (the diagnosis) in place of its results, and the suite goes on; ``results.json`` and ``results.md`` are written after every case, so
     a suite stopped part way keeps what it ran."""
-    if not (isinstance(ensemble, int) and ensemble >= 1):
-        raise ParameterError(f"invalid parameter `ensemble` = {ensemble!r}: must be an "
-                             "integer >= 1")
-    _check_processes(processes)
+    ensemble = _checks.count("ensemble", ensemble, 1, "runs")
+    processes = _check_processes(processes)
     runners = dict(_COLUMN_RUNNERS, flume=run_flume)
     _check_cases(cases, echo)
     out = _output_folder(output)
