@@ -901,3 +901,25 @@ def test_a_scene_too_large_to_build_names_the_length_that_sized_it(call, name):
     with pytest.raises(ParameterError, match="lattice points") as info:
         call()
     assert info.value.parameter == name
+
+
+@pytest.mark.parametrize("call,error,name", [
+    (lambda: scenes.block(["a", 0], [1, 1], 0.1), InputError, "lower"),
+    (lambda: scenes.box([0, 0], [1, "b"], 0.1, 2), InputError, "upper"),
+    (lambda: scenes.floor("a", 1.0, 0.1, 2), ParameterError, "x_min"),
+    (lambda: scenes.floor(0.0, 1.0, 0.1, 2, top=None), ParameterError, "top"),
+    (lambda: scenes.cylinder(("a", "b"), 0.2, 0.2, 0.05), ParameterError, "center"),
+    (lambda: scenes.cylinder((float("nan"), 0.0), 0.2, 0.2, 0.05), ParameterError, "center"),
+    (lambda: scenes.cylinder((0.0, 0.0), 0.2, 0.2, 0.05, base="0"), ParameterError, "base"),
+    (lambda: scenes.cylinder((0.0, 0.0), 0.035, 0.2, 0.05), ParameterError, "radius"),
+    (lambda: measure.mobilised_friction("abc"), InputError, "stress"),
+])
+def test_builders_and_measures_name_non_numeric_or_empty_input(call, error, name):
+    with pytest.raises(error, match=f"`{name}`"):
+        call()
+
+
+def test_the_smallest_cylinder_holds_its_four_nearest_columns():
+    # Radius just above dx / sqrt(2): the four columns of points nearest the axis.
+    pts = scenes.cylinder((0.0, 0.0), 0.0354, 0.2, 0.05)
+    assert pts.shape == (16, 3)

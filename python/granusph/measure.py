@@ -276,7 +276,7 @@ def impact_force(sim, sensor, normal, *, width: float = 1.0) -> float:
     stress = sim.wall_stress
     sensor = _wall_selection("sensor", sensor, stress.shape[0])
     dim = stress.shape[1]
-    n = np.asarray(normal, float)
+    n = _checks.real_array("normal", normal)
     length = np.linalg.norm(n) if n.shape == (dim,) else 0.0
     if not (np.isfinite(length) and length > 0.0):
         raise ParameterError(f"invalid parameter `normal` = {normal!r}: must be a finite, "
@@ -341,7 +341,7 @@ def mobilised_friction(stress) -> tuple:
     another angle, which this measures on a running simulation (docs/validation.md,
     section 2).
     """
-    s = np.asarray(stress, dtype=float)
+    s = _checks.real_array("stress", stress)
     if s.ndim != 3 or s.shape[1:] != (3, 3):
         raise ParameterError(f"invalid parameter `stress`: shape {s.shape}, must be (N, 3, 3)")
     if not np.all(np.isfinite(s)):

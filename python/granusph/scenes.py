@@ -114,7 +114,7 @@ def block(lower: Sequence[float], upper: Sequence[float], dx: float, *,
     is the spacing's name in the caller's terms, for the errors.
     """
     _positive(name, dx)
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    lower, upper = _checks.real_array("lower", lower), _checks.real_array("upper", upper)
     if lower.shape != upper.shape or lower.ndim != 1 or lower.size not in (2, 3):
         raise ParameterError(f"`lower` and `upper` must be corners of 2 or 3 coordinates (m), "
                              f"got shapes {lower.shape} and {upper.shape}")
@@ -148,7 +148,13 @@ def cylinder(center: Sequence[float], radius: float, height: float, dx: float,
     if np.shape(center) != (2,):
         raise ParameterError(f"invalid parameter `center` = {center!r}: must be the axis's "
                              "(x, y) (m)")
-    cx, cy = center
+    cx, cy = _checks.vector("center", center, 2, "m")
+    if not _checks.is_finite(base):
+        raise _checks.error("base", base, "a finite height (m)")
+    if radius <= dx / math.sqrt(2.0):
+        raise _checks.error("radius", radius, f"greater than dx / sqrt(2) = "
+                            f"{dx / math.sqrt(2.0):.6g} (m), the distance from the axis to "
+                            "the lattice's nearest points, so that the cylinder holds one")
     # Whole spacings from the axis to the lattice's edge (the radius itself if it is one).
     reach = radius if _whole(radius, dx) == radius else math.ceil(radius / dx) * dx
     pts = block([cx - reach, cy - reach, base], [cx + reach, cy + reach, base + height], dx,
@@ -203,7 +209,7 @@ def box(lower: Sequence[float], upper: Sequence[float], dx: float, layers: int, 
     box along that axis; the side walls of the other axes stay."""
     _positive("dx", dx)
     layers = _layers(layers)
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    lower, upper = _checks.real_array("lower", lower), _checks.real_array("upper", upper)
     if lower.ndim != 1:
         raise ParameterError(f"`lower` and `upper` must be corners of 2 or 3 coordinates (m), "
                              f"got shapes {lower.shape} and {upper.shape}")
@@ -233,11 +239,12 @@ def box(lower: Sequence[float], upper: Sequence[float], dx: float, layers: int, 
 def floor(x_min: float, x_max: float, dx: float, layers: int, *, top: float = 0.0) -> np.ndarray:
     """A 2D floor: ``layers`` rows of wall particles below ``y = top`` spanning
     ``[x_min, x_max]`` (m) and ``layers`` cells beyond each end."""
-    if not (np.isfinite(x_min) and np.isfinite(x_max) and x_min < x_max):
+    for name, value in (("x_min", x_min), ("x_max", x_max), ("top", top)):
+        if not _checks.is_finite(value):
+            raise _checks.error(name, value, "a finite coordinate (m)")
+    if not x_min < x_max:
         raise ParameterError(f"invalid parameters `x_min` = {x_min}, `x_max` = {x_max}: must "
                              "be finite with x_min < x_max (m)")
-    if not np.isfinite(top):
-        raise ParameterError(f"invalid parameter `top` = {top}: must be finite (m)")
     return box([x_min, top], [x_max, top + dx], dx, layers, sides=[False])
 
 
