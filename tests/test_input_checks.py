@@ -923,3 +923,23 @@ def test_the_smallest_cylinder_holds_its_four_nearest_columns():
     # Radius just above dx / sqrt(2): the four columns of points nearest the axis.
     pts = scenes.cylinder((0.0, 0.0), 0.0354, 0.2, 0.05)
     assert pts.shape == (16, 3)
+
+
+def test_element_tests_hold_a_low_confining_pressure():
+    # 1 Pa against E = 20 MPa: the driver's difference step shrinks so as not to cross
+    # the cone's apex, and the test fails on the same cone as at 100 kPa.
+    sand = granusph.DruckerPrager(**SAND)
+    low = granusph.triaxial_compression(sand, confining_pressure=1.0)
+    high = granusph.triaxial_compression(sand, confining_pressure=1e5)
+    assert low.q[-1] / low.p[-1] == pytest.approx(high.q[-1] / high.p[-1], rel=1e-9)
+    assert abs(low.stress[-1][1, 1] + 1.0) < 1e-6
+
+
+def test_an_element_test_stress_the_update_cannot_hold_names_its_parameter():
+    sand = granusph.DruckerPrager(**SAND)
+    with pytest.raises(ParameterError) as info:
+        granusph.simple_shear(sand, normal_stress=1e9)
+    assert info.value.parameter == "normal_stress"
+    with pytest.raises(ParameterError) as info:
+        granusph.simple_shear(sand, normal_stress=1e5, increments=10**7)
+    assert info.value.parameter == "increments"

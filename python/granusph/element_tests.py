@@ -9,6 +9,7 @@ tensors in :attr:`StressPath.stress` keep the engine's tension-positive conventi
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, field
 from typing import Callable, Optional
@@ -16,7 +17,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import _checks
-from .errors import ConvergenceError, InputError, ParameterError
+from .errors import ConvergenceError, DeformationError, InputError, ParameterError
 from .material import DruckerPrager
 
 __all__ = ["StressPath", "triaxial_compression", "simple_shear", "plot_stress_path"]
@@ -80,8 +81,15 @@ def _solve_stretch(residual: Callable[[float], float], guess: float, scale: floa
         r = residual(x)
         if abs(r) <= 1e-10 * scale:
             return x
+        # The difference step: 1e-7 of the stretch, smaller where that would move the
+        # stress by more than a tenth of its scale (a low confining pressure, where a
+        # step of 1e-7 crosses the cone's apex and the slope is that of the wrong branch).
         h = 1e-7 * x
-        slope = (residual(x + h) - r) / h
+        rh = residual(x + h)
+        while abs(rh - r) > 0.1 * scale and h > 1e-13 * x:
+            h *= 0.1
+            rh = residual(x + h)
+        slope = (rh - r) / h
         if slope == 0.0 or not np.isfinite(slope):
             break
         # Within a few units in the last place of the stretch, no better one exists:
@@ -120,8 +128,26 @@ def _start(material, sigma0, name: str, value: float, plane_strain: bool = False
                              f"out of the material's elastic range ({e})") from None
 
 
+#: Most increments a driver takes (each a Newton solve in Python, about 0.1 ms).
+MAX_INCREMENTS = 10**6
+
+
 def _check_increments(increments) -> int:
-    return _checks.count("increments", increments, minimum=1, unit="load increments")
+    return _checks.count("increments", increments, minimum=1, unit="load increments",
+                         maximum=MAX_INCREMENTS)
+
+
+@contextlib.contextmanager
+def _held_stress(name: str, value: float, material: DruckerPrager):
+    """A state the material update cannot take, met while the driver holds the stress
+    ``name``, as an error of that parameter: a stress many times the stiffness leaves
+    the elastic stretch at the edge of the floating-point range."""
+    try:
+        yield
+    except DeformationError as e:
+        raise _checks.error(name, value, f"a stress the material's elastic state can hold "
+                            f"through the test (this one is {value / material.youngs_modulus:.3g} "
+                            f"times its Young's modulus; the update failed: {e})") from None
 
 
 def triaxial_compression(
@@ -141,11 +167,12 @@ def triaxial_compression(
     ----------
     material : DruckerPrager
     confining_pressure : float
-        Cell pressure (Pa), > 0, compression-positive.
+        Cell pressure (Pa), > 0, compression-positive; one the material update cannot
+        hold (many times Young's modulus) is a :class:`ParameterError` naming it.
     axial_strain : float, default 0.1
         Final logarithmic axial strain, in (0, 3].
     increments : int, default 200
-        Number of strain increments, >= 1.
+        Number of strain increments, in [1, 1e6].
 
     Returns
     -------
@@ -162,11 +189,18 @@ def triaxial_compression(
 
     sigma0 = -sigma_c * np.eye(3)
     be = _start(material, sigma0, "confining_pressure", confining_pressure)
-    log_j = 0.0
     record = _Recorder()
     record.add(sigma0, 0.0, 0.0, 0.0, False)
     axial_stretch = np.exp(-d_eps)
 
+    with _held_stress("confining_pressure", confining_pressure, material):
+        _triaxial_increments(material, record, be, sigma_c, axial_stretch, d_eps, increments)
+    return record.finish("triaxial_compression", material)
+
+
+def _triaxial_increments(material, record, be, sigma_c, axial_stretch, d_eps, increments):
+    """The increments of :func:`triaxial_compression`, recorded into ``record``."""
+    log_j = 0.0
     for n in range(1, increments + 1):
 
         def trial(r: float):
@@ -182,7 +216,6 @@ def triaxial_compression(
         sigma, be, branch, j = trial(r)
         log_j = np.log(j)
         record.add(sigma, n * d_eps, -log_j, 0.0, branch != 0)
-    return record.finish("triaxial_compression", material)
 
 
 def simple_shear(
@@ -203,11 +236,12 @@ def simple_shear(
     ----------
     material : DruckerPrager
     normal_stress : float
-        Vertical stress (Pa), > 0, compression-positive.
+        Vertical stress (Pa), > 0, compression-positive; one the material update cannot
+        hold (many times Young's modulus) is a :class:`ParameterError` naming it.
     shear_strain : float, default 0.2
         Final engineering shear strain, in (0, 10].
     increments : int, default 200
-        Number of increments, >= 1.
+        Number of increments, in [1, 1e6].
     """
     _check_material(material)
     _check_driver("normal_stress", normal_stress, "Pa")
@@ -219,11 +253,18 @@ def simple_shear(
 
     sigma0 = -sigma_n * np.diag([k0, 1.0, k0])
     be = _start(material, sigma0, "normal_stress", normal_stress, plane_strain=True)
-    log_j = 0.0
-    log_height = 0.0
     record = _Recorder()
     record.add(sigma0, 0.0, 0.0, 0.0, False)
 
+    with _held_stress("normal_stress", normal_stress, material):
+        _shear_increments(material, record, be, sigma_n, d_gamma, increments)
+    return record.finish("simple_shear", material)
+
+
+def _shear_increments(material, record, be, sigma_n, d_gamma, increments):
+    """The increments of :func:`simple_shear`, recorded into ``record``."""
+    log_j = 0.0
+    log_height = 0.0
     for n in range(1, increments + 1):
 
         def trial(r: float):
@@ -240,7 +281,6 @@ def simple_shear(
         log_j = np.log(j)
         log_height += np.log(r)
         record.add(sigma, -log_height, -log_j, n * d_gamma, branch != 0)
-    return record.finish("simple_shear", material)
 
 
 class _Recorder:
