@@ -87,9 +87,16 @@ impl<const D: usize> Image<D> {
 /// sets with the other orders of those reflections.
 pub fn images<const D: usize>(planes: &[SymmetryPlane], min_gap: Real) -> Result<Vec<Image<D>>> {
     for (k, p) in planes.iter().enumerate() {
-        if p.axis >= D || !p.position.is_finite() {
+        if p.axis >= D {
             return Err(SphError::InvalidInput(format!(
-                "symmetry plane {k}: the axis must be below {D} and the position finite"
+                "symmetry plane {k}: the axis is {}, must be below {D}",
+                p.axis
+            )));
+        }
+        if !p.position.is_finite() {
+            return Err(SphError::InvalidInput(format!(
+                "symmetry plane {k}: the position is {}, must be finite (m)",
+                p.position
             )));
         }
         let mut same_axis = planes[..k].iter().filter(|q| q.axis == p.axis);

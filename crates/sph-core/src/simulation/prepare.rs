@@ -12,7 +12,9 @@ impl<const D: usize> Simulation<D> {
         }
         if self.sediment.is_empty() {
             return Err(SphError::InvalidInput(
-                "the scene has no sediment particles: add some before stepping".into(),
+                "the scene has no sediment particles: add some before stepping it or measuring its \
+                 kernel sums, wall stress or forces"
+                    .into(),
             ));
         }
         self.dt = self.time_step()?;
