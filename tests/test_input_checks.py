@@ -2,6 +2,7 @@
 command line raise a clear error naming the parameter, before any work starts."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -807,23 +808,24 @@ def test_positions_in_millimetres_against_a_spacing_in_metres_are_refused_before
 
 # ---- the validation suite, the reference laws, clusters, the benchmark -------------
 
-@pytest.mark.parametrize("cases,name", [
-    ([dict(kind="column_2d", aspect=1.0), dict(kind="colum_2d")], "cases[1]['kind']"),
-    ([dict(aspect=1.0)], "cases[0]['kind']"),
+@pytest.mark.parametrize("cases,name,where", [
+    ([dict(kind="column_2d", aspect=1.0), dict(kind="colum_2d")], "kind", "cases[1]"),
+    ([dict(aspect=1.0)], "kind", "cases[0]"),
     ([dict(kind="column_2d", aspect=1.0), dict(kind="column_2d", aspect=2.0, fricton=30)],
-     "cases[1]"),
+     "fricton", "cases[1]"),
     ([dict(kind="column_2d", aspect=1.0), dict(kind="column_3d", aspect=1.0,
-                                               until=float("nan"))], "cases[1]['until']"),
-    ([dict(kind="flume", snapshots=5)], "cases[0]['snapshots']"),
-    ([dict(kind="flume", duration=1.0, snapshots=[0.5, 2.0])], "cases[0]['snapshots']"),
-    ([dict(kind="flume", duration=0.01)], "cases[0]['duration']"),
-    ("column_2d", "cases"),
+                                               until=float("nan"))], "until", "cases[1]"),
+    ([dict(kind="flume", snapshots=5)], "snapshots", "cases[0]"),
+    ([dict(kind="flume", duration=1.0, snapshots=[0.5, 2.0])], "snapshots", "cases[0]"),
+    ([dict(kind="flume", duration=0.01)], "duration", "cases[0]"),
+    (["column_2d"], "cases[0]", None),
+    ("column_2d", "cases", None),
 ])
-def test_the_suite_checks_every_case_before_the_first_runs(tmp_path, cases, name):
+def test_the_suite_checks_every_case_before_the_first_runs(tmp_path, cases, name, where):
     from granusph import validation
 
     out = tmp_path / "suite"
-    with pytest.raises(ParameterError) as info:
+    with pytest.raises(ParameterError, match=where and re.escape(where)) as info:
         validation.run_suite(cases, out, echo=lambda *_: None)
     assert info.value.parameter == name
     assert not out.exists()  # nothing ran, nothing was written

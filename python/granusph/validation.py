@@ -1068,16 +1068,18 @@ def _check_cases(cases, echo) -> None:
     kinds = ", ".join(sorted(runners))
     for i, spec in enumerate(cases):
         where = f"cases[{i}]"
-        if not isinstance(spec, dict) or spec.get("kind") not in runners:
-            kind = spec.get("kind") if isinstance(spec, dict) else None
-            raise _checks.error(f"{where}['kind']", kind, f"one of {kinds}")
+        if not isinstance(spec, dict):
+            raise _checks.error(where, spec, "a dict with `kind` and the runner's keywords")
+        if spec.get("kind") not in runners:
+            raise _checks.error("kind", spec.get("kind"), f"one of {kinds} (in {where})")
         kind = spec["kind"]
         known = (names(runners[kind]) | names(_SCENES[kind]) | names(Simulation.__new__)
                  | {"kind", "study"}) - {"cls", "dim", "d0", "r0"}
         unknown = sorted(set(spec) - known)
         if unknown:
-            raise _checks.error(f"{where}", spec, f"keywords of the {kind} runner, its scene "
-                                f"or Simulation (not {', '.join(map(repr, unknown))})")
+            raise _checks.error(unknown[0], spec[unknown[0]], f"a keyword of the {kind} "
+                                f"runner, its scene or Simulation (in {where}, which has no "
+                                f"such parameter)")
         try:
             if kind == "flume":
                 defaults = inspect.signature(runners["flume"]).parameters
@@ -1087,7 +1089,7 @@ def _check_cases(cases, echo) -> None:
             else:
                 _check_until(spec.get("until"))
         except ParameterError as e:
-            raise _checks.error(f"{where}['{e.parameter}']", e.value, e.allowed) from None
+            raise _checks.error(e.parameter, e.value, f"{e.allowed} (in {where})") from None
 
 
 def _write_results(out: pathlib.Path, results: List[Dict]) -> None:
