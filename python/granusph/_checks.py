@@ -3,6 +3,7 @@ must be, before any work starts."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import numbers
 
@@ -63,6 +64,17 @@ def error(name: str, value, must: str) -> ParameterError:
     e = ParameterError(f"invalid parameter `{name}` = {value!r}: must be {must}")
     e.parameter, e.value, e.allowed = name, value, must
     return e
+
+
+@contextlib.contextmanager
+def blamed_on(name: str, value, caught, must):
+    """Re-raises an exception of type ``caught`` met inside as a :class:`ParameterError`
+    naming ``name`` (the argument that led to it), with ``must(e)`` saying what the
+    argument must be."""
+    try:
+        yield
+    except caught as e:
+        raise error(name, value, must(e)) from None
 
 
 def real(name: str, x, unit: str, *, optional: bool = False):

@@ -9,7 +9,6 @@ tensors in :attr:`StressPath.stress` keep the engine's tension-positive conventi
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass, field
 from typing import Callable, Optional
@@ -137,17 +136,15 @@ def _check_increments(increments) -> int:
                          maximum=MAX_INCREMENTS)
 
 
-@contextlib.contextmanager
 def _held_stress(name: str, value: float, material: DruckerPrager):
     """A state the material update cannot take, met while the driver holds the stress
     ``name``, as an error of that parameter: a stress many times the stiffness leaves
     the elastic stretch at the edge of the floating-point range."""
-    try:
-        yield
-    except DeformationError as e:
-        raise _checks.error(name, value, f"a stress the material's elastic state can hold "
-                            f"through the test (this one is {value / material.youngs_modulus:.3g} "
-                            f"times its Young's modulus; the update failed: {e})") from None
+    return _checks.blamed_on(
+        name, value, DeformationError,
+        lambda e: f"a stress the material's elastic state can hold through the test (this "
+                  f"one is {value / material.youngs_modulus:.3g} times its Young's modulus; "
+                  f"the update failed: {e})")
 
 
 def triaxial_compression(

@@ -6,7 +6,6 @@ sediment and walls share one lattice (physics.md, "Walls").
 
 from __future__ import annotations
 
-import contextlib
 import math
 from typing import Optional, Sequence
 
@@ -52,16 +51,13 @@ class LatticeTooLargeError(ParameterError):
         self.count, self.dx = count, dx
 
 
-@contextlib.contextmanager
 def _sized_by(name: str, value, what: str):
     """Re-raises a lattice too large from the block inside as an error of the argument
     ``name`` that sized it (``what``: the walls it sets, in words)."""
-    try:
-        yield
-    except LatticeTooLargeError as e:
-        raise _checks.error(name, value, f"small enough that {what} hold at most "
-                            f"{MAX_LATTICE_POINTS:.0e} lattice points at the spacing "
-                            f"{e.dx} m (these would hold {e.count:.3g})") from None
+    return _checks.blamed_on(
+        name, value, LatticeTooLargeError,
+        lambda e: f"small enough that {what} hold at most {MAX_LATTICE_POINTS:.0e} lattice "
+                  f"points at the spacing {e.dx} m (these would hold {e.count:.3g})")
 
 
 def _layers(layers) -> int:
