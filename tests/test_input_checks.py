@@ -945,3 +945,22 @@ def test_an_element_test_stress_the_update_cannot_hold_names_its_parameter():
     with pytest.raises(ParameterError) as info:
         granusph.simple_shear(sand, normal_stress=1e5, increments=10**7)
     assert info.value.parameter == "increments"
+
+
+def test_run_refuses_an_end_time_beyond_any_run_and_takes_a_past_one():
+    sim = small_scene()
+    with pytest.raises(ParameterError) as info:
+        sim.run(1e300, progress=False)
+    assert info.value.parameter == "until"
+    sim.run(-1e308, progress=False)  # in the past: nothing to do
+    assert sim.step_count == 0
+
+
+@pytest.mark.parametrize("viscosity,name", [((1e300, 0.0), "artificial_viscosity alpha"),
+                                            ((-0.1, 0.0), "artificial_viscosity alpha"),
+                                            ((0.1, 101.0), "artificial_viscosity beta")])
+def test_artificial_viscosity_coefficients_are_bounded(viscosity, name):
+    with pytest.raises(ParameterError, match=r"\[0, 100\]") as info:
+        granusph.Simulation(2, particle_spacing=0.1, artificial_viscosity=viscosity)
+    assert info.value.parameter == name
+    granusph.Simulation(2, particle_spacing=0.1, artificial_viscosity=(100.0, 100.0))

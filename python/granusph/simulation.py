@@ -81,7 +81,8 @@ class Simulation(_core.Simulation):
         approaching pairs, ``mu = h v_ij.x_ij / (r_ij^2 + 0.01 h^2)``, ``rho`` the
         pair's mean density (the particle's own against a wall), ``c = sqrt(E /
         rho_0)`` (the largest of the scene's materials); off by default (the seed used
-        none). ``alpha`` also lowers the safe time step (see ``allow_large_dt``).
+        none). ``alpha`` also lowers the safe time step (see ``allow_large_dt``). Each
+        in [0, 100].
     gravity_ramp : float, default 0
         Seconds over which gravity ramps up from zero (equilibration); 0: none. Meant
         for sediment added with ``initial_stress="none"``: a geostatic start already
@@ -307,7 +308,11 @@ class Simulation(_core.Simulation):
             raise ParameterError(f"invalid parameter `callback` = {callback!r}: must be None "
                                  "or a function of the simulation")
         dt = self.dt
-        remaining = int(math.ceil((until - self.time) / dt - 1e-9))
+        ahead = (until - self.time) / dt - 1e-9
+        if ahead > _checks.MAX_COUNT:  # +inf included
+            raise _checks.error("until", until, f"at most 2**53 steps of dt = {dt:g} s past "
+                                f"the current time, {self.time:g} s")
+        remaining = int(math.ceil(ahead)) if ahead > 0 else 0
         chunk = 16
         start = _time.perf_counter()
         while remaining > 0:

@@ -96,6 +96,11 @@ pub fn viscous_time_step_factor(alpha: Real) -> Real {
     1.0 / (1.0 + alpha * alpha).sqrt()
 }
 
+/// The largest coefficients of the artificial viscosity, `alpha` and `beta`: twelve
+/// times the strongest measured (8, docs/stability.md). There the safe time step
+/// (`1 / sqrt(1 + alpha^2)` of the plain one) is a hundredth of it.
+pub const MAX_VISCOSITY: Real = 100.0;
+
 /// The largest CFL number `alpha` a simulation accepts at all, with `allow_large_dt`.
 pub const MAX_CFL: Real = 3.0;
 
@@ -258,8 +263,19 @@ impl<const D: usize> Config<D> {
             check("dt", dt, dt > 0.0, "> 0 (s)")?;
         }
         let (alpha, beta) = self.artificial_viscosity;
-        check("artificial_viscosity alpha", alpha, alpha >= 0.0, ">= 0")?;
-        check("artificial_viscosity beta", beta, beta >= 0.0, ">= 0")?;
+        // MAX_VISCOSITY, spelled out for the messages.
+        check(
+            "artificial_viscosity alpha",
+            alpha,
+            (0.0..=MAX_VISCOSITY).contains(&alpha),
+            "in [0, 100] (the safe time step falls as 1 / sqrt(1 + alpha^2))",
+        )?;
+        check(
+            "artificial_viscosity beta",
+            beta,
+            (0.0..=MAX_VISCOSITY).contains(&beta),
+            "in [0, 100]",
+        )?;
         check(
             "gravity_ramp",
             self.gravity_ramp,

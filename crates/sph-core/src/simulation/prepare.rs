@@ -3,7 +3,31 @@
 
 use super::*;
 
+/// Most bytes the per-particle, per-group wall forces ([`Simulation::wall_forces`]'s
+/// sums, one vector a sediment particle and wall group) may take: 4 GiB.
+pub const MAX_WALL_FORCE_BYTES: u64 = 1 << 32;
+
 impl<const D: usize> Simulation<D> {
+    /// The per-particle wall-force buffer (a vector for each sediment particle and wall
+    /// group) refused before it is allocated where it would pass
+    /// [`MAX_WALL_FORCE_BYTES`]: a scene of many wall groups (one `add_wall` a wall
+    /// particle, say) would otherwise stop the process on a failed allocation.
+    fn check_wall_force_size(&self) -> Result<()> {
+        let groups = self.motions.len().max(1) as u64;
+        let bytes = self.sediment.len() as u64 * groups * std::mem::size_of::<VecD<D>>() as u64;
+        if bytes > MAX_WALL_FORCE_BYTES {
+            return Err(SphError::InvalidInput(format!(
+                "{} sediment particles and {groups} wall groups: the wall forces kept for \
+                 each particle and group would take {:.1} GiB, more than {} GiB; add the \
+                 walls that move together as one group (one add_wall call each)",
+                self.sediment.len(),
+                bytes as f64 / (1u64 << 30) as f64,
+                MAX_WALL_FORCE_BYTES >> 30
+            )));
+        }
+        Ok(())
+    }
+
     /// Validates the scene and computes the initial stresses and accelerations. Called
     /// by the first step; safe to call again.
     pub fn prepare(&mut self) -> Result<()> {
@@ -18,6 +42,7 @@ impl<const D: usize> Simulation<D> {
             ));
         }
         self.dt = self.time_step()?;
+        self.check_wall_force_size()?;
         self.wave_speed = self.max_wave_speed();
         self.domain = match self.config.domain {
             Some(d) => d,

@@ -644,3 +644,27 @@ fn a_requested_dt_has_the_bound_of_cfl_even_with_allow_large_dt() {
     );
     assert_eq!(above.step_count(), 0);
 }
+
+#[test]
+fn a_wall_force_buffer_beyond_its_bound_is_refused_before_it_is_allocated() {
+    // 2^32 bytes of 2D vectors (16 bytes) are 2^28 particle-group entries: 4,097 wall
+    // groups and 65,536 sediment particles pass it by one group's worth.
+    let mut sim = Simulation::<2>::new(Config::new(0.02), Some(1)).unwrap();
+    sim.add_sediment(&lattice(256, 256, 0.02, 0.0), sand(), InitialStress::None)
+        .unwrap();
+    for k in 0..4097 {
+        let x = VecD::<2>::new(
+            0.01 + 0.02 * (k % 256) as Real,
+            -0.05 - 0.02 * (k / 256) as Real,
+        );
+        sim.add_wall(&[x], WallMotion::fixed()).unwrap();
+    }
+    let err = sim
+        .step(1)
+        .expect_err("a wall-force buffer of 4 GiB and more");
+    assert!(
+        matches!(&err, SphError::InvalidInput(m) if m.contains("4097 wall groups")),
+        "{err}"
+    );
+    assert_eq!(sim.step_count(), 0);
+}
