@@ -28,6 +28,36 @@ impl<const D: usize> Simulation<D> {
         Ok(())
     }
 
+    /// The sediment's neighbour lists refused before they are built where a lattice at
+    /// the particle spacing would give them more than `u32::MAX` pairs (their index
+    /// type): `n` times the points of a lattice of spacing `dx` within the list radius
+    /// `2 h (1 + skin)`, `pi r^2 / dx^2` or `4/3 pi r^3 / dx^3` (1,257 a particle at
+    /// `h = 5 dx`, skin 1 in 2D; 33,510 in 3D). A packing denser than the lattice is
+    /// refused later by the start's kernel-sum check.
+    fn check_pair_count(&self) -> Result<()> {
+        let c = &self.config;
+        let r = 2.0 * c.smoothing_length * (1.0 + c.skin_fraction) / c.particle_spacing;
+        let per_particle = if D == 2 {
+            std::f64::consts::PI * r * r
+        } else {
+            4.0 / 3.0 * std::f64::consts::PI * r * r * r
+        };
+        let pairs = per_particle * self.sediment.len() as f64;
+        if pairs > u32::MAX as f64 {
+            return Err(SphError::InvalidInput(format!(
+                "{} sediment particles with smoothing_length {} m and skin {} at the \
+                 spacing {} m: about {per_particle:.0} neighbours a particle, {pairs:.3e} \
+                 listed pairs, more than the lists hold (2^32 - 1); a smaller \
+                 smoothing_length or skin, or fewer particles",
+                self.sediment.len(),
+                c.smoothing_length,
+                c.skin_fraction,
+                c.particle_spacing
+            )));
+        }
+        Ok(())
+    }
+
     /// Validates the scene and computes the initial stresses and accelerations. Called
     /// by the first step; safe to call again.
     pub fn prepare(&mut self) -> Result<()> {
@@ -43,6 +73,7 @@ impl<const D: usize> Simulation<D> {
         }
         self.dt = self.time_step()?;
         self.check_wall_force_size()?;
+        self.check_pair_count()?;
         self.wave_speed = self.max_wave_speed();
         self.domain = match self.config.domain {
             Some(d) => d,
