@@ -964,3 +964,24 @@ def test_artificial_viscosity_coefficients_are_bounded(viscosity, name):
         granusph.Simulation(2, particle_spacing=0.1, artificial_viscosity=viscosity)
     assert info.value.parameter == name
     granusph.Simulation(2, particle_spacing=0.1, artificial_viscosity=(100.0, 100.0))
+
+
+def test_the_suite_reads_its_cases_once_and_checks_them_whole(tmp_path):
+    from fractions import Fraction
+
+    from granusph import validation
+
+    # A generator is read once, by the check, and its cases kept for the runs.
+    assert len(validation._check_cases((c for c in validation.quick_cases()), print)) == \
+        len(validation.quick_cases())
+    with pytest.raises(ParameterError, match="aspect") as info:
+        validation.run_suite([dict(kind="column_2d")], tmp_path / "out", echo=lambda *_: None)
+    assert info.value.parameter == "cases[0]"
+    with pytest.raises(ParameterError) as info:
+        validation.run_suite([dict(kind="column_2d", aspect=1.0, seed=3)], tmp_path / "out",
+                             ensemble=4, echo=lambda *_: None)
+    assert info.value.parameter == "seed"
+    assert not (tmp_path / "out").exists()
+    # Exact numbers other than floats stay accepted where they were.
+    assert scenes.lube_2005_runout(Fraction(1)) == pytest.approx(2.2)
+    assert scenes.block([Fraction(0), 0], [Fraction(1, 5), 0.2], 0.1).shape == (4, 2)

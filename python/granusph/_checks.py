@@ -129,14 +129,18 @@ def vector(name: str, v, dim: int, unit: str) -> list:
     return [float(c) for c in items]
 
 
-def real_array(name: str, a) -> np.ndarray:
+def real_array(name: str, a, *, objects: bool = False) -> np.ndarray:
     """``a`` (an array or nested sequences of integers or floats) as a C-contiguous
     float64 array; an :class:`InputError` naming ``name`` for anything else: bools,
-    complex numbers, dates, strings, objects, or sequences of uneven lengths."""
+    complex numbers, dates, strings, objects, or sequences of uneven lengths. With
+    ``objects``, an array of Python objects that are all real numbers (``Fraction``,
+    ``Decimal``; :func:`is_real`) is taken too."""
     try:
         raw = np.asarray(a)
     except (TypeError, ValueError) as e:
         raise InputError(f"`{name}` must be an array of real numbers: {e}") from None
+    if objects and raw.dtype.kind == "O" and all(is_real(x) for x in raw.ravel()):
+        raw = raw.astype(np.float64)
     if raw.dtype.kind not in "iuf":
         raise InputError(
             f"`{name}` must be an array of real numbers (integers or floats), got dtype "

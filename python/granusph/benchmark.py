@@ -59,6 +59,9 @@ FLATNESS_WARM_SECONDS = 0.1
 
 _probe_sizes: dict = {}
 
+#: The longest wall time of one timed repeat (s).
+MAX_SECONDS = 3600.0
+
 
 def _whole(name: str, value, minimum: int, maximum: Optional[int] = None) -> int:
     """An integer (not a bool) in ``[minimum, maximum]``, or a :class:`ParameterError`
@@ -159,7 +162,7 @@ def scaling_case(dim: int, particles: int, *, threads: int = 2, rounds: int = 5,
     _case(dim, particles)
     _whole("rounds", rounds, 1)
     _whole("threads", threads, 2, 1024)
-    _seconds("seconds", seconds, 3600.0)
+    _seconds("seconds", seconds, MAX_SECONDS)
     _seconds("probe_seconds", probe_seconds)
     _whole("probe_megabytes", probe_megabytes, 1, 4096)
     one, many = _scene(dim, particles, 1), _scene(dim, particles, threads)
@@ -368,7 +371,7 @@ def measure_case(dim: int, particles: int, threads: int, *, seconds: float = 1.0
     :class:`Simulation` option, for the 3D cases (2D always stores them)."""
     _case(dim, particles)
     _whole("threads", threads, 1, 1024)
-    _seconds("seconds", seconds, 3600.0)
+    _seconds("seconds", seconds, MAX_SECONDS)
     _whole("repeats", repeats, 1)
     _checks.flag("store_kernel_gradients", store_kernel_gradients)
     baseline_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -467,8 +470,9 @@ def main(argv=None, prog=None) -> list:
     bad = [t for t in args.threads + ([args.case[2]] if args.case else []) if not 1 <= t <= 1024]
     if bad:
         parser.error(f"argument --threads: {bad[0]} is not a thread count, must be in [1, 1024]")
-    if not (math.isfinite(args.seconds) and args.seconds > 0):
-        parser.error(f"argument --seconds: {args.seconds} must be > 0 (wall time per repeat)")
+    if not (math.isfinite(args.seconds) and 0 < args.seconds <= MAX_SECONDS):
+        parser.error(f"argument --seconds: {args.seconds} must lie in (0, {MAX_SECONDS:g}] "
+                     "(wall time per repeat)")
     if args.sizes is not None:
         known = sorted({n for _, n in _sizes(args.quick)})
         unknown = [n for n in args.sizes if n not in known]

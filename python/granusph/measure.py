@@ -101,7 +101,7 @@ def clusters(positions, link: float) -> np.ndarray:
     if pos.ndim != 2 or pos.shape[1] not in (2, 3):
         raise ParameterError(f"invalid parameter `positions`: shape {pos.shape}, must be (N, 2) or (N, 3)")
     if not np.all(np.isfinite(pos)):
-        raise _checks.error("positions", "an array with non-finite entries",
+        raise _checks.error("positions", positions,
                             "an (N, 2) or (N, 3) array of finite coordinates (m)")
     link = _checks.positive("link", link, "m")
     n = pos.shape[0]

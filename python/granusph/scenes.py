@@ -110,7 +110,8 @@ def block(lower: Sequence[float], upper: Sequence[float], dx: float, *,
     is the spacing's name in the caller's terms, for the errors.
     """
     _positive(name, dx)
-    lower, upper = _checks.real_array("lower", lower), _checks.real_array("upper", upper)
+    lower = _checks.real_array("lower", lower, objects=True)
+    upper = _checks.real_array("upper", upper, objects=True)
     if lower.shape != upper.shape or lower.ndim != 1 or lower.size not in (2, 3):
         raise ParameterError(f"`lower` and `upper` must be corners of 2 or 3 coordinates (m), "
                              f"got shapes {lower.shape} and {upper.shape}")
@@ -205,7 +206,8 @@ def box(lower: Sequence[float], upper: Sequence[float], dx: float, layers: int, 
     box along that axis; the side walls of the other axes stay."""
     _positive("dx", dx)
     layers = _layers(layers)
-    lower, upper = _checks.real_array("lower", lower), _checks.real_array("upper", upper)
+    lower = _checks.real_array("lower", lower, objects=True)
+    upper = _checks.real_array("upper", upper, objects=True)
     if lower.ndim != 1:
         raise ParameterError(f"`lower` and `upper` must be corners of 2 or 3 coordinates (m), "
                              f"got shapes {lower.shape} and {upper.shape}")
@@ -246,7 +248,7 @@ def floor(x_min: float, x_max: float, dx: float, layers: int, *, top: float = 0.
 
 def _aspects(aspect) -> np.ndarray:
     """The aspect ratio(s) of a reference law, finite and > 0."""
-    _checks.real_array("aspect", aspect)  # the type, named
+    _checks.real_array("aspect", aspect, objects=True)  # the type, named
     a = np.asarray(aspect, dtype=float)
     if not (np.all(np.isfinite(a)) and np.all(a > 0)):
         raise _checks.error("aspect", aspect, "finite and > 0 (a number or an array)")

@@ -996,7 +996,7 @@ def run_suite(cases: List[Dict], output, *, threads: Optional[int] = None,
     ensemble = _checks.count("ensemble", ensemble, 1, "runs")
     processes = _check_processes(processes)
     runners = dict(_COLUMN_RUNNERS, flume=run_flume)
-    _check_cases(cases, echo)
+    cases = _check_cases(cases, echo, ensemble)
     out = _output_folder(output)
     results = []
     for spec in cases:
@@ -1044,21 +1044,25 @@ _SCENES = dict(column_2d=scenes.column_collapse, column_3d=scenes.axisymmetric_c
                flume=scenes.flume_impact)
 
 
-def _check_cases(cases, echo) -> None:
+def _check_cases(cases, echo, ensemble: int = 1) -> List[Dict]:
     """The whole of :func:`run_suite`'s input, before its first case runs: each case a
     mapping with a known ``kind``, its keywords those of its runner, of the scene
     builder the runner passes the rest to, or of :class:`Simulation`, and the runners'
     own times (``until``; the flume's ``duration``, ``sample_interval``,
-    ``peak_window`` and ``snapshots``) in range. The values of the scene's and the
-    simulation's parameters are checked when each case builds its scene."""
+    ``peak_window`` and ``snapshots``) in range, the runner's required arguments given,
+    and no start perturbation where ``ensemble`` > 1 sets it. The values of the scene's
+    and the simulation's parameters are checked when each case builds its scene.
+    Returns the cases as a list (a generator is read once, here)."""
     import inspect
+    from collections.abc import Mapping
 
     from .simulation import Simulation
 
     if not callable(echo):
         raise _checks.error("echo", echo, "a callable taking one string (print, or a logger)")
-    if isinstance(cases, (str, bytes, dict)) or not hasattr(cases, "__iter__"):
+    if isinstance(cases, (str, bytes, Mapping)) or not hasattr(cases, "__iter__"):
         raise _checks.error("cases", cases, "a list of dicts, each with `kind`")
+    cases = list(cases)
 
     def names(f):
         return {n for n, p in inspect.signature(f).parameters.items()
@@ -1068,7 +1072,7 @@ def _check_cases(cases, echo) -> None:
     kinds = ", ".join(sorted(runners))
     for i, spec in enumerate(cases):
         where = f"cases[{i}]"
-        if not isinstance(spec, dict):
+        if not isinstance(spec, Mapping):
             raise _checks.error(where, spec, "a dict with `kind` and the runner's keywords")
         if spec.get("kind") not in runners:
             raise _checks.error("kind", spec.get("kind"), f"one of {kinds} (in {where})")
@@ -1080,6 +1084,17 @@ def _check_cases(cases, echo) -> None:
             raise _checks.error(unknown[0], spec[unknown[0]], f"a keyword of the {kind} "
                                 f"runner, its scene or Simulation (in {where}, which has no "
                                 f"such parameter)")
+        own = {k: v for k, v in spec.items() if k not in ("kind", "study")}
+        try:
+            inspect.signature(runners[kind]).bind(**own)
+        except TypeError as e:
+            raise _checks.error(where, dict(spec), f"the {kind} runner's arguments ({e})") \
+                from None
+        if ensemble > 1 and kind != "flume":
+            for k in ("position_noise", "seed"):
+                if k in spec:
+                    raise _checks.error(k, spec[k], f"left out where `ensemble` > 1, which "
+                                        f"sets the start's perturbation (in {where})")
         try:
             if kind == "flume":
                 defaults = inspect.signature(runners["flume"]).parameters
@@ -1090,6 +1105,7 @@ def _check_cases(cases, echo) -> None:
                 _check_until(spec.get("until"))
         except ParameterError as e:
             raise _checks.error(e.parameter, e.value, f"{e.allowed} (in {where})") from None
+    return cases
 
 
 def _write_results(out: pathlib.Path, results: List[Dict]) -> None:

@@ -32,7 +32,13 @@ pub struct NeighborList {
     core: Vec<u32>,
     /// Number of points the neighbours index into (those of the grid of the build).
     targets: usize,
+    /// The pairs the last build counted where they passed its limit (which it then left
+    /// the list empty for); 0 otherwise.
+    overflow: usize,
 }
+
+/// Most pairs one list holds: its indices are `u32` (the partitions' pair indices too).
+pub const MAX_PAIRS: usize = u32::MAX as usize;
 
 /// Queries per parallel task of a build: large enough to amortise the scheduling, small
 /// enough to balance two or more threads.
@@ -117,6 +123,9 @@ impl NeighborList {
     /// (and some room for round-off), a core pair stays inside the kernel support `H`
     /// until the lists are rebuilt, since each particle moves at most half the skin,
     /// so a step need not test it ([`ActivePairs::update`]).
+    ///
+    /// A build whose count passes [`MAX_PAIRS`] leaves the list empty, allocates none
+    /// of its pairs, and says so through [`Self::overflow`].
     pub fn rebuild_with_core<const D: usize>(
         &mut self,
         queries: &[VecD<D>],
@@ -124,6 +133,26 @@ impl NeighborList {
         radius: Real,
         same_set: bool,
         core_radius: Real,
+    ) {
+        self.rebuild_limited(queries, grid, radius, same_set, core_radius, MAX_PAIRS);
+    }
+
+    /// The pairs the last build counted, where they passed [`MAX_PAIRS`] (the list is
+    /// then empty); `None` after a build that fits.
+    pub fn overflow(&self) -> Option<usize> {
+        (self.overflow > 0).then_some(self.overflow)
+    }
+
+    /// [`Self::rebuild_with_core`] with a limit of `max_pairs` in place of
+    /// [`MAX_PAIRS`] (for the tests of the limit).
+    pub(crate) fn rebuild_limited<const D: usize>(
+        &mut self,
+        queries: &[VecD<D>],
+        grid: &CellGrid<D>,
+        radius: Real,
+        same_set: bool,
+        core_radius: Real,
+        max_pairs: usize,
     ) {
         let r2 = radius * radius;
         let core2 = core_radius.max(0.0).powi(2);
@@ -170,6 +199,14 @@ impl NeighborList {
         }
         let total = self.offsets[queries.len()];
         self.indices.clear();
+        self.overflow = 0;
+        if total > max_pairs {
+            // Left empty, not filled: the caller reports it (`Simulation` as an error).
+            self.overflow = total;
+            self.offsets.iter_mut().for_each(|o| *o = 0);
+            self.core.iter_mut().for_each(|c| *c = 0);
+            return;
+        }
         if total > self.indices.capacity() {
             // Free the old buffer before taking the new one (a rebuild never holds two),
             // with 5% room so that a slowly growing list is not reallocated every time.
@@ -349,6 +386,22 @@ impl<const D: usize> SceneNeighbors<D> {
         fill(&mut self.wall_image[k], walls, wall_candidates, 0.0);
     }
 
+    /// The most pairs a list of the last build counted past [`MAX_PAIRS`] (that list
+    /// left empty); `None` where every list fits.
+    pub fn overflow(&self) -> Option<usize> {
+        let (sediment_image, wall_image) = self.image_lists();
+        [
+            &self.sediment_sediment,
+            &self.sediment_wall,
+            &self.wall_sediment,
+        ]
+        .into_iter()
+        .chain(sediment_image)
+        .chain(wall_image)
+        .filter_map(NeighborList::overflow)
+        .max()
+    }
+
     /// The image lists of the last build: one per [`Self::add_image`] since it.
     pub fn image_lists(&self) -> (&[NeighborList], &[NeighborList]) {
         (
@@ -446,6 +499,28 @@ mod tests {
                     .collect()
             })
             .collect()
+    }
+
+    #[test]
+    fn a_build_past_its_pair_limit_leaves_the_list_empty_and_says_so() {
+        let pts = random_points::<2>(400, 7);
+        let domain = (VecD::<2>::zeros(), VecD::<2>::from_element(1.0));
+        let grid = CellGrid::new(&pts, 0.1, domain);
+        let mut list = NeighborList::default();
+        list.rebuild_with_core(&pts, &grid, 0.1, true, 0.05);
+        let total = list.pair_count();
+        assert!(total > 100 && list.overflow().is_none());
+        // One pair under the count: refused, nothing listed for any particle.
+        list.rebuild_limited(&pts, &grid, 0.1, true, 0.05, total - 1);
+        assert_eq!(list.overflow(), Some(total));
+        assert_eq!(list.pair_count(), 0);
+        assert!((0..pts.len()).all(|i| list.of(i).is_empty() && list.core(i) == 0));
+        // At the count: filled as before, and the flag cleared.
+        let mut fits = NeighborList::default();
+        fits.rebuild_with_core(&pts, &grid, 0.1, true, 0.05);
+        list.rebuild_limited(&pts, &grid, 0.1, true, 0.05, total);
+        assert!(list.overflow().is_none());
+        assert_eq!(list, fits);
     }
 
     /// The mirror image of `x` across the plane x = 0.

@@ -4,55 +4,33 @@
 use super::*;
 
 /// Most bytes the per-particle, per-group wall forces ([`Simulation::wall_forces`]'s
-/// sums, one vector a sediment particle and wall group) may take: 4 GiB.
+/// sums, one vector a sediment particle and wall group) may take in any scene: 4 GiB,
+/// or [`MAX_WALL_FORCE_BYTES_PER_PARTICLE`] a sediment particle where that is more.
 pub const MAX_WALL_FORCE_BYTES: u64 = 1 << 32;
+
+/// The wall forces' bound a sediment particle, 1 KiB: about what the rest of a 3D
+/// particle's state takes, so that only a scene of hundreds of wall groups reaches it.
+pub const MAX_WALL_FORCE_BYTES_PER_PARTICLE: u64 = 1 << 10;
 
 impl<const D: usize> Simulation<D> {
     /// The per-particle wall-force buffer (a vector for each sediment particle and wall
-    /// group) refused before it is allocated where it would pass
-    /// [`MAX_WALL_FORCE_BYTES`]: a scene of many wall groups (one `add_wall` a wall
+    /// group) refused before it is allocated where it would pass its bound
+    /// ([`MAX_WALL_FORCE_BYTES`], [`MAX_WALL_FORCE_BYTES_PER_PARTICLE`]): a scene of many wall groups (one `add_wall` a wall
     /// particle, say) would otherwise stop the process on a failed allocation.
     fn check_wall_force_size(&self) -> Result<()> {
         let groups = self.motions.len().max(1) as u64;
-        let bytes = self.sediment.len() as u64 * groups * std::mem::size_of::<VecD<D>>() as u64;
-        if bytes > MAX_WALL_FORCE_BYTES {
+        let n = self.sediment.len() as u64;
+        let bytes = n * groups * std::mem::size_of::<VecD<D>>() as u64;
+        let bound = MAX_WALL_FORCE_BYTES.max(n * MAX_WALL_FORCE_BYTES_PER_PARTICLE);
+        if bytes > bound {
             return Err(SphError::InvalidInput(format!(
                 "{} sediment particles and {groups} wall groups: the wall forces kept for \
-                 each particle and group would take {:.1} GiB, more than {} GiB; add the \
-                 walls that move together as one group (one add_wall call each)",
+                 each particle and group would take {:.1} GiB, more than {:.1} GiB (the \
+                 larger of 4 GiB and 1 KiB a sediment particle); add the walls that move \
+                 together as one group (one add_wall call each)",
                 self.sediment.len(),
                 bytes as f64 / (1u64 << 30) as f64,
-                MAX_WALL_FORCE_BYTES >> 30
-            )));
-        }
-        Ok(())
-    }
-
-    /// The sediment's neighbour lists refused before they are built where a lattice at
-    /// the particle spacing would give them more than `u32::MAX` pairs (their index
-    /// type): `n` times the points of a lattice of spacing `dx` within the list radius
-    /// `2 h (1 + skin)`, `pi r^2 / dx^2` or `4/3 pi r^3 / dx^3` (1,257 a particle at
-    /// `h = 5 dx`, skin 1 in 2D; 33,510 in 3D). A packing denser than the lattice is
-    /// refused later by the start's kernel-sum check.
-    fn check_pair_count(&self) -> Result<()> {
-        let c = &self.config;
-        let r = 2.0 * c.smoothing_length * (1.0 + c.skin_fraction) / c.particle_spacing;
-        let per_particle = if D == 2 {
-            std::f64::consts::PI * r * r
-        } else {
-            4.0 / 3.0 * std::f64::consts::PI * r * r * r
-        };
-        let pairs = per_particle * self.sediment.len() as f64;
-        if pairs > u32::MAX as f64 {
-            return Err(SphError::InvalidInput(format!(
-                "{} sediment particles with smoothing_length {} m and skin {} at the \
-                 spacing {} m: about {per_particle:.0} neighbours a particle, {pairs:.3e} \
-                 listed pairs, more than the lists hold (2^32 - 1); a smaller \
-                 smoothing_length or skin, or fewer particles",
-                self.sediment.len(),
-                c.smoothing_length,
-                c.skin_fraction,
-                c.particle_spacing
+                bound as f64 / (1u64 << 30) as f64
             )));
         }
         Ok(())
@@ -73,7 +51,6 @@ impl<const D: usize> Simulation<D> {
         }
         self.dt = self.time_step()?;
         self.check_wall_force_size()?;
-        self.check_pair_count()?;
         self.wave_speed = self.max_wave_speed();
         self.domain = match self.config.domain {
             Some(d) => d,
@@ -133,7 +110,7 @@ impl<const D: usize> Simulation<D> {
         }
         let pool = self.pool();
         pool.install(|| -> Result<()> {
-            self.rebuild_neighbors();
+            self.rebuild_neighbors()?;
             let (lo, hi) = self.domain;
             if let Some(i) = (0..n)
                 .find(|&i| self.outside(&self.sediment.position[i], lo, hi))

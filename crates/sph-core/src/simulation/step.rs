@@ -71,7 +71,7 @@ impl<const D: usize> Simulation<D> {
         let pool = self.pool();
         pool.install(|| match pass {
             Pass::Neighbors => {
-                self.rebuild_neighbors();
+                self.rebuild_neighbors()?;
                 self.start_of_step_geometry();
                 Ok(())
             }
@@ -164,7 +164,7 @@ impl<const D: usize> Simulation<D> {
                     .neighbors
                     .needs_rebuild(&self.sediment.position, &self.walls.position))
         {
-            self.rebuild_neighbors();
+            self.rebuild_neighbors()?;
         }
         Ok(())
     }

@@ -76,7 +76,7 @@ impl<const D: usize> Simulation<D> {
             .any(|&i| !self.outside(&self.sediment.position[i as usize], lo, hi))
     }
 
-    pub(super) fn rebuild_neighbors(&mut self) {
+    pub(super) fn rebuild_neighbors(&mut self) -> Result<()> {
         self.mark_escaped();
         if self.config.reorder {
             self.reorder_by_cell();
@@ -140,6 +140,21 @@ impl<const D: usize> Simulation<D> {
                 .count()
         };
         self.diagnostics.inside_walls = inside;
+        match self.neighbors.overflow() {
+            None => Ok(()),
+            Some(pairs) => Err(SphError::InvalidInput(format!(
+                "the neighbour lists would hold {pairs} pairs, more than {} (their index \
+                 range): {} sediment and {} wall particles within the list radius {:.4} m \
+                 (2 h (1 + skin), h = {} m, skin {}) of each other; a smaller \
+                 smoothing_length or skin, or fewer particles",
+                crate::neighbors::MAX_PAIRS,
+                self.sediment.len(),
+                self.walls.len(),
+                self.neighbors.radius(),
+                self.config.smoothing_length,
+                self.config.skin_fraction
+            ))),
+        }
     }
 
     /// The wall particles whose lists hold sediment or its images ([`Self::active_walls`]).

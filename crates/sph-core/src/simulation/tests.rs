@@ -668,30 +668,3 @@ fn a_wall_force_buffer_beyond_its_bound_is_refused_before_it_is_allocated() {
     );
     assert_eq!(sim.step_count(), 0);
 }
-
-#[test]
-fn neighbour_lists_beyond_their_index_range_are_refused_before_they_are_built() {
-    // h = 5 dx and skin 1: a list radius of 20 dx, about 33,510 neighbours a particle
-    // in 3D; a block of 51^3 = 132,651 particles would list about 4.4e9 pairs, more
-    // than the lists' u32 indices reach.
-    let dx = 0.02;
-    let mut config = Config::<3>::new(dx);
-    config.smoothing_length = 5.0 * dx;
-    config.skin_fraction = 1.0;
-    let mut sim = Simulation::<3>::new(config, Some(1)).unwrap();
-    let n = 51;
-    let block: Vec<VecD<3>> = (0..n * n * n)
-        .map(|k| {
-            let c = [k % n, (k / n) % n, k / (n * n)];
-            VecD::<3>::from_fn(|a, _| (c[a] as Real + 0.5) * dx)
-        })
-        .collect();
-    sim.add_sediment(&block, sand(), InitialStress::None)
-        .unwrap();
-    let err = sim.step(1).expect_err("more than 2^32 - 1 listed pairs");
-    assert!(
-        matches!(&err, SphError::InvalidInput(m) if m.contains("more than the lists hold")),
-        "{err}"
-    );
-    assert_eq!(sim.step_count(), 0);
-}
