@@ -63,26 +63,22 @@ _probe_sizes: dict = {}
 MAX_SECONDS = 3600.0
 
 
-def _whole(name: str, value, minimum: int, maximum: Optional[int] = None) -> int:
-    """An integer (not a bool) in ``[minimum, maximum]``, or a :class:`ParameterError`
-    naming ``name``."""
+def _whole(name: str, value, minimum: int, maximum: int = _checks.MAX_COUNT) -> int:
+    """An integer (not a bool, nor a float with no fraction, which
+    :func:`_checks.count` alone takes) in ``[minimum, maximum]``, or a
+    :class:`ParameterError` naming ``name``."""
     import numbers
 
-    if (isinstance(value, bool) or not isinstance(value, numbers.Integral)
-            or value < minimum or (maximum is not None and value > maximum)):
-        must = (f"an integer >= {minimum}" if maximum is None
-                else f"an integer from {minimum} to {maximum}")
-        raise _checks.error(name, value, must)
-    return int(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise _checks.error(name, value, f"an integer in [{minimum}, {maximum}]")
+    return _checks.count(name, value, minimum, "a count", maximum)
 
 
 def _seconds(name: str, value, high: float = 60.0, *, zero: bool = False) -> float:
     """A time in ``(0, high]`` s (``[0, high]`` with ``zero``), or a
     :class:`ParameterError` naming ``name``."""
-    if not (_checks.is_finite(value) and (value >= 0 if zero else value > 0)
-            and value <= high):
-        raise _checks.error(name, value, f"in {'[' if zero else '('}0, {high:g}] (s)")
-    return float(value)
+    return _checks.in_range(name, value, f"in {'[' if zero else '('}0, {high:g}] (s)",
+                            lambda t: (t >= 0 if zero else t > 0) and t <= high)
 
 
 def _case(dim, particles) -> None:

@@ -191,28 +191,23 @@ def triaxial_compression(
     axial_stretch = np.exp(-d_eps)
 
     with _held_stress("confining_pressure", confining_pressure, material):
-        _triaxial_increments(material, record, be, sigma_c, axial_stretch, d_eps, increments)
+        log_j = 0.0
+        for n in range(1, increments + 1):
+
+            def trial(r: float):
+                f = np.diag([axial_stretch, r, r])
+                tau, be_new, branch = material.update_with_branch(f, be)
+                j = np.exp(log_j) * axial_stretch * r * r
+                return tau / j, be_new, branch, j
+
+            def lateral_residual(r: float) -> float:
+                return trial(r)[0][1, 1] + sigma_c
+
+            r = _solve_stretch(lateral_residual, np.exp(material.poisson_ratio * d_eps), sigma_c)
+            sigma, be, branch, j = trial(r)
+            log_j = np.log(j)
+            record.add(sigma, n * d_eps, -log_j, 0.0, branch != 0)
     return record.finish("triaxial_compression", material)
-
-
-def _triaxial_increments(material, record, be, sigma_c, axial_stretch, d_eps, increments):
-    """The increments of :func:`triaxial_compression`, recorded into ``record``."""
-    log_j = 0.0
-    for n in range(1, increments + 1):
-
-        def trial(r: float):
-            f = np.diag([axial_stretch, r, r])
-            tau, be_new, branch = material.update_with_branch(f, be)
-            j = np.exp(log_j) * axial_stretch * r * r
-            return tau / j, be_new, branch, j
-
-        def lateral_residual(r: float) -> float:
-            return trial(r)[0][1, 1] + sigma_c
-
-        r = _solve_stretch(lateral_residual, np.exp(material.poisson_ratio * d_eps), sigma_c)
-        sigma, be, branch, j = trial(r)
-        log_j = np.log(j)
-        record.add(sigma, n * d_eps, -log_j, 0.0, branch != 0)
 
 
 def simple_shear(
@@ -254,30 +249,25 @@ def simple_shear(
     record.add(sigma0, 0.0, 0.0, 0.0, False)
 
     with _held_stress("normal_stress", normal_stress, material):
-        _shear_increments(material, record, be, sigma_n, d_gamma, increments)
+        log_j = 0.0
+        log_height = 0.0
+        for n in range(1, increments + 1):
+
+            def trial(r: float):
+                f = np.array([[1.0, d_gamma, 0.0], [0.0, r, 0.0], [0.0, 0.0, 1.0]])
+                tau, be_new, branch = material.update_with_branch(f, be, plane_strain=True)
+                j = np.exp(log_j) * r
+                return tau / j, be_new, branch, j
+
+            def normal_residual(r: float) -> float:
+                return trial(r)[0][1, 1] + sigma_n
+
+            r = _solve_stretch(normal_residual, 1.0, sigma_n)
+            sigma, be, branch, j = trial(r)
+            log_j = np.log(j)
+            log_height += np.log(r)
+            record.add(sigma, -log_height, -log_j, n * d_gamma, branch != 0)
     return record.finish("simple_shear", material)
-
-
-def _shear_increments(material, record, be, sigma_n, d_gamma, increments):
-    """The increments of :func:`simple_shear`, recorded into ``record``."""
-    log_j = 0.0
-    log_height = 0.0
-    for n in range(1, increments + 1):
-
-        def trial(r: float):
-            f = np.array([[1.0, d_gamma, 0.0], [0.0, r, 0.0], [0.0, 0.0, 1.0]])
-            tau, be_new, branch = material.update_with_branch(f, be, plane_strain=True)
-            j = np.exp(log_j) * r
-            return tau / j, be_new, branch, j
-
-        def normal_residual(r: float) -> float:
-            return trial(r)[0][1, 1] + sigma_n
-
-        r = _solve_stretch(normal_residual, 1.0, sigma_n)
-        sigma, be, branch, j = trial(r)
-        log_j = np.log(j)
-        log_height += np.log(r)
-        record.add(sigma, -log_height, -log_j, n * d_gamma, branch != 0)
 
 
 class _Recorder:

@@ -121,9 +121,10 @@ def block(lower: Sequence[float], upper: Sequence[float], dx: float, *,
         raise ParameterError("`lower` and `upper` must be corners with upper > lower")
     count = float(np.prod(np.round((upper - lower) / dx)))
     if count > MAX_LATTICE_POINTS:
-        raise LatticeTooLargeError(f"invalid parameter `{name}` = {dx}: the box from "
-                             f"{lower.tolist()} to {upper.tolist()} m would hold {count:.3g} "
-                             f"lattice points, more than {MAX_LATTICE_POINTS:.0e}", count, dx)
+        raise LatticeTooLargeError(
+            f"invalid parameter `{name}` = {dx}: the box from {lower.tolist()} to "
+            f"{upper.tolist()} m would hold {count:.3g} lattice points, more than "
+            f"{MAX_LATTICE_POINTS:.0e}", count, dx)
     axes = [_axis(a, b, dx) for a, b in zip(lower, upper)]
     grid = np.meshgrid(*axes, indexing="ij")
     return np.stack([g.ravel() for g in grid], axis=1)
@@ -248,8 +249,7 @@ def floor(x_min: float, x_max: float, dx: float, layers: int, *, top: float = 0.
 
 def _aspects(aspect) -> np.ndarray:
     """The aspect ratio(s) of a reference law, finite and > 0."""
-    _checks.real_array("aspect", aspect, objects=True)  # the type, named
-    a = np.asarray(aspect, dtype=float)
+    a = _checks.real_array("aspect", aspect, objects=True).reshape(np.shape(aspect))
     if not (np.all(np.isfinite(a)) and np.all(a > 0)):
         raise _checks.error("aspect", aspect, "finite and > 0 (a number or an array)")
     return a
