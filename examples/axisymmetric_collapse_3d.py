@@ -27,7 +27,8 @@ def main(argv=None):
     parser.add_argument("--until", type=float, default=None, help="end time (s)")
     parser.add_argument("--store-kernel-gradients", action="store_true",
                         help="store each pair's kernel-gradient factor for the step (about "
-                        "1.1 KiB a particle more, a step about 1.1x faster, the same result)")
+                        "1.1 KiB a particle more, the same result; a step about 1.1x faster "
+                        "on AVX2-only processors, slower on AVX-512 ones)")
     args = parser.parse_args(argv)
     options = {"store_kernel_gradients": True} if args.store_kernel_gradients else {}
     try:

@@ -52,6 +52,52 @@ def test_bench_times_the_3d_cases_with_stored_kernel_gradients_on_request(tmp_pa
         assert [(r["dim"], r["stored_kernel_gradients"]) for r in rows] == [(2, True), (3, flag)]
 
 
+def test_seed_case_spacing_gives_the_seeds_particle_count():
+    """The seed's largest case had 177,484 particles whole (Table 2); the lattice at
+    :data:`benchmark.SEED_CASE_SPACING` holds 177,316 (0.1% fewer), a quarter of them
+    between the mirror planes."""
+    from granusph import scenes
+
+    dx = benchmark.SEED_CASE_SPACING
+    whole = scenes.cylinder((0.0, 0.0), 0.2, 4.0 * 0.2, dx)
+    assert len(whole) == 177_316
+    assert np.count_nonzero((whole[:, 0] > 0) & (whole[:, 1] > 0)) == 44_329
+
+
+def test_seed_case_steps_the_a4_cylinder_in_pieces_and_projects_the_seeds_steps():
+    """Coarse (dx = 0.04 m), a few steps: the pieces add up to the steps, the rate is the
+    particle-steps over the stepping time, and the projection is the seed's 50,000
+    steps at that rate, compared with the form's target."""
+    r = benchmark.seed_case("quarter", steps=25, chunks=3, threads=1, particle_spacing=0.04)
+    w = benchmark.seed_case("whole", steps=5, chunks=1, threads=1, particle_spacing=0.04)
+    assert [p["steps"] for p in r["pieces"]] == [8, 8, 9]
+    assert r["wall_time_s"] == pytest.approx(sum(p["wall_time_s"] for p in r["pieces"]))
+    assert r["particle_steps_per_s"] == pytest.approx(
+        r["particles"] * 25 / r["wall_time_s"])
+    assert r["projected_s"] == pytest.approx(
+        r["particles"] * benchmark.SEED_CASE_STEPS / r["particle_steps_per_s"])
+    assert r["meets_target"] == (r["projected_s"] <= 900.0)
+    assert (r["target_s"], w["target_s"]) == (900.0, 3600.0)
+    assert r["time_s"] == pytest.approx(25 * r["pieces"][0]["time_s"] / 8)
+    # The lattice lies half a spacing off the mirror planes: the quarter is a quarter.
+    assert w["particles"] == 4 * r["particles"]
+    # After a few steps the runout is still the lattice's edge, within a spacing of r0.
+    assert 0.75 < r["runout"] < 1.15 and 0.75 < w["runout"] < 1.15
+    assert (r["projected"], r["stored_kernel_gradients"]) == (True, False)
+    assert r["aspect"] == pytest.approx(4.0, abs=0.04 / 0.2)
+    assert len(r["compute_probe"]) == 2 and min(r["compute_probe"]) > 0
+
+
+def test_bench_seed_case_writes_its_row(tmp_path, capsys):
+    out = tmp_path / "seed.json"
+    benchmark.main(["--seed-case", "quarter", "--seed-steps", "4", "--threads", "1",
+                    "--output", str(out)])
+    r = json.loads(out.read_text())["seed_case"]
+    assert (r["form"], r["steps"], r["threads"], r["particles"]) == ("quarter", 4, 1, 44_329)
+    assert [p["steps"] for p in r["pieces"]] == [1, 1, 1, 1]
+    assert "projected from 4 steps" in capsys.readouterr().out
+
+
 def test_scaling_case_steps_both_copies_alike_and_summarises_its_rounds():
     r = benchmark.scaling_case(2, 200, rounds=3, seconds=0.02, probe_seconds=0.01,
                                probe_megabytes=8)

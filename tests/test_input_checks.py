@@ -326,6 +326,12 @@ def test_python_dash_m_granusph_runs_the_command_line():
     (["granusph.benchmark", "--flatness-rounds", "-2"], "argument --flatness-rounds"),
     (["granusph.benchmark", "--case", "7", "100", "1"], "dimension 7"),
     (["granusph.benchmark", "--case", "2", "-5", "1"], "particle count"),
+    (["granusph", "bench", "--seed-case", "half"], "argument --seed-case"),
+    (["granusph", "bench", "--seed-case", "quarter", "--seed-steps", "0"],
+     "argument --seed-steps"),
+    (["granusph.benchmark", "--seed-case", "whole", "--case", "2", "100", "1"],
+     "not with --case"),
+    (["granusph", "bench", "--seed-steps", "100"], "granusph bench: error: argument --seed-steps"),
 ])
 def test_command_line_refuses_bad_arguments_before_any_work(args, text):
     done = run_module(*args)
@@ -884,6 +890,17 @@ def test_clusters_refuse_non_finite_positions():
     (lambda b: b.flatness_case(2, 100), "sizes"),
     (lambda b: b.compute_ceiling(True), "threads"),
     (lambda b: b.memory_ceiling(8, megabytes=4096), "megabytes"),
+    # Each with a coarse spacing and one step: a check that came after the build would
+    # fail these quickly, not run the seed's case.
+    (lambda b: b.seed_case("half", steps=1, particle_spacing=0.04), "form"),
+    (lambda b: b.seed_case(["quarter"], steps=1, particle_spacing=0.04), "form"),
+    (lambda b: b.seed_case(steps=0, particle_spacing=0.04), "steps"),
+    (lambda b: b.seed_case(steps=10, chunks=11, particle_spacing=0.04), "chunks"),
+    (lambda b: b.seed_case(steps=1, threads=True, particle_spacing=0.04), "threads"),
+    (lambda b: b.seed_case(steps=1, particle_spacing=0.001), "particle_spacing"),
+    (lambda b: b.seed_case(steps=1, particle_spacing=0.04, store_kernel_gradients=2),
+     "store_kernel_gradients"),
+    (lambda b: b.seed_case(steps=1, particle_spacing=0.04, echo="yes"), "echo"),
 ])
 def test_benchmark_functions_name_bad_arguments_before_building(call, name):
     from granusph import benchmark

@@ -17,6 +17,10 @@ Run: ``granusph bench`` or ``python3 benchmarks/throughput.py [--quick]``. Print
 tables and writes them as JSON (``{"throughput": [...], "scaling": [...], "flatness":
 [...], "accuracy": [...]}``). Timings are medians of repeated runs; the machine's other
 load shows in them, so compare ratios measured in one run.
+
+``--seed-case quarter`` (or ``whole``) instead times the seed's largest case over its
+50,000 steps against the issue's targets (:func:`seed_case`), written as
+``{"seed_case": {...}}`` to ``granusph-seed-case.json``.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from typing import Optional
 from . import _checks
 
 __all__ = ["measure_case", "compute_ceiling", "memory_ceiling", "scaling_case",
-           "flatness_case", "accuracy_case", "main"]
+           "flatness_case", "accuracy_case", "seed_case", "main"]
 
 #: Particle spacings (m) of the speed-against-error table (d0 = 0.2 m: 5 to 40 spacings).
 ACCURACY_SPACINGS = (0.04, 0.02, 0.01, 0.005)
@@ -61,6 +65,15 @@ _probe_sizes: dict = {}
 
 #: The longest wall time of one timed repeat (s).
 MAX_SECONDS = 3600.0
+
+#: The seed's largest case (Table 2, cases 7 and 8): the a = 4 cylinder of radius 0.2 m
+#: with 177,484 particles whole. At this spacing (m) the lattice of
+#: :func:`granusph.scenes.axisymmetric_collapse` holds 177,316 sediment particles whole
+#: (0.1% fewer) and 44,329 as a quarter; the cases.md spacing, 0.01 m, gives 101,120.
+SEED_CASE_SPACING = 0.00829
+#: The seed case's step count, and the issue's wall-time targets for it (s).
+SEED_CASE_STEPS = 50_000
+SEED_CASE_TARGET_S = {"whole": 3600.0, "quarter": 900.0}
 
 
 def _whole(name: str, value, minimum: int, maximum: int = _checks.MAX_COUNT) -> int:
@@ -410,6 +423,90 @@ def accuracy_case(particle_spacing: float, *, aspect: float = 2.0,
     return {k: r[k] for k in keys}
 
 
+def seed_case(form: str = "quarter", *, steps: int = SEED_CASE_STEPS, threads: int = 2,
+              chunks: Optional[int] = None, particle_spacing: float = SEED_CASE_SPACING,
+              store_kernel_gradients: bool = False, echo: bool = False) -> dict:
+    """Times the seed's largest case directly: the a = 4 cylinder (phi = 37 deg, the
+    compression cone, the geostatic start) with as many particles as the seed's
+    (:data:`SEED_CASE_SPACING`), ``form`` ``"whole"`` or ``"quarter"`` (between two
+    mirror planes), stepped ``steps`` times (the seed's 50,000 by default) in
+    ``chunks`` equal pieces (default ``min(10, steps)``), without stopping at rest: at
+    this code's time step (Eq. 22, alpha = 0.2) 50,000 steps are 1.24 s, and the column
+    comes to rest after about 0.75 s, so the last two fifths time a deposit at rest.
+
+    Returns the particle and wall counts, the cylinder's aspect as built (whole
+    spacings high), the set-up and stepping wall times (s), each piece's
+    particle-steps/s (the flow's cost changes as the column spreads over the floor),
+    the mean rate, ``projected_s``: the wall time of :data:`SEED_CASE_STEPS` steps at
+    the mean rate (the measured time where ``steps`` is that, and ``projected`` false),
+    its target (:data:`SEED_CASE_TARGET_S`), the runout ``r/r0`` at the end, and the
+    compute probe (:func:`compute_ceiling`) before and after, which says how much of
+    ``threads`` cores the machine gave. The first piece includes the first step's
+    one-off costs (the pool's start, the lists' allocation), so a projection from few
+    steps reads high; with fewer steps it also assumes the later flow costs what the
+    measured start did. ``echo`` prints each piece as it ends."""
+    from . import measure, scenes
+
+    if not isinstance(form, str) or form not in SEED_CASE_TARGET_S:
+        raise _checks.error("form", form, "'whole' or 'quarter'")
+    steps = _whole("steps", steps, 1, 10**7)
+    _whole("threads", threads, 1, 1024)
+    chunks = min(10, steps) if chunks is None else _whole("chunks", chunks, 1, steps)
+    dx = _checks.in_range("particle_spacing", particle_spacing, "in [0.004, 0.2] (m)",
+                          lambda d: 0.004 <= d <= 0.2)
+    stored = _checks.flag("store_kernel_gradients", store_kernel_gradients)
+    echo = _checks.flag("echo", echo)
+    probe_before = compute_ceiling(threads)
+    t0 = time.perf_counter()
+    sim = scenes.axisymmetric_collapse(aspect=4.0, friction_angle=37.0, particle_spacing=dx,
+                                       quarter=form == "quarter", threads=threads,
+                                       store_kernel_gradients=stored)
+    setup = time.perf_counter() - t0
+    n = int(sim.n_sediment)
+    pieces, stepping = [], 0.0
+    for k in range(chunks):
+        m = steps * (k + 1) // chunks - steps * k // chunks
+        t0 = time.perf_counter()
+        # Stepped a hundred steps a call, so that an interrupt lands within seconds.
+        for done in range(0, m, 100):
+            sim.step(min(100, m - done))
+        dt = time.perf_counter() - t0
+        stepping += dt
+        pieces.append(dict(steps=m, time_s=float(sim.time), wall_time_s=dt,
+                           particle_steps_per_s=n * m / dt))
+        if echo:
+            print(f"  steps to {int(sim.step_count):>6}, t = {sim.time:.3f} s: "
+                  f"{n * m / dt:.3e} particle-steps/s", flush=True)
+    rate = n * steps / stepping
+    projected = n * SEED_CASE_STEPS / rate
+    target = SEED_CASE_TARGET_S[form]
+    return dict(form=form, particle_spacing=dx, aspect=float(sim.scene["aspect"]),
+                particles=n, walls=int(sim.n_walls), threads=int(sim.threads),
+                stored_kernel_gradients=stored, steps=steps, time_s=float(sim.time),
+                setup_s=setup, wall_time_s=stepping, particle_steps_per_s=rate,
+                pieces=pieces, projected_s=projected, projected=steps != SEED_CASE_STEPS,
+                target_s=target, meets_target=projected <= target,
+                runout=measure.radial_runout(sim) / sim.scene["r0"],
+                compute_probe=(probe_before, compute_ceiling(threads)))
+
+
+def _seed_case_table(form: str, steps: int, threads: int, stored: bool) -> dict:
+    print(f"the seed's largest case (a = 4, {form}), {steps} steps on {threads} threads:",
+          flush=True)
+    r = seed_case(form, steps=steps, threads=threads, store_kernel_gradients=stored,
+                  echo=True)
+    rates = [p["particle_steps_per_s"] for p in r["pieces"]]
+    how = f"projected from {steps} steps" if r["projected"] else "measured"
+    print(f"{r['particles']} particles, {r['walls']} wall particles: {r['wall_time_s']:.1f} s "
+          f"stepping ({r['setup_s']:.1f} s set-up), {r['particle_steps_per_s']:.3e} "
+          f"particle-steps/s (pieces {min(rates):.3e} to {max(rates):.3e}); compute probe "
+          f"{r['compute_probe'][0]:.2f} before, {r['compute_probe'][1]:.2f} after")
+    print(f"{SEED_CASE_STEPS} steps: {r['projected_s'] / 60:.1f} min ({how}); target "
+          f"{r['target_s'] / 60:.0f} min: {'met' if r['meets_target'] else 'not met'}; "
+          f"runout {r['runout']:.3f} r0 at t = {r['time_s']:.3f} s")
+    return r
+
+
 def _accuracy_table(spacings, threads) -> list:
     print(f"\n{'a':>3} {'dx (m)':>7} {'particles':>9} {'steps':>7} {'wall (s)':>9} "
           f"{'p-steps/s':>10} {'runout/d0':>9} {'error':>7} {'height/d0':>9} {'error':>7} "
@@ -437,7 +534,9 @@ def main(argv=None, prog=None) -> list:
     parser.add_argument("--quick", action="store_true", help="small sizes only")
     parser.add_argument("--threads", type=int, nargs="*", default=[1, 2])
     parser.add_argument("--seconds", type=float, default=1.0, help="wall time per repeat")
-    parser.add_argument("--output", default="granusph-bench.json")
+    parser.add_argument("--output", default=None,
+                        help="JSON output (default granusph-bench.json; "
+                        "granusph-seed-case.json with --seed-case)")
     parser.add_argument("--no-accuracy", action="store_true",
                         help="skip the speed-against-error table")
     parser.add_argument("--sizes", type=int, nargs="+", metavar="N",
@@ -454,6 +553,15 @@ def main(argv=None, prog=None) -> list:
                         help="3D cases with Simulation(store_kernel_gradients=True): about "
                         "1.1 KiB a particle more, for a step 1.1x faster on AVX2-only "
                         "processors and slower on AVX-512 ones (2D always stores them)")
+    parser.add_argument("--seed-case", choices=sorted(SEED_CASE_TARGET_S),
+                        help="only time the seed's largest case (a = 4, about 177,000 "
+                        "particles whole) whole or as a quarter, against its target "
+                        "(an hour, 15 minutes); on the largest of --threads, written to "
+                        "--output as {\"seed_case\": {...}}; the tables' options do not "
+                        "apply, --store-kernel-gradients does")
+    parser.add_argument("--seed-steps", type=int, default=None, metavar="S",
+                        help=f"steps of --seed-case (default {SEED_CASE_STEPS}, the "
+                        "seed's; fewer project the rest from them)")
     parser.add_argument("--case", nargs=3, type=int, metavar=("DIM", "N", "THREADS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -481,7 +589,16 @@ def main(argv=None, prog=None) -> list:
             parser.error(f"argument --case: dimension {dim} must be 2 or 3")
         if n < 1:
             parser.error(f"argument --case: {n} is not a particle count, must be >= 1")
-    else:
+    if args.seed_steps is not None and not args.seed_case:
+        parser.error("argument --seed-steps: only with --seed-case")
+    if args.seed_steps is not None and not 1 <= args.seed_steps <= 10**7:
+        parser.error(f"argument --seed-steps: {args.seed_steps} is not a step count, must be "
+                     "in [1, 10000000]")
+    if args.seed_case and args.case:
+        parser.error("argument --seed-case: not with --case")
+    if args.output is None:
+        args.output = "granusph-seed-case.json" if args.seed_case else "granusph-bench.json"
+    if not args.case:
         if not args.output.strip():
             parser.error("argument --output: must name a file")
         folder = os.path.dirname(os.path.abspath(args.output))
@@ -494,6 +611,13 @@ def main(argv=None, prog=None) -> list:
         if os.path.exists(args.output) and not os.access(args.output, os.W_OK):
             parser.error(f"argument --output: cannot write {args.output!r} (the file is not "
                          "writable)")
+    if args.seed_case:
+        r = _seed_case_table(args.seed_case, args.seed_steps or SEED_CASE_STEPS,
+                             max(args.threads), args.store_kernel_gradients)
+        with open(args.output, "w") as f:
+            json.dump(dict(seed_case=r), f, indent=1)
+        print(f"wrote {args.output}")
+        return [r]
     if args.case:
         dim, n, threads = args.case
         print(json.dumps(measure_case(dim, n, threads, seconds=args.seconds,

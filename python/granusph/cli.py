@@ -27,14 +27,18 @@ def _validate(args) -> int:
 def _bench(args) -> int:
     from . import benchmark
 
-    benchmark.main(["--output", args.output, "--scaling-rounds", str(args.scaling_rounds),
+    benchmark.main((["--output", args.output] if args.output is not None else [])
+                   + ["--scaling-rounds", str(args.scaling_rounds),
                     "--flatness-rounds", str(args.flatness_rounds),
                     "--seconds", str(args.seconds)]
                    + (["--sizes", *map(str, args.sizes)] if args.sizes else [])
                    + (["--quick"] if args.quick else [])
                    + (["--no-accuracy"] if args.no_accuracy else [])
                    + (["--store-kernel-gradients"] if args.store_kernel_gradients else [])
-                   + (["--threads", *map(str, args.threads)] if args.threads else []),
+                   + (["--threads", *map(str, args.threads)] if args.threads else [])
+                   + (["--seed-case", args.seed_case] if args.seed_case else [])
+                   + (["--seed-steps", str(args.seed_steps)]
+                      if args.seed_steps is not None else []),
                    prog="granusph bench")
     return 0
 
@@ -62,7 +66,8 @@ def main(argv=None) -> int:
     v.set_defaults(func=_validate)
     b = sub.add_parser("bench", help="throughput table (particle-steps/s against size), "
                        "scaling table (two threads against one) and speed-against-error "
-                       "table (the 2D a = 2 column at several spacings)")
+                       "table (the 2D a = 2 column at several spacings); or, with "
+                       "--seed-case, the seed's largest case timed against its target")
     b.add_argument("--quick", action="store_true", help="small sizes and coarse spacings only")
     b.add_argument("--no-accuracy", action="store_true",
                    help="skip the speed-against-error table")
@@ -77,14 +82,26 @@ def main(argv=None) -> int:
     b.add_argument("--store-kernel-gradients", action="store_true",
                    help="time the 3D cases with Simulation(store_kernel_gradients=True), "
                    "which costs about 1.1 KiB a particle more")
-    b.add_argument("--output", default="granusph-bench.json", help="JSON output file")
+    b.add_argument("--output", default=None,
+                   help="JSON output file (default granusph-bench.json; "
+                   "granusph-seed-case.json with --seed-case)")
     b.add_argument("--seconds", type=float, default=1.0,
                    help="wall time of each timed repeat (s; default 1)")
     b.add_argument("--sizes", type=int, nargs="+", metavar="N",
                    help="only these of the table's particle counts (1000, 10000, ...)")
     b.set_defaults(func=_bench)
     b.add_argument("--threads", type=int, nargs="+", default=None, metavar="T",
-                   help="thread counts of the throughput table (default 1 2)")
+                   help="thread counts of the throughput table (default 1 2; --seed-case "
+                   "runs on the largest)")
+    b.add_argument("--seed-case", choices=("quarter", "whole"),
+                   help="instead of the tables, time the seed's largest case (a = 4, about "
+                   "177,000 particles whole, 50,000 steps) whole or as a quarter against "
+                   "its target (an hour; 15 minutes as a quarter), on the largest of "
+                   "--threads (the tables' options do not apply; --store-kernel-gradients "
+                   "does)")
+    b.add_argument("--seed-steps", type=int, default=None, metavar="S",
+                   help="steps of --seed-case (default 50000, the seed's; fewer project the "
+                   "rest from them)")
     args = parser.parse_args(argv)
     threads = args.threads if isinstance(args.threads, list) else [args.threads]
     for t in (t for t in threads if t is not None):
