@@ -529,6 +529,21 @@ def _sizes(quick: bool):
     return [(2, n) for n in two] + [(3, n) for n in three]
 
 
+def add_seed_case_arguments(parser) -> None:
+    """The command line's ``--seed-case`` and ``--seed-steps`` (here and in ``granusph
+    bench``)."""
+    parser.add_argument("--seed-case", choices=sorted(SEED_CASE_TARGET_S),
+                        help="instead of the tables, time the seed's largest case (a = 4, "
+                        "about 177,000 particles whole, 50,000 steps) whole or as a quarter "
+                        "against its target (an hour; 15 minutes as a quarter), on the "
+                        "largest of --threads, written to --output as {\"seed_case\": "
+                        "{...}}; the tables' options do not apply, --store-kernel-gradients "
+                        "does")
+    parser.add_argument("--seed-steps", type=int, default=None, metavar="S",
+                        help=f"steps of --seed-case (default {SEED_CASE_STEPS}, the "
+                        "seed's; fewer project the rest from them)")
+
+
 def main(argv=None, prog=None) -> list:
     parser = argparse.ArgumentParser(prog=prog, description="granusph throughput benchmark")
     parser.add_argument("--quick", action="store_true", help="small sizes only")
@@ -553,15 +568,7 @@ def main(argv=None, prog=None) -> list:
                         help="3D cases with Simulation(store_kernel_gradients=True): about "
                         "1.1 KiB a particle more, for a step 1.1x faster on AVX2-only "
                         "processors and slower on AVX-512 ones (2D always stores them)")
-    parser.add_argument("--seed-case", choices=sorted(SEED_CASE_TARGET_S),
-                        help="only time the seed's largest case (a = 4, about 177,000 "
-                        "particles whole) whole or as a quarter, against its target "
-                        "(an hour, 15 minutes); on the largest of --threads, written to "
-                        "--output as {\"seed_case\": {...}}; the tables' options do not "
-                        "apply, --store-kernel-gradients does")
-    parser.add_argument("--seed-steps", type=int, default=None, metavar="S",
-                        help=f"steps of --seed-case (default {SEED_CASE_STEPS}, the "
-                        "seed's; fewer project the rest from them)")
+    add_seed_case_arguments(parser)
     parser.add_argument("--case", nargs=3, type=int, metavar=("DIM", "N", "THREADS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args(argv)

@@ -93,15 +93,9 @@ def main(argv=None) -> int:
     b.add_argument("--threads", type=int, nargs="+", default=None, metavar="T",
                    help="thread counts of the throughput table (default 1 2; --seed-case "
                    "runs on the largest)")
-    b.add_argument("--seed-case", choices=("quarter", "whole"),
-                   help="instead of the tables, time the seed's largest case (a = 4, about "
-                   "177,000 particles whole, 50,000 steps) whole or as a quarter against "
-                   "its target (an hour; 15 minutes as a quarter), on the largest of "
-                   "--threads (the tables' options do not apply; --store-kernel-gradients "
-                   "does)")
-    b.add_argument("--seed-steps", type=int, default=None, metavar="S",
-                   help="steps of --seed-case (default 50000, the seed's; fewer project the "
-                   "rest from them)")
+    from .benchmark import add_seed_case_arguments
+
+    add_seed_case_arguments(b)
     args = parser.parse_args(argv)
     threads = args.threads if isinstance(args.threads, list) else [args.threads]
     for t in (t for t in threads if t is not None):
