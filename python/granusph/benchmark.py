@@ -73,6 +73,8 @@ MAX_SECONDS = 3600.0
 SEED_CASE_SPACING = 0.00829
 #: The seed case's step count, and the issue's wall-time targets for it (s).
 SEED_CASE_STEPS = 50_000
+#: The most steps :func:`seed_case` takes.
+MAX_SEED_CASE_STEPS = 10**7
 SEED_CASE_TARGET_S = {"whole": 3600.0, "quarter": 900.0}
 
 
@@ -431,8 +433,9 @@ def seed_case(form: str = "quarter", *, steps: int = SEED_CASE_STEPS, threads: i
     (:data:`SEED_CASE_SPACING`), ``form`` ``"whole"`` or ``"quarter"`` (between two
     mirror planes), stepped ``steps`` times (the seed's 50,000 by default) in
     ``chunks`` equal pieces (default ``min(10, steps)``), without stopping at rest: at
-    this code's time step (Eq. 22, alpha = 0.2) 50,000 steps are 1.24 s, and the column
-    comes to rest after about 0.75 s, so the last two fifths time a deposit at rest.
+    the seed's spacing and this code's time step (Eq. 22, alpha = 0.2) 50,000 steps are
+    1.24 s, and the column comes to rest after about 0.75 s, so the last two fifths time
+    a deposit at rest.
 
     Returns the particle and wall counts, the cylinder's aspect as built (whole
     spacings high), the set-up and stepping wall times (s), each piece's
@@ -449,7 +452,7 @@ def seed_case(form: str = "quarter", *, steps: int = SEED_CASE_STEPS, threads: i
 
     if not isinstance(form, str) or form not in SEED_CASE_TARGET_S:
         raise _checks.error("form", form, "'whole' or 'quarter'")
-    steps = _whole("steps", steps, 1, 10**7)
+    steps = _whole("steps", steps, 1, MAX_SEED_CASE_STEPS)
     _whole("threads", threads, 1, 1024)
     chunks = min(10, steps) if chunks is None else _whole("chunks", chunks, 1, steps)
     dx = _checks.in_range("particle_spacing", particle_spacing, "in [0.004, 0.2] (m)",
@@ -598,9 +601,9 @@ def main(argv=None, prog=None) -> list:
             parser.error(f"argument --case: {n} is not a particle count, must be >= 1")
     if args.seed_steps is not None and not args.seed_case:
         parser.error("argument --seed-steps: only with --seed-case")
-    if args.seed_steps is not None and not 1 <= args.seed_steps <= 10**7:
+    if args.seed_steps is not None and not 1 <= args.seed_steps <= MAX_SEED_CASE_STEPS:
         parser.error(f"argument --seed-steps: {args.seed_steps} is not a step count, must be "
-                     "in [1, 10000000]")
+                     f"in [1, {MAX_SEED_CASE_STEPS}]")
     if args.seed_case and args.case:
         parser.error("argument --seed-case: not with --case")
     if args.output is None:
