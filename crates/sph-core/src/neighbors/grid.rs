@@ -200,6 +200,51 @@ impl<const D: usize> CellGrid<D> {
         &self.sorted[..self.count]
     }
 
+    /// The point indices with the cells taken column by column: the block cut into
+    /// columns of `tile` cells along every axis but the last (x and y in 3D, x in 2D),
+    /// the columns in row-major order, and each column's cells in row-major order
+    /// (the last axis slowest), so that a pass over the points in this order keeps
+    /// the last few layers of one column in cache rather than the last few layers of
+    /// the whole block. Within a cell, ascending index, as in [`Self::order`]; `tile`
+    /// 0 gives [`Self::order`]. Written into `out`.
+    pub fn order_in_columns(&self, tile: usize, out: &mut Vec<u32>) {
+        out.clear();
+        let dims = self.block_dims;
+        if tile == 0 || dims[..D - 1].iter().all(|&n| n <= tile) {
+            out.extend_from_slice(self.order());
+            return;
+        }
+        let columns: [usize; D] =
+            std::array::from_fn(|d| if d + 1 < D { dims[d].div_ceil(tile) } else { 1 });
+        let total: usize = columns.iter().product();
+        for column in 0..total {
+            // The column's first cell and extent along each axis but the last.
+            let mut k = column;
+            let mut lo = [0usize; D];
+            let mut hi = dims;
+            for d in 0..D - 1 {
+                lo[d] = (k % columns[d]) * tile;
+                hi[d] = (lo[d] + tile).min(dims[d]);
+                k /= columns[d];
+            }
+            // Its rows of cells along x, the other axes in row-major order.
+            let rows: usize = (1..D).map(|d| hi[d] - lo[d]).product();
+            for r in 0..rows {
+                let mut k = r;
+                let mut row = 0;
+                let mut stride = dims[0];
+                for d in 1..D {
+                    let c = lo[d] + k % (hi[d] - lo[d]);
+                    k /= hi[d] - lo[d];
+                    row += c * stride;
+                    stride *= dims[d];
+                }
+                let (a, b) = (self.cell_start[row + lo[0]], self.cell_start[row + hi[0]]);
+                out.extend_from_slice(&self.sorted[a as usize..b as usize]);
+            }
+        }
+    }
+
     /// The point indices in cell order and the points' coordinates in that order, one
     /// array a coordinate, each followed by [`PAD`] entries (zeros and NaNs) that
     /// belong to no point; the coordinates are empty unless the grid was built by
@@ -297,5 +342,89 @@ impl<const D: usize> CellGrid<D> {
                 d += 1;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points scattered over a box of `n` cells of side 1 along each axis, by a small
+    /// deterministic generator.
+    fn scattered<const D: usize>(count: usize, n: [usize; D]) -> Vec<VecD<D>> {
+        let mut s = 0x9e37_79b9_7f4a_7c15_u64;
+        (0..count)
+            .map(|_| {
+                VecD::<D>::from_fn(|d, _| {
+                    s = s
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    (s >> 11) as Real / (1u64 << 53) as Real * n[d] as Real
+                })
+            })
+            .collect()
+    }
+
+    fn grid<const D: usize>(points: &[VecD<D>], n: [usize; D]) -> CellGrid<D> {
+        let hi = VecD::<D>::from_fn(|d, _| n[d] as Real);
+        let mut g = CellGrid::default();
+        g.rebuild_order(points, 2.0, 2, (VecD::<D>::zeros(), hi));
+        g
+    }
+
+    /// The column order holds every point once, each cell's points together and in
+    /// ascending index, the columns of `tile` cells in row-major order, and in each
+    /// column the cells in row-major order (the last axis slowest).
+    fn check_columns<const D: usize>(n: [usize; D], tile: usize) {
+        let points = scattered::<D>(40 * n.iter().product::<usize>() / 10, n);
+        let g = grid(&points, n);
+        assert_eq!(g.block_dims, n, "the points fill the box");
+        let mut out = Vec::new();
+        g.order_in_columns(tile, &mut out);
+        let mut seen = out.clone();
+        seen.sort_unstable();
+        assert!(
+            seen.iter().copied().eq(0..points.len() as u32),
+            "not a permutation"
+        );
+        // The sort key the order must follow: column (row-major), then the cell's
+        // coordinates with the last axis slowest, then the index.
+        let key = |i: u32| {
+            let c = g.cell_coords(&points[i as usize]);
+            let mut column = 0;
+            for d in (0..D - 1).rev() {
+                column = column * n[d].div_ceil(tile) + c[d] / tile;
+            }
+            let mut cell = 0;
+            for d in (0..D).rev() {
+                cell = cell * n[d] + c[d];
+            }
+            (column, c[D - 1], cell, i)
+        };
+        for w in out.windows(2) {
+            assert!(
+                key(w[0]) < key(w[1]),
+                "{:?} before {:?}",
+                key(w[0]),
+                key(w[1])
+            );
+        }
+        // With no columns, or a single one, the order is the grid's.
+        g.order_in_columns(0, &mut out);
+        assert_eq!(out, g.order());
+        g.order_in_columns(*n.iter().max().unwrap(), &mut out);
+        assert_eq!(out, g.order());
+    }
+
+    #[test]
+    fn column_order_takes_the_cells_column_by_column_3d() {
+        // 13 x 9 cells across cut into columns of 4: partial columns along both axes.
+        check_columns::<3>([13, 9, 6], 4);
+        check_columns::<3>([5, 16, 3], 4);
+    }
+
+    #[test]
+    fn column_order_takes_the_cells_column_by_column_2d() {
+        check_columns::<2>([23, 7], 5);
     }
 }

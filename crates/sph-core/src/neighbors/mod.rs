@@ -44,6 +44,17 @@ pub const MAX_PAIRS: usize = u32::MAX as usize;
 /// enough to balance two or more threads.
 const BUILD_CHUNK: usize = 256;
 
+/// The width, in cells along x and y, of the columns in which 3D sediment is stored
+/// ([`SceneNeighbors::cell_order`]). A pass over particles stored row-major through a
+/// whole 3D block keeps five layers of cells of the whole cross-section in use (the
+/// neighbours' reach), 1.7 MB of a momentum pass's data at 1e5 particles, beyond a
+/// core's second-level cache; in columns of 16 cells it is five layers of a 20 x 20
+/// cell patch, about 0.8 MB. Measured on the Zen 5 machine (docs/performance-log.md):
+/// the 3D step 1.15x faster at 1e5 particles and 1.20x at 5e5, within 2% on the
+/// quarter cylinders of 1e3 to 5e4; 16 cells 1.01x to 1.05x faster than 8. 2D stays row-major: its five rows fit
+/// the cache, and columns of 8 cells made it slower (0.90x at 1e6).
+pub const STORAGE_COLUMN_CELLS: usize = 16;
+
 /// Cells of half the search radius: 5^D cells are searched, covering 2.5^D radius^D
 /// instead of 3^D (in 3D, 43% fewer candidates than cells of the full radius).
 const GRID_REACH: usize = 2;
@@ -296,6 +307,8 @@ pub struct SceneNeighbors<const D: usize> {
     sediment_grid: CellGrid<D>,
     wall_grid: CellGrid<D>,
     scratch_grid: CellGrid<D>,
+    /// [`Self::cell_order`]'s buffer.
+    column_order: Vec<u32>,
     /// The image points of one image's candidates (scratch of [`Self::add_image`]).
     subset: Vec<VecD<D>>,
     /// Number of images whose lists the last build filled ([`Self::add_image`]).
@@ -411,8 +424,10 @@ impl<const D: usize> SceneNeighbors<D> {
     }
 
     /// The indices of `points` in the cell order of the grid a search within `radius`
-    /// uses (cells in row-major order, ascending index within a cell): the order that
-    /// keeps neighbours close in memory. The grid is this object's scratch grid.
+    /// uses, ascending index within a cell: the order that keeps neighbours close in
+    /// memory. In 2D the cells are in row-major order; in 3D in columns of
+    /// [`STORAGE_COLUMN_CELLS`] cells across x and y, each column bottom to top
+    /// ([`CellGrid::order_in_columns`]). The grid is this object's scratch grid.
     pub fn cell_order(
         &mut self,
         points: &[VecD<D>],
@@ -422,7 +437,10 @@ impl<const D: usize> SceneNeighbors<D> {
         let area = occupied_box(points, &[], domain);
         self.scratch_grid
             .rebuild_order(points, radius, GRID_REACH, area);
-        self.scratch_grid.order()
+        let tile = if D == 3 { STORAGE_COLUMN_CELLS } else { 0 };
+        self.scratch_grid
+            .order_in_columns(tile, &mut self.column_order);
+        &self.column_order
     }
 
     /// Search radius `H + skin` of the last build (m).

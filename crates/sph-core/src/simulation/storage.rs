@@ -197,9 +197,11 @@ impl<const D: usize> Simulation<D> {
         self.retired_walls = retired;
     }
 
-    /// Stores the sediment in the cell order of the neighbour grid (cells in row-major
-    /// order, particles in their previous order within a cell), so that the neighbours
-    /// of a particle, and the particles of neighbouring cells, lie close in memory.
+    /// Stores the sediment in the cell order of the neighbour grid (particles in their
+    /// previous order within a cell; cells in row-major order in 2D, in columns across
+    /// x and y in 3D: [`crate::neighbors::STORAGE_COLUMN_CELLS`]), so that the
+    /// neighbours of a particle, and the particles of neighbouring cells, lie close in
+    /// memory.
     pub(super) fn reorder_by_cell(&mut self) {
         let radius = self.kernel.support_radius() * (1.0 + self.config.skin_fraction);
         let positions = list_positions(&self.sediment.position, &self.build_positions);

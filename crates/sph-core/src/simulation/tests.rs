@@ -668,3 +668,65 @@ fn a_wall_force_buffer_beyond_its_bound_is_refused_before_it_is_allocated() {
     );
     assert_eq!(sim.step_count(), 0);
 }
+
+/// A 3D bar of 44 x 4 x 5 particles on a floor, its particles added in reverse lattice
+/// order: 44 particles are about 27 cells of the neighbour grid along x, more than one
+/// storage column (`STORAGE_COLUMN_CELLS`).
+fn reversed_bar(reorder: bool) -> Simulation<3> {
+    let dx = 0.02;
+    let mut config = Config::new(dx);
+    config.reorder = reorder;
+    let grid = |n: [usize; 3], shift: VecD<3>| -> Vec<VecD<3>> {
+        (0..n[0] * n[1] * n[2])
+            .map(|k| {
+                let (a, b, c) = (k % n[0], (k / n[0]) % n[1], k / (n[0] * n[1]));
+                VecD::<3>::new(a as f64 + 0.5, b as f64 + 0.5, c as f64 + 0.5) * dx + shift
+            })
+            .collect()
+    };
+    let mut sim = Simulation::<3>::new(config, Some(2)).unwrap();
+    let floor = grid([50, 12, 3], VecD::<3>::new(-3.0, -4.0, -3.0) * dx);
+    sim.add_wall(&floor, WallMotion::fixed()).unwrap();
+    let pts: Vec<VecD<3>> = grid([44, 4, 5], VecD::<3>::zeros())
+        .into_iter()
+        .rev()
+        .collect();
+    sim.add_sediment(&pts, sand(), InitialStress::Geostatic)
+        .unwrap();
+    sim
+}
+
+#[test]
+fn storage_in_columns_changes_3d_results_only_by_round_off() {
+    let mut ordered = reversed_bar(true);
+    let mut plain = reversed_bar(false);
+    ordered.prepare().unwrap();
+    // In columns, the top layer of the first column (z = 4.5 dx) is stored before the
+    // bottom layer of the next (0.5 dx): a drop of 4 dx from a particle to a later one.
+    // Row-major through the whole bar, the largest such drop is within one layer of
+    // cells: 2 dx.
+    let z: Vec<f64> = ordered.sediment.position.iter().map(|x| x[2]).collect();
+    let mut lowest_after = f64::INFINITY;
+    let mut drop = 0.0_f64;
+    for &zk in z.iter().rev() {
+        drop = drop.max(zk - lowest_after);
+        lowest_after = lowest_after.min(zk);
+    }
+    assert!(
+        drop > 3.0 * 0.02,
+        "not stored in columns: largest drop {drop} m"
+    );
+    ordered.step(300).unwrap();
+    plain.step(300).unwrap();
+    let a = ordered.in_insertion_order(&ordered.sediment.position);
+    let b = plain.in_insertion_order(&plain.sediment.position);
+    // Sums in another order differ by round-off that the collapse amplifies; 1e-9 m
+    // is 5e-8 of the spacing.
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).norm())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "largest position difference {worst:e} m");
+    assert!(ordered.kinetic_energy() > 0.0);
+}
