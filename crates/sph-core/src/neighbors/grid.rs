@@ -349,19 +349,11 @@ impl<const D: usize> CellGrid<D> {
 mod tests {
     use super::*;
 
-    /// Points scattered over a box of `n` cells of side 1 along each axis, by a small
-    /// deterministic generator.
+    /// Points scattered over a box of `n` cells of side 1 along each axis.
     fn scattered<const D: usize>(count: usize, n: [usize; D]) -> Vec<VecD<D>> {
-        let mut s = 0x9e37_79b9_7f4a_7c15_u64;
-        (0..count)
-            .map(|_| {
-                VecD::<D>::from_fn(|d, _| {
-                    s = s
-                        .wrapping_mul(6364136223846793005)
-                        .wrapping_add(1442695040888963407);
-                    (s >> 11) as Real / (1u64 << 53) as Real * n[d] as Real
-                })
-            })
+        crate::neighbors::tests::random_points::<D>(count, 0x9e37_79b9_7f4a_7c15)
+            .into_iter()
+            .map(|x| VecD::<D>::from_fn(|d, _| x[d] * n[d] as Real))
             .collect()
     }
 

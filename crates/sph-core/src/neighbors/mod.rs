@@ -493,7 +493,8 @@ impl<const D: usize> SceneNeighbors<D> {
 mod tests {
     use super::*;
 
-    fn random_points<const D: usize>(n: usize, seed: u64) -> Vec<VecD<D>> {
+    /// `n` points in the unit box, by a small deterministic generator from `seed`.
+    pub(super) fn random_points<const D: usize>(n: usize, seed: u64) -> Vec<VecD<D>> {
         let mut s = seed;
         (0..n)
             .map(|_| {

@@ -345,10 +345,16 @@ fn cell_order_storage_changes_results_only_by_round_off() {
     ordered.step(1500).unwrap();
     plain.step(1500).unwrap();
     assert!(ordered.diagnostics().neighbor_builds > 1);
+    assert_same_but_for_round_off(&ordered, &plain);
+}
+
+/// The particles of a run stored in cell order and of the same run unordered, in
+/// insertion order, within 1e-9 m of each other (5e-8 of the spacing): sums in another
+/// order differ by round-off (1e-16 relative), which the collapse amplifies. And the
+/// run moved.
+fn assert_same_but_for_round_off<const D: usize>(ordered: &Simulation<D>, plain: &Simulation<D>) {
     let a = ordered.in_insertion_order(&ordered.sediment.position);
     let b = plain.in_insertion_order(&plain.sediment.position);
-    // Sums in another order differ by round-off (1e-16 relative) that the collapse
-    // amplifies; 1e-9 m is 5e-8 of the spacing.
     let worst = a
         .iter()
         .zip(&b)
@@ -718,15 +724,5 @@ fn storage_in_columns_changes_3d_results_only_by_round_off() {
     );
     ordered.step(300).unwrap();
     plain.step(300).unwrap();
-    let a = ordered.in_insertion_order(&ordered.sediment.position);
-    let b = plain.in_insertion_order(&plain.sediment.position);
-    // Sums in another order differ by round-off that the collapse amplifies; 1e-9 m
-    // is 5e-8 of the spacing.
-    let worst = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).norm())
-        .fold(0.0, f64::max);
-    assert!(worst < 1e-9, "largest position difference {worst:e} m");
-    assert!(ordered.kinetic_energy() > 0.0);
+    assert_same_but_for_round_off(&ordered, &plain);
 }
