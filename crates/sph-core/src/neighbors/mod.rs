@@ -49,10 +49,12 @@ const BUILD_CHUNK: usize = 256;
 /// whole 3D block keeps five layers of cells of the whole cross-section in use (the
 /// neighbours' reach), 1.7 MB of a momentum pass's data at 1e5 particles, beyond a
 /// core's second-level cache; in columns of 16 cells it is five layers of a 20 x 20
-/// cell patch, about 0.8 MB. Measured on the Zen 5 machine (docs/performance-log.md):
+/// cell patch, about 0.9 MB. Measured on the Zen 5 machine (docs/performance-log.md):
 /// the 3D step 1.15x faster at 1e5 particles and 1.20x at 5e5, within 2% on the
-/// quarter cylinders of 1e3 to 5e4; 16 cells 1.01x to 1.05x faster than 8. 2D stays row-major: its five rows fit
-/// the cache, and columns of 8 cells made it slower (0.90x at 1e6).
+/// quarter cylinders of 1e3 to 5e4; 16 cells against 8 1.01x to 1.05x in one process,
+/// 1.05x and 0.82x (two threads, one) in fresh processes. 2D stays
+/// row-major: its five rows fit the cache, and columns of 8 cells made it slower
+/// (0.90x at 1e6).
 pub const STORAGE_COLUMN_CELLS: usize = 16;
 
 /// Cells of half the search radius: 5^D cells are searched, covering 2.5^D radius^D
@@ -426,7 +428,7 @@ impl<const D: usize> SceneNeighbors<D> {
     /// The indices of `points` in the cell order of the grid a search within `radius`
     /// uses, ascending index within a cell: the order that keeps neighbours close in
     /// memory. In 2D the cells are in row-major order; in 3D in columns of
-    /// [`STORAGE_COLUMN_CELLS`] cells across x and y, each column bottom to top
+    /// [`STORAGE_COLUMN_CELLS`] cells across x and y, each column with z slowest
     /// ([`CellGrid::order_in_columns`]). The grid is this object's scratch grid.
     pub fn cell_order(
         &mut self,
@@ -437,9 +439,11 @@ impl<const D: usize> SceneNeighbors<D> {
         let area = occupied_box(points, &[], domain);
         self.scratch_grid
             .rebuild_order(points, radius, GRID_REACH, area);
-        let tile = if D == 3 { STORAGE_COLUMN_CELLS } else { 0 };
+        if D != 3 {
+            return self.scratch_grid.order();
+        }
         self.scratch_grid
-            .order_in_columns(tile, &mut self.column_order);
+            .order_in_columns(STORAGE_COLUMN_CELLS, &mut self.column_order);
         &self.column_order
     }
 

@@ -676,7 +676,7 @@ fn a_wall_force_buffer_beyond_its_bound_is_refused_before_it_is_allocated() {
 }
 
 /// A 3D bar of 44 x 4 x 5 particles on a floor, its particles added in reverse lattice
-/// order: 44 particles are about 27 cells of the neighbour grid along x, more than one
+/// order: 44 particles are 26 cells of the neighbour grid along x, more than one
 /// storage column (`STORAGE_COLUMN_CELLS`).
 fn reversed_bar(reorder: bool) -> Simulation<3> {
     let dx = 0.02;
@@ -710,7 +710,8 @@ fn storage_in_columns_changes_3d_results_only_by_round_off() {
     // In columns, the top layer of the first column (z = 4.5 dx) is stored before the
     // bottom layer of the next (0.5 dx): a drop of 4 dx from a particle to a later one.
     // Row-major through the whole bar, the largest such drop is within one layer of
-    // cells: 2 dx.
+    // cells: 2 dx. (The test needs the bar's five particles to span two layers of
+    // cells of 1.65 dx; in one layer the reversed insertion order would drop as far.)
     let z: Vec<f64> = ordered.sediment.position.iter().map(|x| x[2]).collect();
     let mut lowest_after = f64::INFINITY;
     let mut drop = 0.0_f64;
@@ -722,7 +723,10 @@ fn storage_in_columns_changes_3d_results_only_by_round_off() {
         drop > 3.0 * 0.02,
         "not stored in columns: largest drop {drop} m"
     );
-    ordered.step(300).unwrap();
-    plain.step(300).unwrap();
+    ordered.step(1500).unwrap();
+    plain.step(1500).unwrap();
+    // Stored in columns again from storage in columns, at least once.
+    let builds = ordered.diagnostics().neighbor_builds;
+    assert!(builds > 1, "{builds} neighbour builds");
     assert_same_but_for_round_off(&ordered, &plain);
 }
