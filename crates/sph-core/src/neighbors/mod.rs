@@ -52,9 +52,8 @@ const BUILD_CHUNK: usize = 256;
 /// cell patch, about 0.9 MB. Measured on the Zen 5 machine (docs/performance-log.md):
 /// the 3D step 1.15x faster at 1e5 particles and 1.20x at 5e5, within 2% on the
 /// quarter cylinders of 1e3 to 5e4; 16 cells against 8 1.01x to 1.05x in one process,
-/// 1.05x and 0.82x (two threads, one) in fresh processes. 2D stays
-/// row-major: its five rows fit the cache, and columns of 8 cells made it slower
-/// (0.90x at 1e6).
+/// 1.05x and 0.82x (two threads, one) in fresh processes. 2D stays row-major: its five
+/// rows fit the cache, and columns of 8 cells made it slower (0.90x at 1e6).
 pub const STORAGE_COLUMN_CELLS: usize = 16;
 
 /// Cells of half the search radius: 5^D cells are searched, covering 2.5^D radius^D

@@ -46,6 +46,17 @@ fn bit_identical_for_any_thread_count() {
     assert!(one.kinetic_energy() > 0.0);
 }
 
+/// Cell centres of a box of `n` cells of side `dx` from the origin, x fastest, moved
+/// by `shift`.
+fn lattice_3d(n: [usize; 3], dx: f64, shift: VecD<3>) -> Vec<VecD<3>> {
+    (0..n[0] * n[1] * n[2])
+        .map(|k| {
+            let (a, b, c) = (k % n[0], (k / n[0]) % n[1], k / (n[0] * n[1]));
+            VecD::<3>::new(a as f64 + 0.5, b as f64 + 0.5, c as f64 + 0.5) * dx + shift
+        })
+        .collect()
+}
+
 /// A small 3D block of 6 x 6 x 8 particles on a floor, collapsing.
 fn block_3d(threads: usize) -> Simulation<3> {
     block_3d_with(threads, Config::new(0.02))
@@ -54,15 +65,7 @@ fn block_3d(threads: usize) -> Simulation<3> {
 /// [`block_3d`] with the settings `config` (spacing 0.02 m).
 fn block_3d_with(threads: usize, config: Config<3>) -> Simulation<3> {
     let dx = config.particle_spacing;
-    let grid = |n: [usize; 3], z0: f64| -> Vec<VecD<3>> {
-        (0..n[0] * n[1] * n[2])
-            .map(|k| {
-                let (a, b, c) = (k % n[0], (k / n[0]) % n[1], k / (n[0] * n[1]));
-                VecD::<3>::new(a as f64 + 0.5, b as f64 + 0.5, c as f64 + 0.5) * dx
-                    + VecD::<3>::new(0.0, 0.0, z0)
-            })
-            .collect()
-    };
+    let grid = |n: [usize; 3], z0: f64| lattice_3d(n, dx, VecD::<3>::new(0.0, 0.0, z0));
     let mut sim = Simulation::<3>::new(config, Some(threads)).unwrap();
     let floor: Vec<VecD<3>> = grid([16, 16, 3], -3.0 * dx)
         .into_iter()
@@ -682,14 +685,7 @@ fn reversed_bar(reorder: bool) -> Simulation<3> {
     let dx = 0.02;
     let mut config = Config::new(dx);
     config.reorder = reorder;
-    let grid = |n: [usize; 3], shift: VecD<3>| -> Vec<VecD<3>> {
-        (0..n[0] * n[1] * n[2])
-            .map(|k| {
-                let (a, b, c) = (k % n[0], (k / n[0]) % n[1], k / (n[0] * n[1]));
-                VecD::<3>::new(a as f64 + 0.5, b as f64 + 0.5, c as f64 + 0.5) * dx + shift
-            })
-            .collect()
-    };
+    let grid = |n: [usize; 3], shift: VecD<3>| lattice_3d(n, dx, shift);
     let mut sim = Simulation::<3>::new(config, Some(2)).unwrap();
     let floor = grid([50, 12, 3], VecD::<3>::new(-3.0, -4.0, -3.0) * dx);
     sim.add_wall(&floor, WallMotion::fixed()).unwrap();
